@@ -1,0 +1,78 @@
+"""The domain-agnostic learning core: observation models, belief, selection, measures, beta.
+
+Everything here is pure array math on ``hypotheses`` ``(num_hypotheses, num_features)`` and a
+pool of feature differences ``delta_phi`` ``(num_queries, num_features)``; no files, no printing.
+"""
+
+from richpref.learning import belief
+from richpref.learning.acquisition import (
+    ACQUISITIONS,
+    RANDOM,
+    Acquisition,
+    InformationGain,
+    SkipAwareVolumeRemoval,
+    VolumeRemoval,
+    get_acquisition,
+    score_queries,
+)
+from richpref.learning.belief import ImpossibleObservationError
+from richpref.learning.beta import BetaEstimate, estimate_beta_c, estimate_beta_f
+from richpref.learning.learner import Learner, Observation
+from richpref.learning.metrics import (
+    all_measures,
+    close_mass,
+    map_alignment,
+    probability_of_truth,
+    regret,
+)
+from richpref.learning.observation import (
+    CHOICE_A,
+    CHOICE_B,
+    NO_FEATURE,
+    ObservationModel,
+    answer_log_probabilities,
+    comparison_log_probabilities,
+    feature_log_probabilities,
+    feature_scores,
+    observation_log_likelihood,
+    sample_answer,
+    skip_indicator,
+    skip_probabilities,
+)
+from richpref.learning.scoring import PoolScorer
+
+__all__ = [
+    "ACQUISITIONS",
+    "CHOICE_A",
+    "CHOICE_B",
+    "NO_FEATURE",
+    "RANDOM",
+    "Acquisition",
+    "BetaEstimate",
+    "ImpossibleObservationError",
+    "InformationGain",
+    "Learner",
+    "Observation",
+    "ObservationModel",
+    "PoolScorer",
+    "SkipAwareVolumeRemoval",
+    "VolumeRemoval",
+    "all_measures",
+    "answer_log_probabilities",
+    "belief",
+    "close_mass",
+    "comparison_log_probabilities",
+    "estimate_beta_c",
+    "estimate_beta_f",
+    "feature_log_probabilities",
+    "feature_scores",
+    "get_acquisition",
+    "map_alignment",
+    "observation_log_likelihood",
+    "probability_of_truth",
+    "regret",
+    "sample_answer",
+    "score_queries",
+    "skip_indicator",
+    "skip_probabilities",
+]

@@ -1,0 +1,242 @@
+"""The active learner: choose a query, observe the answer, update the belief, repeat.
+
+One code path serves every kind of user: a simulated user in an experiment and a person in a
+browser both just call :meth:`Learner.observe` with the answer to the query :meth:`Learner.select`
+chose. A learner can advance a batch of independent runs (seeds, ground truths) over the same
+pool and model at once; selection for the whole batch is then one matrix product.
+
+Example:
+    >>> import numpy as np
+    >>> from richpref.learning import Learner, ObservationModel
+    >>> rng = np.random.default_rng(0)
+    >>> hypotheses = rng.normal(size=(50, 3))
+    >>> hypotheses /= np.linalg.norm(hypotheses, axis=1, keepdims=True)
+    >>> pool = rng.normal(size=(40, 3))
+    >>> learner = Learner(hypotheses, pool, ObservationModel("rich", beta_c=2.0, beta_f=2.0))
+    >>> query = learner.select()
+    >>> learner.observe(choice=0, feature=1)
+    >>> learner.num_observed
+    1
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from richpref.learning import belief as belief_lib
+from richpref.learning._validation import check_delta_phi, check_hypotheses, check_indices
+from richpref.learning.acquisition import RANDOM, Acquisition, get_acquisition
+from richpref.learning.observation import NO_FEATURE, ObservationModel, observation_log_likelihood
+from richpref.learning.scoring import DEFAULT_MEMORY_BUDGET, PoolScorer
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One step of a batch of runs: the queries asked and the answers, each ``(num_runs,)``."""
+
+    queries: np.ndarray
+    choices: np.ndarray
+    features: np.ndarray
+
+
+class Learner:
+    """An active learner over a finite hypothesis set and query pool.
+
+    Args:
+        hypotheses: unit-norm weights, shape ``(num_hypotheses, num_features)``.
+        delta_phi: the pool's feature differences, shape ``(num_queries, num_features)``.
+        model: the learner's model of the user (beta_m, epsilon_m).
+        acquisition: ``"volume_removal"`` (eq. 7), ``"skip_volume_removal"`` (eq. 10),
+            ``"information_gain"``, ``"random"``, or an
+            :class:`~richpref.learning.acquisition.Acquisition`.
+        num_runs: ``None`` for one run (scalars in and out), or the size of a batch of runs
+            (arrays of shape ``(num_runs,)`` in and out).
+        prior: prior probabilities, shape ``(num_hypotheses,)`` or ``(num_runs,
+            num_hypotheses)``; uniform by default.
+        seed: seeds random selection (one independent stream per run).
+        scorer: a :class:`PoolScorer` to share between learners with the same pool, model and
+            acquisition (its tables are built once).
+        dtype: precision of the selection tables (see :class:`PoolScorer`).
+        memory_budget: see :class:`PoolScorer`.
+        prune_tol: see :class:`PoolScorer`.
+
+    Selection picks the highest-scoring query not yet asked in the run (the lowest index among
+    equal scores) and never re-asks one.
+    """
+
+    def __init__(
+        self,
+        hypotheses: np.ndarray,
+        delta_phi: np.ndarray,
+        model: ObservationModel,
+        acquisition: str | Acquisition = "volume_removal",
+        *,
+        num_runs: int | None = None,
+        prior: np.ndarray | None = None,
+        seed: int | np.random.SeedSequence | None = 0,
+        scorer: PoolScorer | None = None,
+        dtype: type[np.floating] = np.float32,
+        memory_budget: int = DEFAULT_MEMORY_BUDGET,
+        prune_tol: float = 0.0,
+    ) -> None:
+        if not isinstance(model, ObservationModel):
+            raise TypeError(f"model must be an ObservationModel, got {type(model).__name__}.")
+        if num_runs is not None and (int(num_runs) != num_runs or num_runs < 1):
+            raise ValueError(f"num_runs must be a positive integer or None, got {num_runs!r}.")
+        self.model = model
+        self._batched = num_runs is not None
+        runs = 1 if num_runs is None else int(num_runs)
+        if scorer is not None:
+            self._check_scorer(scorer, model, acquisition)
+            self.hypotheses, self.delta_phi = scorer.hypotheses, scorer.delta_phi
+        else:
+            self.hypotheses = check_hypotheses(hypotheses)
+            self.delta_phi = check_delta_phi(delta_phi, self.hypotheses.shape[1])
+        self._rngs = None
+        if acquisition == RANDOM:
+            self.acquisition_name = RANDOM
+            self._scorer = None
+            self._rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(runs)]
+        else:
+            self.acquisition_name = get_acquisition(acquisition).name
+            self._scorer = scorer or PoolScorer(
+                self.hypotheses,
+                self.delta_phi,
+                model,
+                acquisition,
+                dtype=dtype,
+                memory_budget=memory_budget,
+                prune_tol=prune_tol,
+            )
+        num_h = self.hypotheses.shape[0]
+        if prior is None:
+            self.log_belief = belief_lib.uniform(num_h, runs)
+        else:
+            prior = np.asarray(prior, dtype=np.float64)
+            if prior.shape not in ((num_h,), (runs, num_h)):
+                raise ValueError(
+                    f"prior must have shape ({num_h},) or ({runs}, {num_h}), got {prior.shape}."
+                )
+            self.log_belief = belief_lib.from_probabilities(np.broadcast_to(prior, (runs, num_h)))
+        self.asked = np.zeros((runs, self.delta_phi.shape[0]), dtype=bool)
+        self.history: list[Observation] = []
+        self._pending: np.ndarray | None = None
+
+    @staticmethod
+    def _check_scorer(scorer: PoolScorer, model: ObservationModel, acquisition) -> None:
+        if scorer.model != model:
+            raise ValueError(f"the scorer models {scorer.model}, the learner {model}.")
+        if acquisition == RANDOM or scorer.acquisition.name != get_acquisition(acquisition).name:
+            raise ValueError(
+                f"the scorer is for {scorer.acquisition.name!r}, the learner for {acquisition!r}."
+            )
+
+    @property
+    def num_runs(self) -> int:
+        """Number of runs in the batch (1 when unbatched)."""
+        return self.log_belief.shape[0]
+
+    @property
+    def num_observed(self) -> int:
+        """Number of answers observed so far in each run."""
+        return len(self.history)
+
+    @property
+    def probabilities(self) -> np.ndarray:
+        """The belief, shape ``(num_hypotheses,)`` or ``(num_runs, num_hypotheses)``."""
+        return self._out(belief_lib.probabilities(self.log_belief))
+
+    def _out(self, array: np.ndarray):
+        return array if self._batched else array[0]
+
+    def scores(self) -> np.ndarray:
+        """The acquisition's score of every query under the current belief.
+
+        Returns:
+            Shape ``(num_queries,)`` or ``(num_runs, num_queries)``; already asked queries
+            score ``-inf``.
+        """
+        if self._scorer is None:
+            raise ValueError("random selection has no scores.")
+        scores = self._scorer.scores(belief_lib.probabilities(self.log_belief))
+        return self._out(np.where(self.asked, -np.inf, scores))
+
+    def select(self) -> int | np.ndarray:
+        """Chooses the next query of each run; it is the one :meth:`observe` expects next.
+
+        Returns:
+            A query index (unbatched) or an array of shape ``(num_runs,)``.
+
+        Raises:
+            RuntimeError: when every query of the pool has been asked.
+        """
+        if self.asked.all(axis=1).any():
+            raise RuntimeError("the query pool is exhausted: every query has been asked.")
+        if self._rngs is not None:
+            queries = np.array(
+                [rng.choice(np.flatnonzero(~asked)) for rng, asked in zip(self._rngs, self.asked)]
+            )
+        else:
+            queries = np.argmax(np.where(self.asked, -np.inf, self._scorer.scores(
+                belief_lib.probabilities(self.log_belief))), axis=1)
+        self._pending = queries.astype(np.int64)
+        return int(queries[0]) if not self._batched else self._pending.copy()
+
+    def observe(self, choice, feature=None, query=None) -> None:
+        """Updates the belief with answers (eq. 2).
+
+        Args:
+            choice: :data:`~richpref.learning.observation.CHOICE_A` (0) or ``CHOICE_B`` (1);
+                an array of shape ``(num_runs,)`` when batched.
+            feature: the most responsible feature's index, or ``None`` /
+                :data:`~richpref.learning.observation.NO_FEATURE` (-1) for none ("I don't
+                know", or a comparison-only query); same shape as ``choice``.
+            query: the queries answered; by default the ones :meth:`select` just chose.
+
+        Raises:
+            ValueError: for answers of the wrong shape or range, a feature answer to a
+                comparison-only model, or no query to answer.
+            ImpossibleObservationError: if the answer has zero likelihood under every
+                hypothesis (possible only with beta = inf); the belief is left unchanged.
+        """
+        runs = self.num_runs
+        shape = (runs,)
+        if query is None:
+            if self._pending is None:
+                raise ValueError("no query is pending: call select() first or pass query=.")
+            queries = self._pending
+        else:
+            queries = check_indices("query", np.reshape(query, -1), self.delta_phi.shape[0], shape)
+        choices = check_indices("choice", np.reshape(choice, -1), 2, shape)
+        features = _feature_array(feature, shape, self.hypotheses.shape[1])
+        if not self.model.is_rich and np.any(features != NO_FEATURE):
+            raise ValueError("the learner asks comparison-only queries; feature must be None.")
+        log_lik = observation_log_likelihood(
+            self.model, self.hypotheses, self.delta_phi[queries], choices, features
+        )
+        self.log_belief = belief_lib.update(self.log_belief, log_lik)
+        self.asked[np.arange(runs), queries] = True
+        self.history.append(Observation(queries.copy(), choices, features))
+        self._pending = None
+
+
+def _feature_array(feature, shape: tuple[int, ...], num_features: int) -> np.ndarray:
+    """Feature answers as an int array of ``shape``, ``None`` entries becoming NO_FEATURE."""
+    if feature is None:
+        return np.full(shape, NO_FEATURE, dtype=np.int64)
+    values = [NO_FEATURE if f is None else f for f in np.reshape(np.asarray(feature, object), -1)]
+    try:
+        features = np.array(values, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"feature must be feature indices or None, got {feature!r}.") from None
+    if features.shape != shape:
+        raise ValueError(f"feature must have shape {shape}, got {features.shape}.")
+    bad = (features != np.round(features)) | (features < NO_FEATURE) | (features >= num_features)
+    if np.any(bad):
+        raise ValueError(
+            f"feature must be an index in [0, {num_features}) or None/-1 for no feature; "
+            f"got {features[bad][0]:g}."
+        )
+    return features.astype(np.int64)

@@ -1,0 +1,122 @@
+"""The paper's four measures of a learned belief (Section 5, "Dependent Measures").
+
+All functions take beliefs as probabilities of shape ``(..., num_hypotheses)`` and return one
+number per belief, shape ``(...)``. The MAP estimate is the first most probable hypothesis.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+CLOSE_THRESHOLD = 0.9
+
+
+def probability_of_truth(belief_probs: np.ndarray, truth_index: np.ndarray | int) -> np.ndarray:
+    """P(theta_GT): the belief's mass on the ground truth hypothesis.
+
+    Args:
+        belief_probs: shape ``(..., num_hypotheses)``.
+        truth_index: index of the ground truth in the hypothesis set, shape ``(...)``.
+
+    Returns:
+        Shape ``(...)``.
+    """
+    truth_index = np.asarray(truth_index)
+    return np.take_along_axis(belief_probs, truth_index[..., None], axis=-1)[..., 0]
+
+
+def close_mass(
+    belief_probs: np.ndarray,
+    hypotheses: np.ndarray,
+    truth: np.ndarray,
+    threshold: float = CLOSE_THRESHOLD,
+) -> np.ndarray:
+    """The mass on hypotheses close to the truth: sum of b(theta) over theta . theta_GT > 0.9.
+
+    Args:
+        belief_probs: shape ``(..., num_hypotheses)``.
+        hypotheses: shape ``(num_hypotheses, num_features)``.
+        truth: theta_GT, shape ``(..., num_features)``.
+        threshold: the dot-product threshold (0.9 in the paper).
+
+    Returns:
+        Shape ``(...)``.
+    """
+    close = np.asarray(truth)[..., None, :] @ hypotheses.T > threshold  # (..., 1, H)
+    return np.sum(belief_probs * close[..., 0, :], axis=-1)
+
+
+def map_alignment(
+    belief_probs: np.ndarray, hypotheses: np.ndarray, truth: np.ndarray
+) -> np.ndarray:
+    """theta_GT . theta_hat for the MAP estimate theta_hat = argmax_theta b(theta).
+
+    Args:
+        belief_probs: shape ``(..., num_hypotheses)``.
+        hypotheses: shape ``(num_hypotheses, num_features)``.
+        truth: theta_GT, shape ``(..., num_features)``.
+
+    Returns:
+        Shape ``(...)``, in [-1, 1] for unit vectors.
+    """
+    theta_hat = hypotheses[np.argmax(belief_probs, axis=-1)]
+    return np.sum(theta_hat * truth, axis=-1)
+
+
+def regret(
+    belief_probs: np.ndarray,
+    test_features: np.ndarray,
+    truth: np.ndarray,
+    truth_features: np.ndarray,
+) -> np.ndarray:
+    """Mean true reward lost in the test environments by driving the MAP's optimal trajectory.
+
+    ``(1/|E|) sum_e max(0, theta_GT . (Phi_e(theta_GT) - Phi_e(theta_hat)))``: the paper's
+    regret with the sign that makes it a loss. The clip at zero guards against an imperfect
+    trajectory optimiser, whose "optimal" trajectory for theta_GT may be beaten by the one it
+    found for theta_hat; it is zero when theta_hat = theta_GT.
+
+    Args:
+        belief_probs: shape ``(..., num_hypotheses)``.
+        test_features: Phi_e(theta) for every hypothesis' optimal trajectory in every test
+            environment, shape ``(num_hypotheses, num_test_envs, num_features)``.
+        truth: theta_GT, shape ``(..., num_features)``.
+        truth_features: Phi_e(theta_GT), shape ``(..., num_test_envs, num_features)``.
+
+    Returns:
+        Shape ``(...)``, non-negative.
+    """
+    learned = test_features[np.argmax(belief_probs, axis=-1)]  # (..., E, d)
+    truth = np.asarray(truth)[..., None, :]
+    loss = np.sum(truth * (truth_features - learned), axis=-1)  # (..., E)
+    return np.mean(np.maximum(loss, 0.0), axis=-1)
+
+
+def all_measures(
+    belief_probs: np.ndarray,
+    hypotheses: np.ndarray,
+    truth_index: np.ndarray | int,
+    test_features: np.ndarray | None = None,
+) -> dict[str, np.ndarray]:
+    """All four measures for ground truths taken from the hypothesis set.
+
+    Args:
+        belief_probs: shape ``(..., num_hypotheses)``.
+        hypotheses: shape ``(num_hypotheses, num_features)``.
+        truth_index: shape ``(...)``, indices of the ground truths in ``hypotheses``.
+        test_features: shape ``(num_hypotheses, num_test_envs, num_features)``; without it
+            regret is left out.
+
+    Returns:
+        ``{"p_truth", "close_mass", "map_alignment"[, "regret"]}``, each of shape ``(...)``.
+    """
+    truth_index = np.asarray(truth_index)
+    truth = hypotheses[truth_index]
+    out = {
+        "p_truth": probability_of_truth(belief_probs, truth_index),
+        "close_mass": close_mass(belief_probs, hypotheses, truth),
+        "map_alignment": map_alignment(belief_probs, hypotheses, truth),
+    }
+    if test_features is not None:
+        out["regret"] = regret(belief_probs, test_features, truth, test_features[truth_index])
+    return out

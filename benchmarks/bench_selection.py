@@ -1,0 +1,222 @@
+"""Benchmark: query selection at the paper's size (issue 2's performance targets).
+
+Problem: 2000 hypotheses (and 20000), 6840 queries, 7 features, rich queries with finite beta
+(beta_c = 5.65, beta_f = 2.5), expected volume removal.
+
+Each case runs in its own subprocess so that its thread count and peak memory are its own:
+
+* ``single``: one run, one BLAS thread; median time of ``Learner.select()`` at the prior and
+  after 10 answers; plus the straightforward per-query Python loop (the authors' structure: a
+  loop over queries, choices and features, vectorised over hypotheses) on a sample of queries,
+  its scores compared with the fast ones, and the ratio.
+* ``batch``: 100 runs advanced together (select + answer + observe), all cores.
+* ``large``: 20000 hypotheses; the table does not fit the default 4 GiB budget, so moments are
+  recomputed in chunks (with and without pruning of negligible hypotheses).
+
+Usage: ``python benchmarks/bench_selection.py [--repeats 7] [--case single|batch|large]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+
+
+def _problem(num_hypotheses: int, num_queries: int = 6840, num_features: int = 7, seed: int = 0):
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    hypotheses = rng.normal(size=(num_hypotheses, num_features))
+    hypotheses /= np.linalg.norm(hypotheses, axis=1, keepdims=True)
+    delta_phi = rng.normal(size=(num_queries, num_features)) * rng.uniform(0.1, 1, (num_queries, 1))
+    delta_phi /= np.linalg.norm(delta_phi, axis=1).max()
+    return hypotheses, delta_phi
+
+
+def _model():
+    from richpref.learning import ObservationModel
+
+    return ObservationModel("rich", beta_c=5.65, beta_f=2.5)
+
+
+def _median_time(fn, repeats: int) -> float:
+    import numpy as np
+
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
+def _loop_volume_removal(hypotheses, delta_phi, model, probs):
+    """The authors' structure: loop over queries, choices and features; vectorised over theta."""
+    import numpy as np
+
+    scores = np.empty(delta_phi.shape[0])
+    for q in range(delta_phi.shape[0]):
+        utility = hypotheses @ delta_phi[q]
+        magnitude = np.abs(hypotheses * delta_phi[q])
+        denominator = np.exp(model.beta_f * magnitude).sum(axis=1)
+        total = 0.0
+        for sign in (1.0, -1.0):
+            p_choice = 1.0 / (1.0 + np.exp(-sign * model.beta_c * utility))
+            for f in range(delta_phi.shape[1]):
+                p_feature = np.exp(model.beta_f * magnitude[:, f]) / denominator
+                p_bar = float(np.dot(probs, p_choice * p_feature))
+                total += p_bar * (1.0 - p_bar)
+        scores[q] = total
+    return scores
+
+
+def case_single(repeats: int) -> dict:
+    import numpy as np
+
+    from richpref.experiments.users import make_users
+    from richpref.learning import Learner, PoolScorer
+
+    hypotheses, delta_phi = _problem(2000)
+    model = _model()
+    start = time.perf_counter()
+    scorer = PoolScorer(hypotheses, delta_phi, model, "volume_removal")
+    build = time.perf_counter() - start
+    learner = Learner(None, None, model, scorer=scorer)
+    prior_step = _median_time(learner.select, repeats)
+    users = make_users(model, hypotheses[[7]], seed=1)
+    for _ in range(10):
+        query = learner.select()
+        choice, feature = users[0].answer(delta_phi[query])
+        learner.observe(choice, feature)
+    later_step = _median_time(learner.select, repeats)
+    observe = _median_time(lambda: learner.observe(0, 3, query=5), repeats)
+
+    probs = learner.probabilities
+    sample = np.arange(0, delta_phi.shape[0], delta_phi.shape[0] // 300)
+    start = time.perf_counter()
+    reference = _loop_volume_removal(hypotheses, delta_phi[sample], model, probs)
+    loop_time = (time.perf_counter() - start) * delta_phi.shape[0] / sample.size
+    fast = scorer.scores(probs[None])[0][sample]
+    fast64 = PoolScorer(
+        hypotheses, delta_phi[sample], model, "volume_removal", dtype=np.float64
+    ).scores(probs[None])[0]
+    return {
+        "table_build_s": build,
+        "table_gib": scorer.table_bytes / 2**30,
+        "select_prior_ms": prior_step * 1e3,
+        "select_after_10_ms": later_step * 1e3,
+        "observe_ms": observe * 1e3,
+        "loop_select_s_extrapolated": loop_time,
+        "loop_queries_timed": int(sample.size),
+        "speedup_vs_loop": loop_time / later_step,
+        "max_abs_diff_float32_vs_loop": float(np.max(np.abs(fast - reference))),
+        "max_abs_diff_float64_vs_loop": float(np.max(np.abs(fast64 - reference))),
+        "max_score": float(reference.max()),
+    }
+
+
+def case_batch(repeats: int, num_runs: int = 100) -> dict:
+    import numpy as np
+
+    from richpref.experiments.users import make_users
+    from richpref.learning import Learner, PoolScorer
+
+    hypotheses, delta_phi = _problem(2000)
+    model = _model()
+    scorer = PoolScorer(hypotheses, delta_phi, model, "volume_removal")
+    learner = Learner(None, None, model, scorer=scorer, num_runs=num_runs)
+    truths = np.arange(num_runs) % 20
+    users = make_users(model, hypotheses[truths], seed=2)
+    times = []
+    from richpref.experiments.users import answer_batch
+
+    for _ in range(max(repeats, 5)):
+        start = time.perf_counter()
+        queries = learner.select()
+        choices, features = answer_batch(users, delta_phi[queries])
+        learner.observe(choices, features)
+        times.append(time.perf_counter() - start)
+    step = float(np.median(times))
+    return {
+        "num_runs": num_runs,
+        "step_s": step,
+        "per_run_ms": step / num_runs * 1e3,
+        "select_only_ms_per_run": _median_time(learner.select, repeats) / num_runs * 1e3,
+    }
+
+
+def case_large(repeats: int) -> dict:
+    import numpy as np
+
+    from richpref.experiments.users import make_users
+    from richpref.learning import Learner, PoolScorer
+
+    hypotheses, delta_phi = _problem(20000)
+    model = _model()
+    out = {}
+    for prune in (0.0, 1e-12):
+        scorer = PoolScorer(hypotheses, delta_phi, model, "volume_removal", prune_tol=prune)
+        learner = Learner(None, None, model, scorer=scorer)
+        out["cached"] = scorer.cached
+        out["dense_table_gib"] = scorer.table_bytes / 2**30
+        if prune == 0.0:
+            out["select_prior_s"] = _median_time(learner.select, min(repeats, 2))
+        users = make_users(model, hypotheses[[7]], seed=1)
+        for _ in range(20):
+            query = learner.select()
+            learner.observe(*users[0].answer(delta_phi[query]))
+        active = int(np.sum(learner.probabilities > prune))
+        out[f"select_after_20_s_prune_{prune:g}"] = _median_time(learner.select, min(repeats, 3))
+        out[f"active_hypotheses_prune_{prune:g}"] = active
+    return out
+
+
+CASES = {"single": (case_single, "1"), "batch": (case_batch, None), "large": (case_large, None)}
+
+
+def _run_case(name: str, repeats: int) -> dict:
+    fn, threads = CASES[name]
+    if threads is not None:
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ[var] = threads
+    result = fn(repeats)
+    import resource
+
+    result["peak_rss_gib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+    result["blas_threads"] = threads or "all"
+    return result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--case", choices=sorted(CASES), action="append")
+    parser.add_argument("--inner", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.inner:
+        print(json.dumps(_run_case(args.inner, args.repeats)))
+        return
+    report = {
+        "date": time.strftime("%Y-%m-%d"),
+        "machine": f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores",
+        "python": platform.python_version(),
+    }
+    for name in args.case or ["single", "batch", "large"]:
+        out = subprocess.run(
+            [sys.executable, __file__, "--inner", name, "--repeats", str(args.repeats)],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+        report[name] = json.loads(out.stdout.strip().splitlines()[-1])
+        print(f"{name}: {json.dumps(report[name], indent=2)}", flush=True)
+    print(json.dumps(report))
+
+
+if __name__ == "__main__":
+    main()

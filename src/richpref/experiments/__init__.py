@@ -1,0 +1,1 @@
+"""Simulated users, experiment runs and the demo."""

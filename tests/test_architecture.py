@@ -51,7 +51,8 @@ def test_learning_core_does_no_io():
         tops = {name.split(".")[0] for name in _imports(path)}
         assert not tops & IO_MODULES, f"{path.name} imports {tops & IO_MODULES}"
         calls = [
-            n for n in ast.walk(tree)
+            n
+            for n in ast.walk(tree)
             if isinstance(n, ast.Call) and getattr(n.func, "id", None) in {"print", "open"}
         ]
         assert not calls, f"{path.name} calls print/open"

@@ -29,7 +29,7 @@ class SimulatedUser:
     rng: np.random.Generator
 
     def answer(self, delta_phi: np.ndarray) -> tuple[int, int]:
-        """Answers the query with difference ``delta_phi`` ``(num_features,)``: (choice, feature)."""
+        """Answers a query given its difference ``delta_phi`` ``(num_features,)``."""
         return sample_answer(self.model, self.theta, delta_phi, self.rng)
 
 
@@ -42,7 +42,7 @@ def make_users(
     streams = seed.spawn(len(thetas))
     return [
         SimulatedUser(model, np.asarray(theta), np.random.default_rng(stream))
-        for theta, stream in zip(thetas, streams)
+        for theta, stream in zip(thetas, streams, strict=True)
     ]
 
 
@@ -58,5 +58,5 @@ def answer_batch(
     Returns:
         ``(choices, features)``, each of shape ``(num_runs,)``.
     """
-    answers = [user.answer(row) for user, row in zip(users, delta_phi)]
+    answers = [user.answer(row) for user, row in zip(users, delta_phi, strict=True)]
     return np.array([a[0] for a in answers]), np.array([a[1] for a in answers])

@@ -1,0 +1,1 @@
+"""The driving domain: car kinematics, the seven features, trajectory optimisation (JAX)."""

@@ -48,6 +48,7 @@ class World:
         lane_centers: x of each lane centre, left to right.
         fences: x of the two road edges.
         right_lane: x of the driver's right lane (driving along +y).
+        road_half_width: the road spans |x| <= this (three lanes: 1.5 lane widths).
         lane_sigma: width of the lane and fence Gaussians (a quarter lane width).
         car_length_scale: scale of the other-car Gaussian along its heading.
         car_width_scale: scale of the other-car Gaussian across its heading.
@@ -65,6 +66,7 @@ class World:
     lane_centers: tuple[float, ...] = (-0.13, 0.0, 0.13)
     fences: tuple[float, float] = (-0.26, 0.26)
     right_lane: float = 0.13
+    road_half_width: float = 0.195
     lane_sigma: float = 0.0325
     car_length_scale: float = 0.07
     car_width_scale: float = 0.03

@@ -85,7 +85,7 @@ def check_indices(name: str, value: object, size: int, shape: tuple[int, ...]) -
     if array.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {array.shape}.")
     if array.size and not np.issubdtype(array.dtype, np.integer):
-        if not np.all(np.equal(np.mod(array, 1), 0)):
+        if not np.all(np.isfinite(array)) or not np.all(np.equal(np.mod(array, 1), 0)):
             raise ValueError(f"{name} must hold integers, got {array!r}.")
         array = array.astype(np.int64)
     array = array.astype(np.int64, copy=False)

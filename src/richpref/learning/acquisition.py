@@ -53,7 +53,7 @@ class Acquisition:
         raise NotImplementedError
 
     def score(self, model: ObservationModel, expected: np.ndarray) -> np.ndarray:
-        """Scores from belief-expected moments ``(..., num_queries, K)`` -> ``(..., num_queries)``."""
+        """Scores from belief-expected moments ``(..., num_queries, K)``; ``(..., num_queries)``."""
         raise NotImplementedError
 
 
@@ -70,13 +70,16 @@ class VolumeRemoval(Acquisition):
     name: ClassVar[str] = "volume_removal"
 
     def num_moments(self, model: ObservationModel, num_features: int) -> int:
+        """See :meth:`Acquisition.num_moments`."""
         return 2 * model.num_answer_features(num_features)
 
     def moments(self, model, hypotheses, delta_phi):
+        """See :meth:`Acquisition.moments`."""
         log_p = answer_log_probabilities(model, hypotheses, delta_phi)
         return np.exp(log_p).reshape(log_p.shape[0], log_p.shape[1], -1)
 
     def score(self, model, expected):
+        """See :meth:`Acquisition.score`."""
         return np.sum(expected * (1.0 - expected), axis=-1)
 
 
@@ -93,6 +96,7 @@ class SkipAwareVolumeRemoval(Acquisition):
     name: ClassVar[str] = "skip_volume_removal"
 
     def check(self, model: ObservationModel) -> None:
+        """See :meth:`Acquisition.check`."""
         if not model.is_rich or model.epsilon is None:
             raise ValueError(
                 "skip_volume_removal (eq. 10) needs a rich model with epsilon set "
@@ -100,9 +104,11 @@ class SkipAwareVolumeRemoval(Acquisition):
             )
 
     def num_moments(self, model: ObservationModel, num_features: int) -> int:
+        """See :meth:`Acquisition.num_moments`."""
         return 4 * num_features + 2
 
     def moments(self, model, hypotheses, delta_phi):
+        """See :meth:`Acquisition.moments`."""
         log_p = answer_log_probabilities(model, hypotheses, delta_phi)  # (H, Q, 2, d)
         log_feature = feature_log_probabilities(
             feature_scores(hypotheses, delta_phi, model.feature_score), model.beta_f
@@ -121,6 +127,7 @@ class SkipAwareVolumeRemoval(Acquisition):
         )
 
     def score(self, model, expected):
+        """See :meth:`Acquisition.score`."""
         num_features = (expected.shape[-1] - 2) // 4
         n = 2 * num_features
         p_bar = expected[..., :n]
@@ -147,9 +154,11 @@ class InformationGain(Acquisition):
         return 2 * model.num_answer_features(num_features) + extra
 
     def num_moments(self, model: ObservationModel, num_features: int) -> int:
+        """See :meth:`Acquisition.num_moments`."""
         return self._num_answers(model, num_features) + 1
 
     def moments(self, model, hypotheses, delta_phi):
+        """See :meth:`Acquisition.moments`."""
         p = np.exp(answer_log_probabilities(model, hypotheses, delta_phi))  # (H, Q, 2, F)
         num_h, num_q = p.shape[:2]
         if model.epsilon is not None:
@@ -170,6 +179,7 @@ class InformationGain(Acquisition):
         return np.concatenate([answers, own_entropy], axis=-1)
 
     def score(self, model, expected):
+        """See :meth:`Acquisition.score`."""
         return _entropy_terms(expected[..., :-1]).sum(axis=-1) - expected[..., -1]
 
 
@@ -188,6 +198,10 @@ def get_acquisition(acquisition: str | Acquisition) -> Acquisition:
     """
     if isinstance(acquisition, Acquisition):
         return acquisition
+    if acquisition == RANDOM:
+        raise ValueError(
+            "'random' selection needs no scores: pass acquisition='random' to Learner instead."
+        )
     try:
         return ACQUISITIONS[acquisition]()
     except (KeyError, TypeError):

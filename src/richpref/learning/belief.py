@@ -10,7 +10,8 @@ in, with any beta.
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import logsumexp
+
+from richpref.learning._math import logsumexp
 
 
 class ImpossibleObservationError(ValueError):

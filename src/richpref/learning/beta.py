@@ -10,13 +10,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import log_expit, logsumexp
+from scipy.special import log_expit
 
+from richpref.learning._math import logsumexp
 from richpref.learning._validation import as_float_array, check_beta, check_indices
 from richpref.learning.observation import (
     CHOICE_A,
     NO_FEATURE,
     FeatureScore,
+    comparison_log_probabilities,
     feature_scores,
 )
 
@@ -130,18 +132,20 @@ def estimate_beta_f(
     delta_phi, choices, reference = _check_answers(delta_phi, choices, reference)
     beta_c = check_beta("beta_c", beta_c)
     grid = _check_grid(grid)
-    features = np.asarray(features)
+    features = np.asarray(features, dtype=np.float64)
     if features.shape != choices.shape:
         raise ValueError(f"features must have shape {choices.shape}, got {features.shape}.")
     num_features = reference.size
-    if np.any((features < NO_FEATURE) | (features >= num_features)):
+    bad = (features != np.round(features)) | (features < NO_FEATURE) | (features >= num_features)
+    if np.any(bad):  # NaN is caught by the first test
         raise ValueError(
             f"features must be in [0, {num_features}) or NO_FEATURE (-1); got {features}."
         )
     features = features.astype(np.int64)
-    comparison = comparison_log_likelihood_curve(
-        delta_phi, choices, reference, np.array([beta_c])
-    )[0]
+    # log P(c_i | beta_c) summed; comparison_log_probabilities handles beta_c = inf exactly
+    # (an oracle: 0 for consistent answers, log 1/2 at ties) where beta * 0 would be NaN.
+    margin = np.where(choices == CHOICE_A, 1.0, -1.0) * (delta_phi @ reference)
+    comparison = float(comparison_log_probabilities(margin, beta_c)[:, CHOICE_A].sum())
     answered = np.flatnonzero(features != NO_FEATURE)
     scores = feature_scores(reference[None, :], delta_phi[answered], feature_score)[0]
     scores = scores[np.arange(answered.size), choices[answered]]  # (n, d)

@@ -45,7 +45,8 @@ class Learner:
     """An active learner over a finite hypothesis set and query pool.
 
     Args:
-        hypotheses: unit-norm weights, shape ``(num_hypotheses, num_features)``.
+        hypotheses: unit-norm weights, shape ``(num_hypotheses, num_features)``; may be None
+            when ``scorer`` is given (its own are used).
         delta_phi: the pool's feature differences, shape ``(num_queries, num_features)``.
         model: the learner's model of the user (beta_m, epsilon_m).
         acquisition: ``"volume_removal"`` (eq. 7), ``"skip_volume_removal"`` (eq. 10),
@@ -63,7 +64,14 @@ class Learner:
         prune_tol: see :class:`PoolScorer`.
 
     Selection picks the highest-scoring query not yet asked in the run (the lowest index among
-    equal scores) and never re-asks one.
+    equal scores) and never re-asks one. Scores of a batch are computed by one matrix product
+    whose float rounding can depend on the batch size (about 1e-7 in float32), so a near-tie
+    may be broken differently in a batch than alone; beliefs do not depend on the batch.
+
+    Updates follow the paper: an answered rich query multiplies the belief by
+    P(c | theta, q) P(f | theta, q), and a skip ("I don't know") by P(c | theta, q) only, whether
+    or not the model has an ``epsilon``; ``epsilon`` changes only what the skip-aware
+    objective (eq. 10) and information gain expect.
     """
 
     def __init__(
@@ -90,6 +98,12 @@ class Learner:
         runs = 1 if num_runs is None else int(num_runs)
         if scorer is not None:
             self._check_scorer(scorer, model, acquisition)
+            for name, given, own in (
+                ("hypotheses", hypotheses, scorer.hypotheses),
+                ("delta_phi", delta_phi, scorer.delta_phi),
+            ):
+                if given is not None and not np.array_equal(given, own):
+                    raise ValueError(f"{name} differs from the scorer's; pass None to use it.")
             self.hypotheses, self.delta_phi = scorer.hypotheses, scorer.delta_phi
         else:
             self.hypotheses = check_hypotheses(hypotheses)
@@ -98,7 +112,9 @@ class Learner:
         if acquisition == RANDOM:
             self.acquisition_name = RANDOM
             self._scorer = None
-            self._rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(runs)]
+            self._rngs = [
+                np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(runs)
+            ]
         else:
             self.acquisition_name = get_acquisition(acquisition).name
             self._scorer = scorer or PoolScorer(
@@ -176,11 +192,20 @@ class Learner:
             raise RuntimeError("the query pool is exhausted: every query has been asked.")
         if self._rngs is not None:
             queries = np.array(
-                [rng.choice(np.flatnonzero(~asked)) for rng, asked in zip(self._rngs, self.asked)]
+                [
+                    rng.choice(np.flatnonzero(~asked))
+                    for rng, asked in zip(self._rngs, self.asked, strict=True)
+                ]
             )
         else:
-            queries = np.argmax(np.where(self.asked, -np.inf, self._scorer.scores(
-                belief_lib.probabilities(self.log_belief))), axis=1)
+            queries = np.argmax(
+                np.where(
+                    self.asked,
+                    -np.inf,
+                    self._scorer.scores(belief_lib.probabilities(self.log_belief)),
+                ),
+                axis=1,
+            )
         self._pending = queries.astype(np.int64)
         return int(queries[0]) if not self._batched else self._pending.copy()
 

@@ -16,12 +16,13 @@ def probability_of_truth(belief_probs: np.ndarray, truth_index: np.ndarray | int
 
     Args:
         belief_probs: shape ``(..., num_hypotheses)``.
-        truth_index: index of the ground truth in the hypothesis set, shape ``(...)``.
+        truth_index: index of the ground truth in the hypothesis set, shape ``(...)`` (or
+            one index for every belief).
 
     Returns:
         Shape ``(...)``.
     """
-    truth_index = np.asarray(truth_index)
+    truth_index = np.broadcast_to(truth_index, np.shape(belief_probs)[:-1])
     return np.take_along_axis(belief_probs, truth_index[..., None], axis=-1)[..., 0]
 
 

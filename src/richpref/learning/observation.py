@@ -21,8 +21,9 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from scipy.special import log_expit, logsumexp
+from scipy.special import log_expit
 
+from richpref.learning._math import logsumexp
 from richpref.learning._validation import check_beta
 
 CHOICE_A = 0
@@ -266,7 +267,12 @@ def observation_log_likelihood(
     """
     num_runs = delta_phi.shape[0]
     runs = np.arange(num_runs)
-    utility = utility_differences(hypotheses, delta_phi).T  # (num_runs, num_hypotheses)
+    # theta . delta_phi summed feature by feature, not as one matrix product: BLAS rounds a
+    # product differently for different numbers of runs, and a run's belief must not depend
+    # on the batch it is in (a batched learner equals separate ones, bit for bit).
+    utility = np.zeros((num_runs, hypotheses.shape[0]))  # (num_runs, num_hypotheses)
+    for i in range(hypotheses.shape[1]):
+        utility += delta_phi[:, i, None] * hypotheses[None, :, i]
     log_choice = comparison_log_probabilities(utility, model.beta_c)  # (R, H, 2)
     log_lik = log_choice[runs, :, choices]
     answered = np.flatnonzero(features != NO_FEATURE)
@@ -302,7 +308,9 @@ def sample_answer(
     """
     theta = np.asarray(theta, dtype=np.float64)[None, :]
     delta_phi = np.asarray(delta_phi, dtype=np.float64)[None, :]
-    p_choice = np.exp(comparison_log_probabilities(float((theta @ delta_phi.T)[0, 0]), model.beta_c))
+    p_choice = np.exp(
+        comparison_log_probabilities(float((theta @ delta_phi.T)[0, 0]), model.beta_c)
+    )
     choice = int(rng.choice(2, p=p_choice / p_choice.sum()))
     if not model.is_rich:
         return choice, NO_FEATURE

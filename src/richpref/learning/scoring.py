@@ -6,8 +6,10 @@ once, keeps them as one ``(num_hypotheses, num_queries * num_moments)`` matrix w
 memory budget, and scores ``num_runs`` beliefs with a single matrix product
 ``(num_runs, num_hypotheses) @ (num_hypotheses, num_queries * num_moments)``. When the table
 does not fit it is recomputed in query chunks at every call instead, so memory stays bounded.
-Hypotheses whose probability is at most ``prune_tol`` in every run are left out of the product
-(with the default ``prune_tol = 0`` only exact zeros are, which changes nothing).
+Hypotheses whose probability is at most ``prune_tol`` times the run's largest, in every run,
+are left out of the product (with the default ``prune_tol = 0`` only exact zeros are, which
+changes nothing; with ``prune_tol = 1e-12`` the scores change by at most ~1e-12 per hypothesis
+left out).
 """
 
 from __future__ import annotations
@@ -37,7 +39,8 @@ class PoolScorer:
             as fast and agrees with float64 to ~1e-6 relative; see ``BENCHMARKS.md``).
         memory_budget: the largest table to cache, in bytes; above it, moments are recomputed
             in chunks at every call.
-        prune_tol: hypotheses with probability ``<= prune_tol`` in every run are skipped.
+        prune_tol: hypotheses with probability ``<= prune_tol * max_theta b_r(theta)`` in every
+            run ``r`` are skipped; must be in [0, 1).
     """
 
     def __init__(
@@ -59,8 +62,8 @@ class PoolScorer:
         self.dtype = np.dtype(dtype)
         if self.dtype not in (np.dtype(np.float32), np.dtype(np.float64)):
             raise ValueError(f"dtype must be float32 or float64, got {self.dtype}.")
-        if prune_tol < 0:
-            raise ValueError(f"prune_tol must be >= 0, got {prune_tol}.")
+        if not 0.0 <= prune_tol < 1.0:
+            raise ValueError(f"prune_tol must be in [0, 1), got {prune_tol}.")
         self.prune_tol = float(prune_tol)
         self.num_moments = self.acquisition.num_moments(model, self.num_features)
         self.table_bytes = self.num_hypotheses * self.num_queries * self.num_moments
@@ -137,7 +140,8 @@ class PoolScorer:
                 f"got {belief_probs.shape}."
             )
         num_runs, k = belief_probs.shape[0], self.num_moments
-        active = np.flatnonzero(belief_probs.max(axis=0) > self.prune_tol)
+        relative = belief_probs / belief_probs.max(axis=1, keepdims=True)
+        active = np.flatnonzero(relative.max(axis=0) > self.prune_tol)
         weights = belief_probs[:, active].astype(self.dtype)
         if self._table is not None and active.size > _GATHER_FRACTION * self.num_hypotheses:
             if active.size < self.num_hypotheses:

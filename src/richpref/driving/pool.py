@@ -1,0 +1,365 @@
+"""Building the driving domain's arrays: scales, plausible rewards, the query pool, regret tables.
+
+Units. Raw feature counts differ by orders of magnitude (``reverse`` is tiny, ``road`` is
+about 5), so every reward is computed on scaled features ``Phi / scale``, where ``scale`` is
+the per-feature standard deviation of Phi over random control sequences (uniform within the
+bounds) in the training environments: derived from the data, independent of any reward. The
+pool's differences are further divided by their largest norm so that ``|delta_phi| <= 1``;
+regret tables use the same units, so ``theta . delta_phi`` and the regret of the learning core
+are in one currency. ``scale`` and ``norm`` are stored with the artifact.
+
+Steps (:func:`build_domain`):
+
+1. training environments (default 40) and test situations (10 environments x 4 starts);
+2. scales from random controls;
+3. "plausible" rewards (default 19), rejection-sampled from the hypotheses: in (nearly) every
+   training environment their optimal trajectory does not hit the other car, stays on the
+   road and moves forward;
+4. the pool: in each training environment, every pair of the plausible rewards' optimal
+   trajectories, minus pairs whose difference is negligible;
+5. regret tables: every hypothesis' optimal trajectory in every test situation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from richpref.driving.dynamics import rollout
+from richpref.driving.features import trajectory_features
+from richpref.driving.hypotheses import choose_ground_truths, grid_hypotheses, sphere_hypotheses
+from richpref.driving.optimizer import Solution, optimize_trajectories
+from richpref.driving.scenarios import Environments, generate_environments, with_start_states
+from richpref.driving.world import World
+
+FORWARD_TOL = 1e-3
+"""A step moving back along the road by more than this is not "moving forward"."""
+
+Progress = Callable[[str, int, int], None]
+"""``progress(stage, done, total)``: called as work completes."""
+
+
+@dataclass(frozen=True)
+class OptimizerConfig:
+    """Settings of :func:`~richpref.driving.optimizer.optimize_trajectories`."""
+
+    num_restarts: int = 4
+    num_samples: int = 512
+    iterations: int = 20
+
+
+@dataclass(frozen=True)
+class DomainConfig:
+    """Everything that determines a built driving domain (and its artifact's hash).
+
+    Attributes:
+        num_train_envs: environments whose pairs form the query pool.
+        num_test_envs: test environments for regret.
+        test_starts_per_env: user start states per test environment.
+        num_hypotheses: size of the hypothesis set.
+        hypotheses: ``"grid"`` (the authors' plausible grid) or ``"sphere"`` (uniform).
+        num_plausible: reward functions whose optimal trajectories make up the queries.
+        min_plausible_fraction: a candidate reward is plausible when its optimal trajectory
+            is plausible (:func:`trajectory_is_plausible`) in at least this fraction of the
+            training environments.
+        num_truths: ground truths drawn from the hypotheses.
+        min_delta_norm: pairs with ``|delta_phi|`` below this fraction of the median norm are
+            dropped as negligible.
+        scale_samples: random control sequences per training environment for the scales.
+        max_plausible_candidates: give up after testing this many candidate rewards.
+        seed: the seed of every random choice.
+        world: the simulator's constants.
+        optimizer: trajectory optimiser settings.
+    """
+
+    num_train_envs: int = 40
+    num_test_envs: int = 10
+    test_starts_per_env: int = 4
+    num_hypotheses: int = 2000
+    hypotheses: str = "grid"
+    num_plausible: int = 19
+    min_plausible_fraction: float = 0.95
+    num_truths: int = 20
+    min_delta_norm: float = 1e-3
+    scale_samples: int = 1000
+    max_plausible_candidates: int = 2000
+    seed: int = 0
+    world: World = field(default_factory=World)
+    optimizer: OptimizerConfig = field(default_factory=OptimizerConfig)
+
+    def __post_init__(self) -> None:
+        positive = (
+            "num_train_envs",
+            "num_test_envs",
+            "test_starts_per_env",
+            "num_hypotheses",
+            "num_truths",
+            "scale_samples",
+            "max_plausible_candidates",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}.")
+        if not isinstance(self.num_plausible, int) or self.num_plausible < 2:
+            raise ValueError(f"num_plausible must be an integer >= 2, got {self.num_plausible!r}.")
+        if not 0 < self.min_plausible_fraction <= 1:
+            raise ValueError("min_plausible_fraction must be in (0, 1].")
+        if self.hypotheses not in ("grid", "sphere"):
+            raise ValueError(f"hypotheses must be 'grid' or 'sphere', got {self.hypotheses!r}.")
+        if self.num_truths > self.num_hypotheses:
+            raise ValueError("num_truths must not exceed num_hypotheses.")
+
+
+@dataclass(frozen=True)
+class DrivingDomain:
+    """The built domain: what the learning core, the experiments and the study need.
+
+    Shapes use ``P`` = number of queries, ``H`` = hypotheses, ``K`` = plausible rewards,
+    ``E`` = training environments, ``S`` = test situations, ``T`` = horizon.
+
+    Attributes:
+        config: how it was built.
+        scale: per-feature scale, ``(7,)``; rewards are ``theta . Phi / scale``.
+        norm: the pool's largest scaled difference norm (``delta_phi`` is divided by it).
+        hypotheses: ``(H, 7)``, unit norm.
+        truths: ground-truth indices into ``hypotheses``, ``(num_truths,)``.
+        plausible: the plausible reward weights, ``(K, 7)``.
+        train: the training environments (``E``).
+        test: the test situations (``S``).
+        train_controls: optimal controls of each plausible reward in each training
+            environment, ``(E, K, T, 2)``; ``train_features``: their raw Phi, ``(E, K, 7)``.
+        query_env: environment of each query, ``(P,)``.
+        query_pair: the two plausible-reward indices (A, B) of each query, ``(P, 2)``.
+        delta_phi: ``(P, 7)``, in scaled units with norms at most one.
+        test_features: every hypothesis' optimal trajectory's features in every test
+            situation, ``(H, S, 7)``, in the units of ``delta_phi``.
+        test_controls: those trajectories' controls, ``(H, S, T, 2)``.
+    """
+
+    config: DomainConfig
+    scale: np.ndarray
+    norm: float
+    hypotheses: np.ndarray
+    truths: np.ndarray
+    plausible: np.ndarray
+    train: Environments
+    test: Environments
+    train_controls: np.ndarray
+    train_features: np.ndarray
+    query_env: np.ndarray
+    query_pair: np.ndarray
+    delta_phi: np.ndarray
+    test_features: np.ndarray
+    test_controls: np.ndarray
+
+    def query_controls(self, query: int) -> tuple[np.ndarray, np.ndarray]:
+        """Controls of trajectories A and B of a query, each ``(T, 2)``."""
+        env, (a, b) = self.query_env[query], self.query_pair[query]
+        return self.train_controls[env, a], self.train_controls[env, b]
+
+    def query_states(self, query: int) -> tuple[np.ndarray, np.ndarray]:
+        """States of trajectories A and B of a query, each ``(T, 4)``."""
+        env = self.query_env[query]
+        start = jnp.asarray(self.train.starts[env], jnp.float32)
+        return tuple(
+            np.asarray(rollout(start, jnp.asarray(u, jnp.float32), self.config.world))
+            for u in self.query_controls(query)
+        )
+
+
+_features_batch = jax.jit(jax.vmap(trajectory_features, in_axes=(0, 0, 0, None)), static_argnums=3)
+_rollout_batch = jax.jit(jax.vmap(rollout, in_axes=(0, 0, None)), static_argnums=2)
+
+
+def feature_scales(envs: Environments, world: World, num_samples: int, seed: int) -> np.ndarray:
+    """Per-feature standard deviation of Phi over random controls in ``envs``, ``(7,)``.
+
+    Raises:
+        ValueError: if a feature never varies (its scale would be zero).
+    """
+    rng = np.random.default_rng(seed)
+    bounds = np.array([world.steer_bound, world.accel_bound])
+    n = len(envs) * num_samples
+    controls = rng.uniform(-1, 1, (n, world.horizon, 2)) * bounds
+    index = np.repeat(np.arange(len(envs)), num_samples)
+    features = np.asarray(
+        _features_batch(
+            jnp.asarray(envs.starts[index], jnp.float32),
+            jnp.asarray(controls, jnp.float32),
+            jnp.asarray(envs.other_states[index], jnp.float32),
+            world,
+        ),
+        dtype=np.float64,
+    )
+    scale = features.std(axis=0)
+    if np.any(scale <= 0):
+        raise ValueError(f"a feature does not vary over random controls: scales {scale}.")
+    return scale
+
+
+def _solve(thetas, envs: Environments, index, config: DomainConfig, seed: int) -> Solution:
+    return optimize_trajectories(
+        thetas,
+        envs.starts[index],
+        envs.other_states[index],
+        config.world,
+        num_restarts=config.optimizer.num_restarts,
+        num_samples=config.optimizer.num_samples,
+        iterations=config.optimizer.iterations,
+        seed=seed,
+    )
+
+
+def trajectory_is_plausible(
+    start: np.ndarray, controls: np.ndarray, other_states: np.ndarray, world: World
+) -> np.ndarray:
+    """Whether trajectories avoid the other car, stay on the road and move forward.
+
+    Args:
+        start: the user car's start states, ``(N, 4)``.
+        controls: ``(N, T, 2)``.
+        other_states: the other car's states, ``(N, T, 4)``.
+        world: the constants.
+
+    Returns:
+        Boolean ``(N,)``. "Hits the other car" means entering the ellipse with semi-axes
+        ``car_length_scale`` (along its heading) and ``car_width_scale`` (across it); "on the
+        road" means ``|x| <= road_half_width`` at every step; "forward" means net progress
+        along the road and no step back by more than :data:`FORWARD_TOL`.
+    """
+    states = np.asarray(
+        _rollout_batch(jnp.asarray(start, jnp.float32), jnp.asarray(controls, jnp.float32), world)
+    )
+    dx = states[..., 0] - other_states[..., 0]
+    dy = states[..., 1] - other_states[..., 1]
+    h = other_states[..., 2]
+    along = dx * np.cos(h) + dy * np.sin(h)
+    across = -dx * np.sin(h) + dy * np.cos(h)
+    inside = (along / world.car_length_scale) ** 2 + (across / world.car_width_scale) ** 2 < 1
+    on_road = np.abs(states[..., 0]) <= world.road_half_width
+    step_y = np.diff(np.concatenate([start[:, None, 1], states[..., 1]], axis=1), axis=1)
+    forward = (step_y >= -FORWARD_TOL).all(axis=1) & (step_y.sum(axis=1) > 0)
+    return ~inside.any(axis=1) & on_road.all(axis=1) & forward
+
+
+def build_domain(
+    config: DomainConfig | None = None, progress: Progress | None = None
+) -> DrivingDomain:
+    """Builds the whole domain from its config (deterministic for a seed).
+
+    Args:
+        config: the settings (defaults: the paper's sizes).
+        progress: called as ``progress(stage, done, total)``.
+
+    Returns:
+        The domain.
+
+    Raises:
+        RuntimeError: if too few plausible rewards are found.
+    """
+    config = config or DomainConfig()
+    report = progress or (lambda stage, done, total: None)
+    world, seed = config.world, config.seed
+    train = generate_environments(config.num_train_envs, world, seed=seed)
+    test_envs = generate_environments(config.num_test_envs, world, seed=seed + 1)
+    test = with_start_states(test_envs, config.test_starts_per_env, world, seed=seed + 2)
+    scale = feature_scales(train, world, config.scale_samples, seed + 3)
+    if config.hypotheses == "grid":
+        hypotheses = grid_hypotheses(config.num_hypotheses, seed=seed + 4)
+    else:
+        hypotheses = sphere_hypotheses(config.num_hypotheses, seed=seed + 4)
+    truths = choose_ground_truths(len(hypotheses), config.num_truths, seed=seed + 5)
+
+    plausible, controls, features = _plausible_rewards(hypotheses, train, scale, config, report)
+    query_env, query_pair, delta = _pairs(features, scale, config.min_delta_norm)
+    norm = float(np.linalg.norm(delta, axis=1).max())
+    delta_phi = delta / norm
+
+    num_h, num_s = len(hypotheses), len(test)
+    test_features = np.empty((num_h, num_s, 7))
+    test_controls = np.empty((num_h, num_s, world.horizon, 2))
+    block = max(1, 8192 // num_s)
+    for start in range(0, num_h, block):
+        rows = np.arange(start, min(start + block, num_h))
+        h_index = np.repeat(rows, num_s)
+        s_index = np.tile(np.arange(num_s), rows.size)
+        solution = _solve(hypotheses[h_index] / scale, test, s_index, config, seed + 6 + start)
+        test_features[rows] = (solution.features / scale / norm).reshape(rows.size, num_s, 7)
+        test_controls[rows] = solution.controls.reshape(rows.size, num_s, world.horizon, 2)
+        report("regret tables", int(rows[-1]) + 1, num_h)
+    return DrivingDomain(
+        config=config,
+        scale=scale,
+        norm=norm,
+        hypotheses=hypotheses,
+        truths=truths,
+        plausible=plausible,
+        train=train,
+        test=test,
+        train_controls=controls,
+        train_features=features,
+        query_env=query_env,
+        query_pair=query_pair,
+        delta_phi=delta_phi,
+        test_features=test_features,
+        test_controls=test_controls,
+    )
+
+
+def _plausible_rewards(hypotheses, train: Environments, scale, config: DomainConfig, report):
+    """Rejection-samples ``num_plausible`` rewards; returns them with their trajectories."""
+    rng = np.random.default_rng(config.seed + 7)
+    order = rng.permutation(len(hypotheses))[: config.max_plausible_candidates]
+    num_e, world = len(train), config.world
+    accepted, controls, features = [], [], []
+    batch = max(1, 4096 // num_e)
+    tested = 0
+    for start in range(0, order.size, batch):
+        candidates = order[start : start + batch]
+        c_index = np.repeat(candidates, num_e)
+        e_index = np.tile(np.arange(num_e), candidates.size)
+        solution = _solve(
+            hypotheses[c_index] / scale, train, e_index, config, config.seed + 8 + start
+        )
+        ok = trajectory_is_plausible(
+            train.starts[e_index], solution.controls, train.other_states[e_index], world
+        ).reshape(candidates.size, num_e)
+        sol_controls = solution.controls.reshape(candidates.size, num_e, world.horizon, 2)
+        sol_features = solution.features.reshape(candidates.size, num_e, 7)
+        for k in np.flatnonzero(ok.mean(axis=1) >= config.min_plausible_fraction):
+            if len(accepted) < config.num_plausible:
+                accepted.append(candidates[k])
+                controls.append(sol_controls[k])
+                features.append(sol_features[k])
+        tested += candidates.size
+        report("plausible rewards", len(accepted), config.num_plausible)
+        if len(accepted) >= config.num_plausible:
+            break
+    if len(accepted) < config.num_plausible:
+        raise RuntimeError(
+            f"found only {len(accepted)} plausible rewards among {tested} candidates; raise "
+            "max_plausible_candidates or lower num_plausible."
+        )
+    return (
+        hypotheses[np.array(accepted)],
+        np.stack(controls, axis=1),  # (E, K, T, 2)
+        np.stack(features, axis=1),  # (E, K, 7)
+    )
+
+
+def _pairs(features: np.ndarray, scale: np.ndarray, min_delta_norm: float):
+    """All pairs (a < b) of each environment's trajectories with a non-negligible difference."""
+    num_e, num_k = features.shape[:2]
+    a, b = np.triu_indices(num_k, k=1)
+    delta = (features[:, a] - features[:, b]) / scale  # (E, pairs, 7)
+    env = np.repeat(np.arange(num_e), a.size)
+    pair = np.tile(np.stack([a, b], axis=1), (num_e, 1))
+    delta = delta.reshape(-1, features.shape[2])
+    norms = np.linalg.norm(delta, axis=1)
+    keep = norms > min_delta_norm * np.median(norms)
+    return env[keep], pair[keep], delta[keep]

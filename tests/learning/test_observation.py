@@ -1,0 +1,447 @@
+"""Observation models, eqs. 3, 4, 5 and 8, against brute-force loops; sampling; properties."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from richpref.learning import (
+    CHOICE_A,
+    CHOICE_B,
+    NO_FEATURE,
+    ObservationModel,
+    answer_log_probabilities,
+    comparison_log_probabilities,
+    feature_log_probabilities,
+    feature_scores,
+    observation_log_likelihood,
+    sample_answer,
+    skip_indicator,
+    skip_probabilities,
+)
+
+from . import reference as ref
+from .conftest import SIZES, SKIP_MODELS, make_problem
+
+TOL = 1e-9
+KINDS = ["magnitude", "paper", "signed"]
+BETAS = [0.0, 0.3, 1.0, 5.0, 50.0, math.inf]
+
+
+def test_choice_constants():
+    assert (CHOICE_A, CHOICE_B, NO_FEATURE) == (0, 1, -1)
+
+
+# ---------------------------------------------------------------- eq. 3
+
+
+@pytest.mark.parametrize("beta_c", [0.0, 0.4, 1.7, 8.0, math.inf])
+def test_comparison_likelihood_eq3(problem, beta_c):
+    model = ObservationModel("comparison", beta_c=beta_c)
+    table = np.exp(answer_log_probabilities(model, problem.hypotheses, problem.delta_phi))
+    assert table.shape == (len(problem.hypotheses), len(problem.delta_phi), 2, 1)
+    for h, theta in enumerate(problem.hyp_lists()):
+        for q, dphi in enumerate(problem.delta_phi.tolist()):
+            expected = ref.choice_probs(theta, dphi, beta_c)
+            z = ref.dot(theta, dphi)
+            direct = np.exp(comparison_log_probabilities(z, beta_c))
+            for c in (0, 1):
+                assert table[h, q, c, 0] == pytest.approx(expected[c], abs=TOL)
+                assert direct[c] == pytest.approx(expected[c], abs=TOL)
+
+
+@pytest.mark.parametrize("beta_c", [0.5, 3.0, 40.0])
+def test_comparison_log_likelihood_eq3_in_log_space(problem, beta_c):
+    z = problem.hypotheses @ problem.delta_phi.T
+    logs = comparison_log_probabilities(z, beta_c)
+    for h, theta in enumerate(problem.hyp_lists()):
+        for q, dphi in enumerate(problem.delta_phi.tolist()):
+            expected = ref.choice_log_probs(theta, dphi, beta_c)
+            assert logs[h, q, 0] == pytest.approx(expected[0], abs=TOL)
+            assert logs[h, q, 1] == pytest.approx(expected[1], abs=TOL)
+
+
+def test_comparison_sigmoid_values():
+    # sigma(beta z) at hand-picked points: 1 / (1 + e^-2) and its complement.
+    logs = comparison_log_probabilities(np.array([0.5, -0.5, 0.0]), 4.0)
+    p = np.exp(logs)
+    assert p[0, 0] == pytest.approx(1 / (1 + math.exp(-2)), abs=1e-15)
+    assert p[1, 0] == pytest.approx(1 / (1 + math.exp(2)), abs=1e-15)
+    np.testing.assert_allclose(p[2], [0.5, 0.5], atol=1e-15)
+
+
+# ---------------------------------------------------------------- eq. 4
+
+
+def test_feature_scores_all_kinds(problem):
+    for kind in KINDS:
+        scores = feature_scores(problem.hypotheses, problem.delta_phi, kind)
+        shape = (len(problem.hypotheses), len(problem.delta_phi), 2, problem.num_features)
+        assert scores.shape == shape
+        for h, theta in enumerate(problem.hyp_lists()):
+            for q, dphi in enumerate(problem.delta_phi.tolist()):
+                for c in (0, 1):
+                    expected = ref.feature_scores(theta, dphi, kind, c)
+                    np.testing.assert_allclose(scores[h, q, c], expected, rtol=0, atol=1e-15)
+
+
+def test_feature_score_definitions_by_hand():
+    theta = np.array([[0.6, -0.8]])
+    dphi = np.array([[0.5, 0.25]])
+    mag = feature_scores(theta, dphi, "magnitude")[0, 0]
+    paper = feature_scores(theta, dphi, "paper")[0, 0]
+    signed = feature_scores(theta, dphi, "signed")[0, 0]
+    np.testing.assert_allclose(mag, [[0.3, 0.2], [0.3, 0.2]])
+    np.testing.assert_allclose(paper, [[0.3, -0.2], [0.3, -0.2]])
+    np.testing.assert_allclose(signed, [[0.3, -0.2], [-0.3, 0.2]])  # s_A = +1, s_B = -1
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("beta_f", [0.0, 0.7, 3.0, math.inf])
+def test_feature_likelihood_eq4(problem, kind, beta_f):
+    model = ObservationModel("rich", beta_c=1.0, beta_f=beta_f, feature_score=kind)
+    logs = feature_log_probabilities(
+        feature_scores(problem.hypotheses, problem.delta_phi, kind), beta_f
+    )
+    probs = np.exp(logs)
+    for h, theta in enumerate(problem.hyp_lists()):
+        for q, dphi in enumerate(problem.delta_phi.tolist()):
+            for c in (0, 1):
+                expected = ref.feature_probs(model, theta, dphi, c)
+                np.testing.assert_allclose(probs[h, q, c], expected, rtol=0, atol=TOL)
+                if not math.isinf(beta_f):
+                    scores = ref.feature_scores(theta, dphi, kind, c)
+                    expected_log = ref.log_softmax(scores, beta_f)
+                    np.testing.assert_allclose(logs[h, q, c], expected_log, rtol=0, atol=TOL)
+
+
+def test_signed_feature_depends_on_choice():
+    # The signed variant is conditioned on the choice: with beta_f large the chosen
+    # trajectory's favouring feature wins, and the two choices pick opposite features.
+    theta = np.array([[0.8, 0.6]])
+    dphi = np.array([[1.0, -1.0]])  # feature 0 favours A (+0.8), feature 1 favours B (+0.6)
+    probs = np.exp(feature_log_probabilities(feature_scores(theta, dphi, "signed"), math.inf))
+    np.testing.assert_array_equal(probs[0, 0, CHOICE_A], [1.0, 0.0])
+    np.testing.assert_array_equal(probs[0, 0, CHOICE_B], [0.0, 1.0])
+    # magnitude: 0.8 > 0.6 regardless of the choice
+    probs = np.exp(feature_log_probabilities(feature_scores(theta, dphi, "magnitude"), math.inf))
+    np.testing.assert_array_equal(probs[0, 0], [[1.0, 0.0], [1.0, 0.0]])
+
+
+# ---------------------------------------------------------------- eq. 5
+
+
+def test_rich_likelihood_eq5_is_product(problem, any_model):
+    table = np.exp(answer_log_probabilities(any_model, problem.hypotheses, problem.delta_phi))
+    num_f = problem.num_features if any_model.is_rich else 1
+    assert table.shape == (len(problem.hypotheses), len(problem.delta_phi), 2, num_f)
+    for h, theta in enumerate(problem.hyp_lists()):
+        for q, dphi in enumerate(problem.delta_phi.tolist()):
+            expected = ref.answer_probs(any_model, theta, dphi)
+            for (c, f), p in expected.items():
+                got = table[h, q, c, 0 if f == ref.SKIP else f]
+                assert got == pytest.approx(p, abs=TOL), (h, q, c, f)
+            # the product structure itself: P(c, f) = P(c) P(f | c)
+            pc = ref.choice_probs(theta, dphi, any_model.beta_c)
+            for c in (0, 1):
+                assert table[h, q, c].sum() == pytest.approx(pc[c], abs=TOL)
+
+
+def test_rich_log_likelihood_eq5_in_log_space(problem):
+    model = ObservationModel("rich", beta_c=6.0, beta_f=4.0, feature_score="signed")
+    logs = answer_log_probabilities(model, problem.hypotheses, problem.delta_phi)
+    for h, theta in enumerate(problem.hyp_lists()):
+        for q, dphi in enumerate(problem.delta_phi.tolist()):
+            for c in (0, 1):
+                for f in range(problem.num_features):
+                    expected = ref.answer_log_likelihood(model, theta, dphi, c, f)
+                    assert logs[h, q, c, f] == pytest.approx(expected, abs=TOL)
+
+
+# ---------------------------------------------------------------- eq. 8
+
+
+def test_skip_indicator_eq8(problem, skip_model):
+    skip = skip_probabilities(skip_model, problem.hypotheses, problem.delta_phi)
+    assert skip.shape == (len(problem.hypotheses), len(problem.delta_phi), 2)
+    for h, theta in enumerate(problem.hyp_lists()):
+        for q, dphi in enumerate(problem.delta_phi.tolist()):
+            for c in (0, 1):
+                expected = 1.0 if ref.skips(skip_model, theta, dphi, c) else 0.0
+                assert skip[h, q, c] == expected, (h, q, c)
+
+
+def test_skip_fixtures_are_not_trivial():
+    # The skip tests above must see both skipped and answered (theta, q) pairs.
+    counts = {name: [0, 0] for name in SKIP_MODELS}
+    for i, size in enumerate(SIZES):
+        p = make_problem(1000 + i, *size)
+        for name, model in SKIP_MODELS.items():
+            for theta in p.hyp_lists():
+                for dphi in p.delta_phi.tolist():
+                    counts[name][ref.skips(model, theta, dphi, 0)] += 1
+    for name, (answered, skipped) in counts.items():
+        assert answered > 0 and skipped > 0, name
+
+
+def test_skip_indicator_threshold_by_hand():
+    d = 4
+    near = np.log(np.array([0.25 + 0.05, 0.25 - 0.05, 0.25, 0.25]))
+    far = np.log(np.array([0.25 + 0.07, 0.25 - 0.07, 0.25, 0.25]))
+    assert skip_indicator(near, 0.06)
+    assert not skip_indicator(far, 0.06)
+    assert skip_indicator(np.full(d, -math.log(d)), 0.0)
+
+
+def test_skip_probabilities_need_epsilon(problem):
+    with pytest.raises(ValueError, match="epsilon"):
+        skip_probabilities(ObservationModel("rich"), problem.hypotheses, problem.delta_phi)
+
+
+# ---------------------------------------------------------------- beta = inf, exact ties
+
+
+def _probs(model, theta, dphi):
+    table = answer_log_probabilities(model, np.array([theta]), np.array([dphi]))
+    return np.exp(table[0, 0])
+
+
+def test_oracle_comparison_ties_split_evenly():
+    oracle = ObservationModel("comparison", beta_c=math.inf)
+    # delta_phi orthogonal to theta (0.48 - 0.48: exactly 0, or ~1e-17 with FMA)
+    np.testing.assert_array_equal(
+        _probs(oracle, [0.6, 0.8, 0.0], [0.8, -0.6, 0.3])[:, 0], [0.5, 0.5]
+    )
+    # orthogonal up to rounding (theta . delta_phi is ~1e-17, not exactly 0)
+    theta = np.array([1.0, 2.0, 3.0]) / math.sqrt(14.0)
+    dphi = np.cross(theta, [0.3, -0.7, 0.2])
+    assert abs(float(theta @ dphi)) < 1e-15
+    np.testing.assert_array_equal(_probs(oracle, theta, dphi)[:, 0], [0.5, 0.5])
+    # a small but real difference is not a tie
+    np.testing.assert_array_equal(_probs(oracle, [1.0, 0.0], [1e-6, 5.0])[:, 0], [1.0, 0.0])
+    np.testing.assert_array_equal(_probs(oracle, [1.0, 0.0], [-1e-6, 5.0])[:, 0], [0.0, 1.0])
+
+
+def test_oracle_feature_ties_split_evenly():
+    theta = [0.5, 0.5, 0.5, 0.5]
+    dphi = [1.0, -1.0, 0.5, 0.2]  # contributions +0.5, -0.5, 0.25, 0.1
+    for kind, expected_a, expected_b in [
+        ("magnitude", [0.5, 0.5, 0, 0], [0.5, 0.5, 0, 0]),
+        ("paper", [0.5, 0.5, 0, 0], [0.5, 0.5, 0, 0]),
+        ("signed", [1, 0, 0, 0], [0, 1, 0, 0]),
+    ]:
+        model = ObservationModel("rich", beta_c=math.inf, beta_f=math.inf, feature_score=kind)
+        p = _probs(model, theta, dphi)  # z = theta . dphi = 0.425 > 0: choice A for sure
+        np.testing.assert_array_equal(p[CHOICE_A], expected_a)
+        np.testing.assert_array_equal(p[CHOICE_B], [0, 0, 0, 0])
+        pf = np.exp(
+            feature_log_probabilities(
+                feature_scores(np.array([theta]), np.array([dphi]), kind), math.inf
+            )
+        )[0, 0]
+        np.testing.assert_array_equal(pf[CHOICE_B], expected_b)
+    # "paper" with negative weights ties features 1 and 2; "magnitude" ties 0, 1 and 2
+    theta = [-0.5, 0.5, 0.5, -0.5]
+    dphi = [1.0, 1.0, -1.0, 0.3]
+    scores = np.array([theta]), np.array([dphi])
+    p_paper = np.exp(feature_log_probabilities(feature_scores(*scores, "paper"), math.inf))
+    p_mag = np.exp(feature_log_probabilities(feature_scores(*scores, "magnitude"), math.inf))
+    np.testing.assert_allclose(p_paper[0, 0, 0], [0, 0.5, 0.5, 0], atol=1e-15)
+    np.testing.assert_allclose(p_mag[0, 0, 0], [1 / 3, 1 / 3, 1 / 3, 0], atol=1e-15)
+    # both choice and feature tied: every answer with a maximal feature gets 1/2 * 1/2
+    model = ObservationModel("rich", beta_c=math.inf, beta_f=math.inf)
+    p = _probs(model, [0.6, 0.8], [0.8, -0.6])  # z = 0, contributions |0.48| and |-0.48|
+    np.testing.assert_allclose(p, [[0.25, 0.25], [0.25, 0.25]], atol=1e-15)
+
+
+def test_oracle_all_features_tied_is_a_skip():
+    model = ObservationModel("rich", beta_c=math.inf, beta_f=math.inf, epsilon=0.01)
+    skip = skip_probabilities(model, np.array([[0.5, 0.5, 0.5, 0.5]]), np.array([[1, -1, 1, -1.0]]))
+    np.testing.assert_array_equal(skip[0, 0], [1.0, 1.0])
+    skip = skip_probabilities(model, np.array([[0.5, 0.5, 0.5, 0.5]]), np.array([[1, -1, 1, -0.9]]))
+    np.testing.assert_array_equal(skip[0, 0], [0.0, 0.0])
+
+
+@pytest.mark.parametrize("beta", [1e4, 1e5, 1e6])
+@pytest.mark.parametrize("kind", KINDS)
+def test_large_beta_approaches_oracle(beta, kind):
+    p = make_problem(7, 12, 4, 8)
+    finite = ObservationModel("rich", beta_c=beta, beta_f=beta, feature_score=kind)
+    oracle = ObservationModel("rich", beta_c=math.inf, beta_f=math.inf, feature_score=kind)
+    got = np.exp(answer_log_probabilities(finite, p.hypotheses, p.delta_phi))
+    checked = 0
+    for h, theta in enumerate(p.hyp_lists()):
+        for q, dphi in enumerate(p.delta_phi.tolist()):
+            gaps = [abs(ref.dot(theta, dphi))]
+            for c in (0, 1):
+                s = sorted(ref.feature_scores(theta, dphi, kind, c), reverse=True)
+                gaps.append(s[0] - s[1])
+            if min(gaps) < 1e-2:  # a near-tie: the limit is approached only slowly
+                continue
+            checked += 1
+            for (c, f), expected in ref.answer_probs(oracle, theta, dphi).items():
+                assert got[h, q, c, f] == pytest.approx(expected, abs=1e-12)
+    assert checked > 40
+
+
+# ---------------------------------------------------------------- the update factor of eq. 2
+
+
+def test_observation_log_likelihood_matches_loops(problem):
+    rng = np.random.default_rng(5)
+    for model in [
+        ObservationModel("comparison", beta_c=2.5),
+        ObservationModel("rich", beta_c=1.3, beta_f=2.2),
+        ObservationModel("rich", beta_c=1.3, beta_f=2.2, feature_score="paper"),
+        ObservationModel("rich", beta_c=1.3, beta_f=2.2, feature_score="signed", epsilon=0.1),
+    ]:
+        n = 12
+        queries = rng.integers(0, len(problem.delta_phi), n)
+        choices = rng.integers(0, 2, n)
+        if model.is_rich:
+            features = rng.integers(-1, problem.num_features, n)  # -1: skipped
+            features[:2] = [NO_FEATURE, 0]
+        else:
+            features = np.full(n, NO_FEATURE)
+        dphi = problem.delta_phi[queries]
+        got = observation_log_likelihood(model, problem.hypotheses, dphi, choices, features)
+        assert got.shape == (n, len(problem.hypotheses))
+        for r in range(n):
+            for h, theta in enumerate(problem.hyp_lists()):
+                expected = ref.answer_log_likelihood(
+                    model, theta, dphi[r].tolist(), int(choices[r]), int(features[r])
+                )
+                assert got[r, h] == pytest.approx(expected, abs=TOL)
+
+
+def test_skip_updates_with_comparison_only(problem):
+    rich = ObservationModel("rich", beta_c=2.0, beta_f=3.0, epsilon=0.05)
+    comparison = ObservationModel("comparison", beta_c=2.0)
+    dphi = problem.delta_phi[:3]
+    choices = np.array([0, 1, 1])
+    skipped = np.full(3, NO_FEATURE)
+    a = observation_log_likelihood(rich, problem.hypotheses, dphi, choices, skipped)
+    b = observation_log_likelihood(comparison, problem.hypotheses, dphi, choices, skipped)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-15)
+
+
+# ---------------------------------------------------------------- sampling (simulated users)
+
+
+def _empirical(model, theta, dphi, n, seed):
+    rng = np.random.default_rng(seed)
+    counts = {}
+    for _ in range(n):
+        answer = sample_answer(model, np.array(theta), np.array(dphi), rng)
+        counts[answer] = counts.get(answer, 0) + 1
+    return {a: k / n for a, k in counts.items()}
+
+
+@pytest.mark.parametrize(
+    "model",
+    [
+        ObservationModel("comparison", beta_c=1.0),
+        ObservationModel("rich", beta_c=1.5, beta_f=2.0),
+        ObservationModel("rich", beta_c=1.5, beta_f=2.0, feature_score="signed"),
+        ObservationModel("rich", beta_c=1.5, beta_f=0.5, epsilon=0.1),
+    ],
+    ids=["comparison", "rich", "signed", "skip"],
+)
+def test_sample_answer_follows_the_model(model):
+    # Empirical frequencies within 5 standard errors of the brute-force probabilities.
+    n = 3000
+    theta = [0.6, -0.48, 0.64]
+    for i, dphi in enumerate([[0.5, 0.4, 0.3], [0.1, 0.05, -0.1], [-3.0, 0.2, 0.1]]):
+        if model.epsilon is None:
+            expected = ref.answer_probs(model, theta, dphi)
+        else:
+            expected = ref.answer_probs_with_skip(model, theta, dphi)
+        freq = _empirical(model, theta, dphi, n, seed=i)
+        assert set(freq) <= {a for a, p in expected.items() if p > 0}
+        for a, p in expected.items():
+            se = math.sqrt(p * (1 - p) / n)
+            assert abs(freq.get(a, 0.0) - p) <= 5 * se + 1e-3, (a, p, freq.get(a))
+
+
+def test_skip_fixture_for_sampling_skips_sometimes():
+    model = ObservationModel("rich", beta_c=1.5, beta_f=0.5, epsilon=0.1)
+    theta = [0.6, -0.48, 0.64]
+    assert ref.skips(model, theta, [0.1, 0.05, -0.1], 0)
+    assert not ref.skips(model, theta, [-3.0, 0.2, 0.1], 0)
+
+
+def test_oracle_sample_answer_is_the_argmax(problem):
+    rng = np.random.default_rng(0)
+    for kind in KINDS:
+        model = ObservationModel("rich", beta_c=math.inf, beta_f=math.inf, feature_score=kind)
+        for theta in problem.hyp_lists():
+            for dphi in problem.delta_phi.tolist():
+                c, f = sample_answer(model, np.array(theta), np.array(dphi), rng)
+                assert c == (0 if ref.dot(theta, dphi) > 0 else 1)
+                scores = ref.feature_scores(theta, dphi, kind, c)
+                assert f == ref.argmax_first(scores)
+
+
+def test_oracle_sample_answer_breaks_ties_at_random():
+    model = ObservationModel("rich", beta_c=math.inf, beta_f=math.inf)
+    freq = _empirical(model, [0.6, 0.8], [0.8, -0.6], 2000, seed=3)
+    assert set(freq) == {(0, 0), (0, 1), (1, 0), (1, 1)}
+    for p in freq.values():
+        assert abs(p - 0.25) < 0.05
+
+
+def test_sample_answer_skips_exactly_when_eq8_says(skip_model):
+    p = make_problem(11, 10, 3, 8)
+    rng = np.random.default_rng(1)
+    for theta in p.hyp_lists():
+        for dphi in p.delta_phi.tolist():
+            c, f = sample_answer(skip_model, np.array(theta), np.array(dphi), rng)
+            assert (f == NO_FEATURE) == ref.skips(skip_model, theta, dphi, c)
+
+
+# ---------------------------------------------------------------- properties
+
+
+model_strategy = st.builds(
+    ObservationModel,
+    query=st.sampled_from(["comparison", "rich"]),
+    beta_c=st.sampled_from(BETAS),
+    beta_f=st.sampled_from(BETAS),
+    feature_score=st.sampled_from(KINDS),
+)
+
+
+@settings(max_examples=40, deadline=None, database=None)
+@given(
+    model=model_strategy,
+    seed=st.integers(0, 10_000),
+    num_f=st.integers(2, 6),
+    scale=st.sampled_from([1e-3, 0.1, 1.0, 30.0]),
+    epsilon=st.sampled_from([None, 0.0, 0.05, 0.3]),
+)
+def test_answer_probabilities_sum_to_one(model, seed, num_f, scale, epsilon):
+    p = make_problem(seed, 7, num_f, 5)
+    dphi = p.delta_phi * scale
+    table = np.exp(answer_log_probabilities(model, p.hypotheses, dphi))
+    assert np.all(np.isfinite(table)) and np.all(table >= 0)
+    np.testing.assert_allclose(table.sum(axis=(-2, -1)), 1.0, rtol=0, atol=1e-12)
+    if model.is_rich:
+        feature = np.exp(
+            feature_log_probabilities(
+                feature_scores(p.hypotheses, dphi, model.feature_score), model.beta_f
+            )
+        )
+        np.testing.assert_allclose(feature.sum(axis=-1), 1.0, rtol=0, atol=1e-12)
+    if model.is_rich and epsilon is not None:
+        skip_model = ObservationModel(
+            "rich", model.beta_c, model.beta_f, model.feature_score, epsilon=epsilon
+        )
+        skip = skip_probabilities(skip_model, p.hypotheses, dphi)
+        with_skip = (table * (1 - skip)[..., None]).sum(axis=(-2, -1)) + (
+            table.sum(axis=-1) * skip
+        ).sum(axis=-1)
+        np.testing.assert_allclose(with_skip, 1.0, rtol=0, atol=1e-12)

@@ -10,10 +10,12 @@ Each case runs in its own subprocess so that its thread count and peak memory ar
   loop over queries, choices and features, vectorised over hypotheses) on a sample of queries,
   its scores compared with the fast ones, and the ratio.
 * ``batch``: 100 runs advanced together (select + answer + observe), all cores.
-* ``large``: 20000 hypotheses; the table does not fit the default 4 GiB budget, so moments are
-  recomputed in chunks (with and without pruning of negligible hypotheses).
+* ``large``: 20000 hypotheses; the 7 GiB table does not fit the default 4 GiB budget, so
+  moments are recomputed in chunks at every step: one exact step at the prior, then 20 steps
+  with pruning of hypotheses below 1e-12 of the MAP's probability.
+* ``large_cached``: 20000 hypotheses with a 12 GiB budget, so the table is cached.
 
-Usage: ``python benchmarks/bench_selection.py [--repeats 7] [--case single|batch|large]``.
+Usage: ``python benchmarks/bench_selection.py [--repeats 7] [--case NAME ...]``.
 """
 
 from __future__ import annotations
@@ -158,25 +160,49 @@ def case_large(repeats: int) -> dict:
 
     hypotheses, delta_phi = _problem(20000)
     model = _model()
-    out = {}
-    for prune in (0.0, 1e-12):
-        scorer = PoolScorer(hypotheses, delta_phi, model, "volume_removal", prune_tol=prune)
-        learner = Learner(None, None, model, scorer=scorer)
-        out["cached"] = scorer.cached
-        out["dense_table_gib"] = scorer.table_bytes / 2**30
-        if prune == 0.0:
-            out["select_prior_s"] = _median_time(learner.select, min(repeats, 2))
-        users = make_users(model, hypotheses[[7]], seed=1)
-        for _ in range(20):
-            query = learner.select()
-            learner.observe(*users[0].answer(delta_phi[query]))
-        active = int(np.sum(learner.probabilities > prune))
-        out[f"select_after_20_s_prune_{prune:g}"] = _median_time(learner.select, min(repeats, 3))
-        out[f"active_hypotheses_prune_{prune:g}"] = active
+    exact = PoolScorer(hypotheses, delta_phi, model, "volume_removal")
+    out = {"cached": exact.cached, "dense_table_gib": exact.table_bytes / 2**30}
+    out["select_prior_s"] = _median_time(Learner(None, None, model, scorer=exact).select, 1)
+    pruned = PoolScorer(hypotheses, delta_phi, model, "volume_removal", prune_tol=1e-12)
+    learner = Learner(None, None, model, scorer=pruned)
+    users = make_users(model, hypotheses[[7]], seed=1)
+    step_times, active = [], []
+    for _ in range(20):
+        start = time.perf_counter()
+        query = learner.select()
+        step_times.append(time.perf_counter() - start)
+        learner.observe(*users[0].answer(delta_phi[query]))
+        probs = learner.probabilities
+        active.append(int(np.sum(probs > 1e-12 * probs.max())))
+    out["pruned_select_s_by_step"] = [round(t, 3) for t in step_times]
+    out["active_hypotheses_by_step"] = active
+    out["pruned_total_s_20_steps"] = float(sum(step_times))
     return out
 
 
-CASES = {"single": (case_single, "1"), "batch": (case_batch, None), "large": (case_large, None)}
+def case_large_cached(repeats: int) -> dict:
+    from richpref.learning import Learner, PoolScorer
+
+    hypotheses, delta_phi = _problem(20000)
+    model = _model()
+    start = time.perf_counter()
+    scorer = PoolScorer(hypotheses, delta_phi, model, "volume_removal", memory_budget=12 * 2**30)
+    build = time.perf_counter() - start
+    learner = Learner(None, None, model, scorer=scorer)
+    return {
+        "cached": scorer.cached,
+        "table_gib": scorer.table_bytes / 2**30,
+        "table_build_s": build,
+        "select_prior_s": _median_time(learner.select, repeats),
+    }
+
+
+CASES = {
+    "single": (case_single, "1"),
+    "batch": (case_batch, None),
+    "large": (case_large, None),
+    "large_cached": (case_large_cached, None),
+}
 
 
 def _run_case(name: str, repeats: int) -> dict:
@@ -206,7 +232,7 @@ def main() -> None:
         "machine": f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores",
         "python": platform.python_version(),
     }
-    for name in args.case or ["single", "batch", "large"]:
+    for name in args.case or list(CASES):
         out = subprocess.run(
             [sys.executable, __file__, "--inner", name, "--repeats", str(args.repeats)],
             check=True,

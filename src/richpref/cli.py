@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import json
+import time
+from pathlib import Path
+
+import numpy as np
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -74,6 +79,132 @@ def demo(
         for step in steps:
             table.add_row(str(step), *(f"{history[m][step].mean():.3f}" for m in MEASURES))
         console.print(table)
+
+
+pool_app = typer.Typer(help="Build and inspect the driving domain's query pool artifact.")
+app.add_typer(pool_app, name="pool")
+
+
+def _load_config(path: Path | None):
+    from richpref.driving.artifact import ArtifactError, config_from_dict
+    from richpref.driving.pool import DomainConfig
+
+    if path is None:
+        return DomainConfig()
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise typer.BadParameter(f"{path} does not exist.", param_hint="--config") from None
+    except json.JSONDecodeError as error:
+        raise typer.BadParameter(
+            f"{path} is not valid JSON: {error}", param_hint="--config"
+        ) from None
+    if not isinstance(data, dict):
+        raise typer.BadParameter(f"{path} must hold a JSON object.", param_hint="--config")
+    try:
+        return config_from_dict(data)
+    except (ArtifactError, ValueError) as error:
+        raise typer.BadParameter(str(error), param_hint="--config") from None
+
+
+@pool_app.command("build")
+def pool_build(
+    config: Path | None = typer.Option(
+        None, "--config", help="JSON file of DomainConfig fields (defaults for the rest)."
+    ),
+    out: Path = typer.Option(Path("artifacts"), "--out", help="Directory of artifacts."),
+) -> None:
+    """Builds (or finds) the driving artifact: pool, hypotheses, truths, scales, regret tables."""
+    from richpref.driving.artifact import artifact_dir, load_or_build
+
+    domain_config = _load_config(config)
+    target = artifact_dir(domain_config, out)
+    if target.exists():
+        console.print(f"up to date: {target}")
+        return
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TimeElapsedColumn(),
+        console=console,
+    ) as progress:
+        tasks: dict[str, int] = {}
+
+        def report(stage: str, done: int, total: int) -> None:
+            if stage not in tasks:
+                tasks[stage] = progress.add_task(stage, total=total)
+            progress.update(tasks[stage], completed=done, total=total)
+
+        start = time.perf_counter()
+        _, directory, _ = load_or_build(domain_config, out, report)
+    console.print(f"built {directory} in {time.perf_counter() - start:.1f} s")
+    _print_info(directory)
+
+
+@pool_app.command("info")
+def pool_info(
+    path: Path = typer.Argument(..., help="An artifact directory (see `richpref pool build`)."),
+) -> None:
+    """Summarises an artifact: sizes, config, versions, scales."""
+    _print_info(path)
+
+
+def _print_info(path: Path) -> None:
+    from richpref.driving.artifact import ArtifactError, load
+    from richpref.driving.world import FEATURE_NAMES
+
+    try:
+        domain = load(path)
+    except ArtifactError as error:
+        console.print(f"[red]error:[/red] {error}")
+        raise typer.Exit(code=1) from None
+    table = Table(title=f"driving artifact {path}")
+    table.add_column("what")
+    table.add_column("value", justify="right")
+    norms = np.linalg.norm(domain.delta_phi, axis=1)
+    rows = {
+        "queries": domain.delta_phi.shape[0],
+        "training environments": len(domain.train),
+        "plausible rewards": domain.plausible.shape[0],
+        "hypotheses": domain.hypotheses.shape[0],
+        "ground truths": domain.truths.size,
+        "test situations": len(domain.test),
+        "median |delta_phi|": f"{np.median(norms):.3f}",
+        "seed": domain.config.seed,
+    }
+    for name, value in rows.items():
+        table.add_row(name, str(value))
+    for name, scale in zip(FEATURE_NAMES, domain.scale, strict=True):
+        table.add_row(f"scale[{name}]", f"{scale:.4g}")
+    console.print(table)
+
+
+@app.command()
+def render(
+    artifact: Path = typer.Argument(..., help="An artifact directory (see `richpref pool build`)."),
+    query: int = typer.Option(0, "--query", min=0, help="Index of the query to draw."),
+    out: Path = typer.Option(Path("query.png"), "--out", help="Output .png or .gif."),
+) -> None:
+    """Draws a query (road, other car, trajectories A and B) as a PNG or an animated GIF."""
+    from richpref.driving.artifact import ArtifactError, load
+    from richpref.driving.render import render_gif, render_png
+
+    if out.suffix.lower() not in (".png", ".gif"):
+        raise typer.BadParameter("the output must end in .png or .gif.", param_hint="--out")
+    try:
+        domain = load(artifact)
+    except ArtifactError as error:
+        console.print(f"[red]error:[/red] {error}")
+        raise typer.Exit(code=1) from None
+    if query >= domain.delta_phi.shape[0]:
+        raise typer.BadParameter(
+            f"the pool has {domain.delta_phi.shape[0]} queries (0 to "
+            f"{domain.delta_phi.shape[0] - 1}).",
+            param_hint="--query",
+        )
+    (render_gif if out.suffix.lower() == ".gif" else render_png)(domain, query, out)
+    console.print(f"wrote {out}")
 
 
 if __name__ == "__main__":  # pragma: no cover

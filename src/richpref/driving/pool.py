@@ -18,6 +18,9 @@ Steps (:func:`build_domain`):
 4. the pool: in each training environment, every pair of the plausible rewards' optimal
    trajectories, minus pairs whose difference is negligible;
 5. regret tables: every hypothesis' optimal trajectory in every test situation.
+
+After steps 3 and 5 each reward's trajectory is replaced by the best one found for any reward
+(:func:`best_known`), which repairs the optimiser's local optima.
 """
 
 from __future__ import annotations
@@ -276,6 +279,10 @@ def build_domain(
     truths = choose_ground_truths(len(hypotheses), config.num_truths, seed=seed + 5)
 
     plausible, controls, features = _plausible_rewards(hypotheses, train, scale, config, report)
+    best = best_known(plausible / scale, features.transpose(1, 0, 2))  # (K, E)
+    envs = np.arange(len(train))[None, :]
+    controls = controls[envs, best].transpose(1, 0, 2, 3)  # (E, K, T, 2)
+    features = features[envs, best].transpose(1, 0, 2)  # (E, K, 7)
     query_env, query_pair, delta = _pairs(features, scale, config.min_delta_norm)
     norm = float(np.linalg.norm(delta, axis=1).max())
     delta_phi = delta / norm
@@ -292,6 +299,9 @@ def build_domain(
         test_features[rows] = (solution.features / scale / norm).reshape(rows.size, num_s, 7)
         test_controls[rows] = solution.controls.reshape(rows.size, num_s, world.horizon, 2)
         report("regret tables", int(rows[-1]) + 1, num_h)
+    best = best_known(hypotheses, test_features)  # (H, S)
+    situations = np.arange(num_s)[None, :]
+    test_features, test_controls = test_features[best, situations], test_controls[best, situations]
     return DrivingDomain(
         config=config,
         scale=scale,
@@ -309,6 +319,33 @@ def build_domain(
         test_features=test_features,
         test_controls=test_controls,
     )
+
+
+def best_known(thetas: np.ndarray, features: np.ndarray, block: int = 256) -> np.ndarray:
+    """For each reward and situation, the index of the best trajectory found for any reward.
+
+    The optimiser is local: the trajectory it found for one reward can be beaten, under that
+    reward, by one it found for another. Swapping in the best known trajectory makes every
+    stored trajectory the best among all computed ones for its reward, so that regret against
+    the truth's own trajectory is never negative.
+
+    Args:
+        thetas: ``(N, d)``, the rewards (in the units of ``features``).
+        features: ``(N, S, d)``, the trajectory found for each reward in each situation.
+        block: rewards per chunk (bounds memory at ``block * N * S`` floats).
+
+    Returns:
+        ``(N, S)`` indices into axis 0 of ``features``; ``i`` itself where its own is best.
+    """
+    num, num_s = features.shape[:2]
+    out = np.empty((num, num_s), dtype=np.int64)
+    for start in range(0, num, block):
+        rows = np.arange(start, min(start + block, num))
+        rewards = np.einsum("rd,ksd->rks", thetas[rows], features)  # (r, N, S)
+        own = rewards[np.arange(rows.size), rows]  # (r, S)
+        better = rewards.max(axis=1) > own + 1e-12
+        out[rows] = np.where(better, rewards.argmax(axis=1), rows[:, None])
+    return out
 
 
 def _plausible_rewards(hypotheses, train: Environments, scale, config: DomainConfig, report):

@@ -18,13 +18,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from richpref.learning.observation import (
-    ObservationModel,
-    answer_log_probabilities,
-    feature_log_probabilities,
-    feature_scores,
-    skip_indicator,
-)
+from richpref.learning.observation import ObservationModel, answer_probabilities
 
 
 def _entropy_terms(p: np.ndarray) -> np.ndarray:
@@ -75,8 +69,8 @@ class VolumeRemoval(Acquisition):
 
     def moments(self, model, hypotheses, delta_phi):
         """See :meth:`Acquisition.moments`."""
-        log_p = answer_log_probabilities(model, hypotheses, delta_phi)
-        return np.exp(log_p).reshape(log_p.shape[0], log_p.shape[1], -1)
+        p, _ = answer_probabilities(model, hypotheses, delta_phi)
+        return p.reshape(p.shape[0], p.shape[1], -1)
 
     def score(self, model, expected):
         """See :meth:`Acquisition.score`."""
@@ -109,12 +103,7 @@ class SkipAwareVolumeRemoval(Acquisition):
 
     def moments(self, model, hypotheses, delta_phi):
         """See :meth:`Acquisition.moments`."""
-        log_p = answer_log_probabilities(model, hypotheses, delta_phi)  # (H, Q, 2, d)
-        log_feature = feature_log_probabilities(
-            feature_scores(hypotheses, delta_phi, model.feature_score), model.beta_f
-        )
-        skip = skip_indicator(log_feature, model.epsilon).astype(np.float64)  # (H, Q, 2)
-        p = np.exp(log_p)
+        p, skip = answer_probabilities(model, hypotheses, delta_phi, with_skip=True)
         p_choice = p.sum(axis=-1)
         num_h, num_q = p.shape[:2]
         return np.concatenate(
@@ -159,13 +148,11 @@ class InformationGain(Acquisition):
 
     def moments(self, model, hypotheses, delta_phi):
         """See :meth:`Acquisition.moments`."""
-        p = np.exp(answer_log_probabilities(model, hypotheses, delta_phi))  # (H, Q, 2, F)
+        p, skip = answer_probabilities(
+            model, hypotheses, delta_phi, with_skip=model.epsilon is not None
+        )  # (H, Q, 2, F), (H, Q, 2)
         num_h, num_q = p.shape[:2]
-        if model.epsilon is not None:
-            log_feature = feature_log_probabilities(
-                feature_scores(hypotheses, delta_phi, model.feature_score), model.beta_f
-            )
-            skip = skip_indicator(log_feature, model.epsilon).astype(np.float64)
+        if skip is not None:
             answers = np.concatenate(
                 [
                     ((1.0 - skip)[..., None] * p).reshape(num_h, num_q, -1),

@@ -176,8 +176,11 @@ class Learner:
         """
         if self._scorer is None:
             raise ValueError("random selection has no scores.")
+        return self._out(self._masked_scores())
+
+    def _masked_scores(self) -> np.ndarray:
         scores = self._scorer.scores(belief_lib.probabilities(self.log_belief))
-        return self._out(np.where(self.asked, -np.inf, scores))
+        return np.where(self.asked, -np.inf, scores)
 
     def select(self) -> int | np.ndarray:
         """Chooses the next query of each run; it is the one :meth:`observe` expects next.
@@ -198,14 +201,7 @@ class Learner:
                 ]
             )
         else:
-            queries = np.argmax(
-                np.where(
-                    self.asked,
-                    -np.inf,
-                    self._scorer.scores(belief_lib.probabilities(self.log_belief)),
-                ),
-                axis=1,
-            )
+            queries = np.argmax(self._masked_scores(), axis=1)
         self._pending = queries.astype(np.int64)
         return int(queries[0]) if not self._batched else self._pending.copy()
 

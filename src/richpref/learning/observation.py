@@ -145,17 +145,70 @@ def feature_scores(
         Shape ``(num_hypotheses, num_queries, 2, num_features)``; axis 2 is the choice, which
         matters only for ``"signed"`` (the other kinds are broadcast, read-only views).
     """
+    scores = _compact_feature_scores(hypotheses, delta_phi, kind)
+    return np.broadcast_to(scores, (*scores.shape[:2], 2, scores.shape[3]))
+
+
+def _compact_feature_scores(hypotheses, delta_phi, kind):
+    """:func:`feature_scores` with a choice axis of size 1 unless the score is ``"signed"``."""
     theta = hypotheses[:, None, :]
     if kind == "magnitude":
-        scores = np.abs(theta * delta_phi[None, :, :])
-    elif kind == "paper":
-        scores = theta * np.abs(delta_phi)[None, :, :]
-    elif kind == "signed":
+        return np.abs(theta * delta_phi[None, :, :])[:, :, None, :]
+    if kind == "paper":
+        return (theta * np.abs(delta_phi)[None, :, :])[:, :, None, :]
+    if kind == "signed":
         contribution = theta * delta_phi[None, :, :]
         return np.stack([contribution, -contribution], axis=2)
-    else:
-        raise ValueError(f"feature score must be one of {FEATURE_SCORES}, got {kind!r}.")
-    return np.broadcast_to(scores[:, :, None, :], (*scores.shape[:2], 2, scores.shape[2]))
+    raise ValueError(f"feature score must be one of {FEATURE_SCORES}, got {kind!r}.")
+
+
+def _feature_probabilities(scores: np.ndarray, beta_f: float) -> np.ndarray:
+    """``exp`` of :func:`feature_log_probabilities`, computed directly (one ``exp``)."""
+    if math.isinf(beta_f):
+        tied = scores >= scores.max(axis=-1, keepdims=True) - TIE_TOL
+        return tied / tied.sum(axis=-1, keepdims=True)
+    weights = np.exp(beta_f * (scores - scores.max(axis=-1, keepdims=True)))
+    return weights / weights.sum(axis=-1, keepdims=True)
+
+
+def answer_probabilities(
+    model: ObservationModel,
+    hypotheses: np.ndarray,
+    delta_phi: np.ndarray,
+    *,
+    with_skip: bool = False,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """P(c, f | theta, q) (eq. 3 or 5) and, optionally, P(skip | theta, q, c) (eq. 8).
+
+    The same numbers as ``exp`` of :func:`answer_log_probabilities` and
+    :func:`skip_probabilities`, computed in one pass for building selection tables.
+
+    Args:
+        model: the observation model.
+        hypotheses: shape ``(num_hypotheses, num_features)``.
+        delta_phi: shape ``(num_queries, num_features)``.
+        with_skip: also return the skip indicator (needs ``model.epsilon``).
+
+    Returns:
+        ``(probabilities, skip)``: shapes ``(num_hypotheses, num_queries, 2, F)`` and
+        ``(num_hypotheses, num_queries, 2)`` (``None`` unless ``with_skip``).
+    """
+    p_choice = np.exp(
+        comparison_log_probabilities(utility_differences(hypotheses, delta_phi), model.beta_c)
+    )
+    if not model.is_rich:
+        return p_choice[..., None], None
+    p_feature = _feature_probabilities(
+        _compact_feature_scores(hypotheses, delta_phi, model.feature_score), model.beta_f
+    )
+    skip = None
+    if with_skip:
+        if model.epsilon is None:
+            raise ValueError("skip probabilities need a model with epsilon set.")
+        deviation = np.abs(p_feature - 1.0 / p_feature.shape[-1])
+        skip = np.all(deviation <= model.epsilon, axis=-1).astype(np.float64)
+        skip = np.broadcast_to(skip, p_choice.shape)
+    return p_choice[..., None] * p_feature, skip
 
 
 def feature_log_probabilities(scores: np.ndarray, beta_f: float) -> np.ndarray:

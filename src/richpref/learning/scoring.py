@@ -148,7 +148,7 @@ class PoolScorer:
                 weights = np.zeros((num_runs, self.num_hypotheses), dtype=self.dtype)
                 weights[:, active] = belief_probs[:, active]
             expected = (weights @ self._table).reshape(num_runs, self.num_queries, k)
-            return finish(expected.astype(np.float64))
+            return np.asarray(finish(expected), dtype=np.float64)
         out = []
         for chunk in self._query_chunks(active.size):
             if self._table is not None:
@@ -156,5 +156,5 @@ class PoolScorer:
             else:
                 block = self._moments(active, chunk)
             expected = (weights @ block).reshape(num_runs, -1, k)
-            out.append(finish(expected.astype(np.float64)))
+            out.append(np.asarray(finish(expected), dtype=np.float64))
         return np.concatenate(out, axis=1)

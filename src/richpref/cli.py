@@ -29,6 +29,12 @@ MEASURE_TITLES = {
 }
 
 
+def _fail(error: object) -> None:
+    """Prints an error on one unwrapped line and exits with status 1."""
+    console.print(f"[red]error:[/red] {error}", soft_wrap=True, highlight=False)
+    raise typer.Exit(code=1)
+
+
 def _version(value: bool) -> None:
     if value:
         console.print(f"richpref {__version__}")
@@ -157,8 +163,7 @@ def _print_info(path: Path) -> None:
     try:
         domain = load(path)
     except ArtifactError as error:
-        console.print(f"[red]error:[/red] {error}")
-        raise typer.Exit(code=1) from None
+        _fail(error)
     table = Table(title=f"driving artifact {path}")
     table.add_column("what")
     table.add_column("value", justify="right")
@@ -195,8 +200,7 @@ def render(
     try:
         domain = load(artifact)
     except ArtifactError as error:
-        console.print(f"[red]error:[/red] {error}")
-        raise typer.Exit(code=1) from None
+        _fail(error)
     if query >= domain.delta_phi.shape[0]:
         raise typer.BadParameter(
             f"the pool has {domain.delta_phi.shape[0]} queries (0 to "

@@ -47,13 +47,15 @@ def _loss(z, theta, start, other, world):
     return -jnp.dot(theta, trajectory_features(start, _controls(z, world), other, world))
 
 
-@partial(jax.jit, static_argnames=("world", "iterations"))
-def _solve(z0, theta, start, other, *, world: World, iterations: int):
+@partial(jax.jit, static_argnames=("world", "iterations", "linesearch_steps"))
+def _solve(z0, theta, start, other, *, world: World, iterations: int, linesearch_steps: int):
     """L-BFGS from ``z0`` for each problem; all arguments batched on axis 0."""
 
     def one(z0, theta, start, other):
         fun = partial(_loss, theta=theta, start=start, other=other, world=world)
-        solver = optax.lbfgs()
+        solver = optax.lbfgs(
+            linesearch=optax.scale_by_zoom_linesearch(max_linesearch_steps=linesearch_steps)
+        )
         value_and_grad = optax.value_and_grad_from_state(fun)
 
         def body(_, carry):
@@ -150,7 +152,8 @@ def optimize_trajectories(
     *,
     num_restarts: int = 4,
     num_samples: int = 256,
-    iterations: int = 40,
+    iterations: int = 20,
+    linesearch_steps: int = 10,
     seed: int = 0,
     batch_size: int = 4096,
 ) -> Solution:
@@ -166,6 +169,8 @@ def optimize_trajectories(
             the bounds).
         num_samples: random control sequences evaluated per problem to choose the starts.
         iterations: L-BFGS iterations per start.
+        linesearch_steps: most zoom line-search steps per iteration (a vmapped line search
+            waits for its slowest problem, so this bounds the cost of a batch).
         seed: seeds the random starts.
         batch_size: problems x restarts solved per compiled call (bounds memory).
 
@@ -182,13 +187,17 @@ def optimize_trajectories(
             f"expected starts ({num_problems}, 4) and others ({num_problems}, {world.horizon}, 4);"
             f" got {starts.shape} and {others.shape}."
         )
-    if num_restarts < 1 or iterations < 1:
-        raise ValueError("num_restarts and iterations must be >= 1.")
+    if min(num_restarts, iterations, linesearch_steps) < 1:
+        raise ValueError("num_restarts, iterations and linesearch_steps must be >= 1.")
     z0 = _initial_points(thetas, starts, others, world, num_restarts, num_samples, seed)
     rep = partial(np.repeat, repeats=num_restarts, axis=0)
     args = (rep(thetas), rep(starts), rep(others))
     z, loss = _batched(
-        lambda *a: _solve(*a, world=world, iterations=iterations), (z0, *args), batch_size
+        lambda *a: _solve(
+            *a, world=world, iterations=iterations, linesearch_steps=linesearch_steps
+        ),
+        (z0, *args),
+        batch_size,
     )
     z = z.reshape(num_problems, num_restarts, -1)
     loss = loss.reshape(num_problems, num_restarts)

@@ -53,6 +53,7 @@ class OptimizerConfig:
     num_restarts: int = 4
     num_samples: int = 512
     iterations: int = 20
+    linesearch_steps: int = 10
 
 
 @dataclass(frozen=True)
@@ -214,6 +215,7 @@ def _solve(thetas, envs: Environments, index, config: DomainConfig, seed: int) -
         num_restarts=config.optimizer.num_restarts,
         num_samples=config.optimizer.num_samples,
         iterations=config.optimizer.iterations,
+        linesearch_steps=config.optimizer.linesearch_steps,
         seed=seed,
     )
 

@@ -38,8 +38,11 @@ def _road(ax, world: World, y_range: tuple[float, float]) -> None:
     ax.set_yticks([])
 
 
+CAR_LENGTH, CAR_WIDTH = 0.09, 0.045
+
+
 def _car(ax, state: np.ndarray, color: str, world: World, label: str | None = None):
-    length, width = 2 * world.car_length_scale, 2 * world.car_width_scale
+    length, width = CAR_LENGTH, CAR_WIDTH
     angle = np.degrees(state[2]) - 90.0
     patch = Rectangle(
         (state[0] - width / 2, state[1] - length / 2),
@@ -48,8 +51,8 @@ def _car(ax, state: np.ndarray, color: str, world: World, label: str | None = No
         angle=angle,
         rotation_point="center",
         color=color,
-        alpha=0.9,
-        zorder=4,
+        alpha=0.55,
+        zorder=2,
         label=label,
     )
     ax.add_patch(patch)
@@ -82,7 +85,7 @@ def query_figure(domain: DrivingDomain, query: int):
     ax = fig.subplots()
     _road(ax, world, y_range)
     for name, path in paths.items():
-        ax.plot(path[:, 0], path[:, 1], "-o", color=COLORS[name], ms=3, lw=1.5, zorder=3)
+        ax.plot(path[:, 0], path[:, 1], "-o", color=COLORS[name], ms=3, lw=1.8, zorder=5)
         for t, (x, y) in enumerate(path[1:, :2], start=1):
             ax.annotate(str(t), (x, y), xytext=(3, 0), textcoords="offset points", fontsize=6)
     _car(ax, paths["other"][0], COLORS["other"], world, "other car")

@@ -21,6 +21,7 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,7 +57,9 @@ class Learner:
             (arrays of shape ``(num_runs,)`` in and out).
         prior: prior probabilities, shape ``(num_hypotheses,)`` or ``(num_runs,
             num_hypotheses)``; uniform by default.
-        seed: seeds random selection (one independent stream per run).
+        seed: seeds random selection: one seed, from which each run gets an independent
+            stream, or a sequence of ``num_runs`` seeds (ints or ``SeedSequence``), one per
+            run, so that a run's choices do not depend on the batch it is in.
         scorer: a :class:`PoolScorer` to share between learners with the same pool, model and
             acquisition (its tables are built once).
         dtype: precision of the selection tables (see :class:`PoolScorer`).
@@ -83,7 +86,7 @@ class Learner:
         *,
         num_runs: int | None = None,
         prior: np.ndarray | None = None,
-        seed: int | np.random.SeedSequence | None = 0,
+        seed: int | np.random.SeedSequence | Sequence | None = 0,
         scorer: PoolScorer | None = None,
         dtype: type[np.floating] = np.float32,
         memory_budget: int = DEFAULT_MEMORY_BUDGET,
@@ -112,9 +115,7 @@ class Learner:
         if acquisition == RANDOM:
             self.acquisition_name = RANDOM
             self._scorer = None
-            self._rngs = [
-                np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(runs)
-            ]
+            self._rngs = [np.random.default_rng(s) for s in _run_seeds(seed, runs)]
         else:
             self.acquisition_name = get_acquisition(acquisition).name
             self._scorer = scorer or PoolScorer(
@@ -261,3 +262,14 @@ def _feature_array(feature, shape: tuple[int, ...], num_features: int) -> np.nda
             f"got {features[bad][0]:g}."
         )
     return features.astype(np.int64)
+
+
+def _run_seeds(seed, runs: int) -> list:
+    """One seed per run: spawned from a single seed, or given as a sequence of ``runs``."""
+    if isinstance(seed, Sequence) and not isinstance(seed, str):
+        if len(seed) != runs:
+            raise ValueError(f"seed must hold one seed per run ({runs}), got {len(seed)}.")
+        return list(seed)
+    if not isinstance(seed, np.random.SeedSequence):
+        seed = np.random.SeedSequence(seed)
+    return seed.spawn(runs)

@@ -1,0 +1,221 @@
+"""The paper's simulation experiments as named, documented configurations (Sections 4-5).
+
+An :class:`Arm` says how the simulated user answers (its own noise: the paper's beta_s,
+epsilon_s) and how the learner models it (beta_m, epsilon_m, and the selection objective). A
+:class:`Preset` is a set of arms run on the same ground truths, seeds and number of queries,
+at a ``quick`` scale (minutes, small domain) or the ``paper`` scale (the paper's numbers).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+
+from richpref.driving.pool import DomainConfig, OptimizerConfig
+from richpref.learning import ObservationModel
+
+INF = math.inf
+SCALES = ("quick", "paper")
+
+
+@dataclass(frozen=True)
+class Arm:
+    """One condition of an experiment.
+
+    Attributes:
+        name: short label used in tables and figures, e.g. ``"rich"``.
+        user: the simulated user's model (``math.inf`` betas: an oracle).
+        learner: the learner's model of the user.
+        acquisition: the selection objective (see :class:`richpref.learning.Learner`).
+    """
+
+    name: str
+    user: ObservationModel
+    learner: ObservationModel
+    acquisition: str = "volume_removal"
+
+    @property
+    def query_type(self) -> str:
+        """``"comparison"`` or ``"rich"``: what the learner asks."""
+        return self.learner.query
+
+    def describe(self) -> dict:
+        """Flat, JSON-able fields for result tables (infinite betas as ``inf``)."""
+        out = {"arm": self.name, "query_type": self.query_type, "acquisition": self.acquisition}
+        for who, model in (("user", self.user), ("model", self.learner)):
+            out[f"beta_c_{who}"] = model.beta_c
+            out[f"beta_f_{who}"] = model.beta_f if model.is_rich else math.nan
+            out[f"epsilon_{who}"] = math.nan if model.epsilon is None else model.epsilon
+            out[f"feature_score_{who}"] = model.feature_score
+        return out
+
+
+@dataclass(frozen=True)
+class Scale:
+    """How big a preset runs.
+
+    Attributes:
+        num_truths: ground truths used (the first of the domain's).
+        seeds_per_truth: repetitions of each (arm, truth) with different seeds.
+        num_queries: answers per run (the paper: 40).
+    """
+
+    num_truths: int
+    seeds_per_truth: int
+    num_queries: int = 40
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named experiment: arms, and their sizes at each scale."""
+
+    name: str
+    description: str
+    arms: tuple[Arm, ...]
+    scales: dict[str, Scale] = field(hash=False)
+
+    def scale(self, scale: str) -> Scale:
+        """The sizes at ``scale``.
+
+        Raises:
+            ValueError: for an unknown scale.
+        """
+        if scale not in self.scales:
+            raise ValueError(f"unknown scale {scale!r}; choose one of {sorted(self.scales)}.")
+        return self.scales[scale]
+
+
+def _rich(beta_c: float, beta_f: float, epsilon: float | None = None) -> ObservationModel:
+    return ObservationModel("rich", beta_c=beta_c, beta_f=beta_f, epsilon=epsilon)
+
+
+def _comparison(beta_c: float) -> ObservationModel:
+    return ObservationModel("comparison", beta_c=beta_c)
+
+
+def _same(name: str, model: ObservationModel, acquisition: str = "volume_removal") -> Arm:
+    return Arm(name, model, model, acquisition)
+
+
+def _with_extras(arms: list[Arm]) -> tuple[Arm, ...]:
+    """Adds information-gain and random-selection twins of every volume-removal arm."""
+    extra = []
+    for arm in arms:
+        for acquisition in ("information_gain", "random"):
+            extra.append(
+                dataclasses.replace(arm, name=f"{arm.name}-{acquisition}", acquisition=acquisition)
+            )
+    return (*arms, *extra)
+
+
+def _presets() -> dict[str, Preset]:
+    oracle_c, oracle_r = _comparison(INF), _rich(INF, INF)
+    noisy_c, noisy_r = _comparison(1.6), _rich(5.65, 2.5)
+    fig4_c, fig4_r = _comparison(5.0), _rich(2.0, 2.5)
+    epsilon = 0.066
+    sweep = (0.0, 0.5, 1.0, 2.5, 5.0, 10.0, INF)
+    presets = [
+        Preset(
+            "oracle",
+            "Oracle users (beta_s = beta_m = inf): comparison-only vs rich queries (Fig. 2).",
+            _with_extras([_same("comparison", oracle_c), _same("rich", oracle_r)]),
+            {"quick": Scale(6, 1, 30), "paper": Scale(20, 1, 40)},
+        ),
+        Preset(
+            "noisy",
+            "Noisy users at the pilot-estimated noise, modelled exactly: comparison-only "
+            "beta_c = 1.6; rich beta_c = 5.65, beta_f = 2.5 (Fig. 3).",
+            _with_extras([_same("comparison", noisy_c), _same("rich", noisy_r)]),
+            {"quick": Scale(6, 4, 30), "paper": Scale(20, 100, 40)},
+        ),
+        Preset(
+            "noisy_fig4",
+            "The noisy scatter figure's caption values (Fig. 4): beta^c1 = 5 for comparison-only "
+            "and beta^c2 = 2 for rich queries, beta_f = 2.5; taken literally from the caption, "
+            "which reverses the pilot's ordering of the two beta_c.",
+            (_same("comparison", fig4_c), _same("rich", fig4_r)),
+            {"quick": Scale(6, 4, 30), "paper": Scale(20, 100, 40)},
+        ),
+        Preset(
+            "beta_sweep",
+            "The simulated user's beta_f from 0 to inf with the model's beta_f = 2.5 and "
+            "noise-free comparisons (beta_c = inf for user and model); comparison-only and "
+            "oracle rich queries for reference (Fig. 5).",
+            (
+                _same("comparison", oracle_c),
+                *(Arm(f"rich-betaf_s={b:g}", _rich(INF, b), _rich(INF, 2.5)) for b in sweep),
+                _same("rich-oracle", oracle_r),
+            ),
+            {"quick": Scale(6, 3, 30), "paper": Scale(20, 20, 40)},
+        ),
+        Preset(
+            "skip",
+            "'I don't know' (Figs. 6-7): noisy users (beta_c = 5.65, beta_f = 2.5) who never "
+            "skip, who skip with epsilon_s = 0.066, and the same with a learner that models "
+            "skipping (epsilon_m = epsilon_s, skip-aware objective eq. 10).",
+            (
+                _same("no-skip", noisy_r),
+                Arm("skip-allowed", _rich(5.65, 2.5, epsilon), noisy_r),
+                Arm(
+                    "skip-modeled",
+                    _rich(5.65, 2.5, epsilon),
+                    _rich(5.65, 2.5, epsilon),
+                    "skip_volume_removal",
+                ),
+            ),
+            {"quick": Scale(6, 4, 30), "paper": Scale(20, 25, 40)},
+        ),
+    ]
+    return {p.name: p for p in presets}
+
+
+PRESETS: dict[str, Preset] = _presets()
+
+
+def get_preset(name: str) -> Preset:
+    """A preset by name.
+
+    Raises:
+        ValueError: for an unknown name, listing the known ones.
+    """
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}.") from None
+
+
+QUICK_DOMAIN = DomainConfig(
+    num_train_envs=12,
+    num_test_envs=5,
+    test_starts_per_env=2,
+    num_hypotheses=500,
+    num_truths=20,
+    scale_samples=500,
+    optimizer=OptimizerConfig(num_restarts=2, num_samples=256),
+)
+"""The small driving domain of the ``quick`` scale (about 2000 queries, builds in ~20 s)."""
+
+
+def domain_config(scale: str) -> DomainConfig:
+    """The driving domain of a scale: :data:`QUICK_DOMAIN` or the paper-sized default."""
+    if scale not in SCALES:
+        raise ValueError(f"unknown scale {scale!r}; choose one of {SCALES}.")
+    return QUICK_DOMAIN if scale == "quick" else DomainConfig()
+
+
+def stable_hash(data: object) -> str:
+    """SHA-256 of the canonical JSON of ``data`` (infinities and NaN written as strings)."""
+
+    def clean(value):
+        if isinstance(value, float) and not math.isfinite(value):
+            return repr(value)
+        if isinstance(value, dict):
+            return {k: clean(v) for k, v in value.items()}
+        if isinstance(value, list | tuple):
+            return [clean(v) for v in value]
+        return value
+
+    return hashlib.sha256(json.dumps(clean(data), sort_keys=True).encode()).hexdigest()

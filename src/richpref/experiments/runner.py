@@ -1,0 +1,200 @@
+"""Running simulated users against learners on the driving domain: one task, many runs.
+
+A run is (preset, arm, ground truth, seed). A :class:`Task` is a batch of runs of one arm;
+they share the pool and the learner's model, so one batched
+:class:`~richpref.learning.Learner` advances them all together. :func:`execute` turns a task
+into a tidy table with one row per run and query count (0 to ``num_queries``), carrying every
+config field needed to group it. Every random choice of a run flows from its own seed
+sequence ``[seed, truth, arm hash]``, so a run's numbers do not depend on how runs are batched
+or where they execute.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from richpref.driving import artifact
+from richpref.driving.pool import DrivingDomain
+from richpref.experiments.presets import Arm, stable_hash
+from richpref.experiments.users import SimulatedUser, answer_batch
+from richpref.learning import NO_FEATURE, Learner, PoolScorer, all_measures
+
+MEASURES = ("p_truth", "close_mass", "map_alignment", "regret")
+
+
+@dataclass(frozen=True)
+class Task:
+    """A batch of runs of one arm.
+
+    Attributes:
+        preset: the preset's name.
+        arm: the condition.
+        truths: ground-truth hypothesis indices, one per run.
+        seeds: seeds, one per run.
+        num_queries: answers per run.
+        artifact: the driving artifact directory.
+        domain_hash: the artifact's config hash (part of the task's key).
+    """
+
+    preset: str
+    arm: Arm
+    truths: tuple[int, ...]
+    seeds: tuple[int, ...]
+    num_queries: int
+    artifact: str
+    domain_hash: str
+
+    @property
+    def key(self) -> str:
+        """A hash of everything that determines the task's results."""
+        return stable_hash(
+            {
+                "preset": self.preset,
+                "arm": self.arm.describe(),
+                "truths": list(self.truths),
+                "seeds": list(self.seeds),
+                "num_queries": self.num_queries,
+                "domain": self.domain_hash,
+            }
+        )[:24]
+
+
+def arm_hash(arm: Arm) -> int:
+    """A stable 64-bit integer for an arm's config (part of each run's seed)."""
+    return int(stable_hash(arm.describe())[:16], 16)
+
+
+@functools.lru_cache(maxsize=2)
+def _domain(path: str) -> DrivingDomain:
+    return artifact.load(path)
+
+
+@functools.lru_cache(maxsize=4)
+def _scorer(path: str, arm_learner, acquisition: str) -> PoolScorer:
+    domain = _domain(path)
+    return PoolScorer(domain.hypotheses, domain.delta_phi, arm_learner, acquisition)
+
+
+def execute(task: Task) -> pd.DataFrame:
+    """Runs a task and returns its tidy results.
+
+    Returns:
+        One row per run and query count, with the arm's fields, ``truth``, ``seed``, ``step``,
+        the four measures, the query asked to reach that step, the answer, and the number of
+        skips so far.
+    """
+    domain = _domain(task.artifact)
+    arm = task.arm
+    truths = np.asarray(task.truths, dtype=np.int64)
+    entropy = arm_hash(arm)
+    streams = [
+        np.random.SeedSequence([s, int(t), entropy])
+        for s, t in zip(task.seeds, truths, strict=True)
+    ]
+    user_seeds, learner_seeds = zip(*(stream.spawn(2) for stream in streams), strict=True)
+    users = [
+        SimulatedUser(arm.user, domain.hypotheses[t], np.random.default_rng(seed))
+        for t, seed in zip(truths, user_seeds, strict=True)
+    ]
+    common = {"num_runs": len(truths), "seed": list(learner_seeds)}
+    if arm.acquisition == "random":
+        learner = Learner(domain.hypotheses, domain.delta_phi, arm.learner, "random", **common)
+    else:
+        scorer = _scorer(task.artifact, arm.learner, arm.acquisition)
+        learner = Learner(None, None, arm.learner, arm.acquisition, scorer=scorer, **common)
+
+    num_runs, steps = len(truths), task.num_queries + 1
+    measures = {name: np.empty((steps, num_runs)) for name in MEASURES}
+    queries = np.full((steps, num_runs), -1)
+    choices = np.full((steps, num_runs), -1)
+    features = np.full((steps, num_runs), NO_FEATURE)
+
+    def record(step: int) -> None:
+        values = all_measures(
+            learner.probabilities, domain.hypotheses, truths, domain.test_features
+        )
+        for name in MEASURES:
+            measures[name][step] = values[name]
+
+    record(0)
+    for step in range(1, steps):
+        asked = learner.select()
+        choice, feature = answer_batch(users, domain.delta_phi[asked])
+        if not arm.learner.is_rich:
+            feature = np.full_like(feature, NO_FEATURE)
+        learner.observe(choice, feature)
+        queries[step], choices[step], features[step] = asked, choice, feature
+        record(step)
+
+    skips = (
+        np.cumsum((features == NO_FEATURE) & (queries >= 0), axis=0) if arm.learner.is_rich else 0
+    )
+    table = pd.DataFrame(
+        {
+            "run": np.tile(np.arange(num_runs), steps),
+            "truth": np.tile(truths, steps),
+            "seed": np.tile(np.asarray(task.seeds), steps),
+            "step": np.repeat(np.arange(steps), num_runs),
+            **{name: measures[name].ravel() for name in MEASURES},
+            "query": queries.ravel(),
+            "choice": choices.ravel(),
+            "feature": features.ravel(),
+            "skips": np.broadcast_to(skips, (steps, num_runs)).ravel(),
+        }
+    )
+    for name, value in {"preset": task.preset, "task": task.key, **arm.describe()}.items():
+        table[name] = value
+    table["truth_rank"] = table["truth"].map({int(t): i for i, t in enumerate(domain.truths)})
+    return table
+
+
+def make_tasks(
+    preset,
+    scale,
+    domain: DrivingDomain,
+    artifact_dir: str | Path,
+    *,
+    runs_per_task: int = 100,
+) -> list[Task]:
+    """Splits a preset at a scale into tasks of at most ``runs_per_task`` runs per arm.
+
+    Args:
+        preset: a :class:`~richpref.experiments.presets.Preset`.
+        scale: a :class:`~richpref.experiments.presets.Scale`.
+        domain: the loaded domain (its first ``scale.num_truths`` truths are used).
+        artifact_dir: where workers load the domain from.
+        runs_per_task: batch size of a task.
+
+    Raises:
+        ValueError: if the scale asks for more truths than the domain has.
+    """
+    if scale.num_truths > domain.truths.size:
+        raise ValueError(
+            f"the scale asks for {scale.num_truths} ground truths; the domain has "
+            f"{domain.truths.size}."
+        )
+    runs = [
+        (int(t), s) for t in domain.truths[: scale.num_truths] for s in range(scale.seeds_per_truth)
+    ]
+    domain_hash = artifact.config_hash(domain.config)
+    tasks = []
+    for arm in preset.arms:
+        for start in range(0, len(runs), runs_per_task):
+            chunk = runs[start : start + runs_per_task]
+            tasks.append(
+                Task(
+                    preset.name,
+                    arm,
+                    tuple(t for t, _ in chunk),
+                    tuple(s for _, s in chunk),
+                    scale.num_queries,
+                    str(artifact_dir),
+                    domain_hash,
+                )
+            )
+    return tasks

@@ -1,0 +1,102 @@
+"""Results that lose nothing: one Parquet shard per task, written atomically, plus a manifest.
+
+Layout under the output directory::
+
+    results/<preset>/<task key>.parquet   one task's tidy rows
+    manifest.json                         what was asked for: presets, scale, domain, versions
+
+A shard is written to a temporary file and renamed into place, so it is either complete or
+absent. A shard that cannot be read back, or holds the wrong number of rows, counts as missing
+and is redone: rerunning an interrupted sweep computes only what is missing and ends with the
+same table as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pandas as pd
+import pyarrow.parquet as pq
+
+from richpref.experiments.runner import Task
+
+RESULTS = "results"
+MANIFEST = "manifest.json"
+
+
+class ResultStore:
+    """Reads and writes task shards under ``root``."""
+
+    def __init__(self, root: str | os.PathLike) -> None:
+        self.root = Path(root)
+
+    def path(self, task: Task) -> Path:
+        """Where ``task``'s shard lives."""
+        return self.root / RESULTS / task.preset / f"{task.key}.parquet"
+
+    @staticmethod
+    def expected_rows(task: Task) -> int:
+        """Rows a complete shard of ``task`` holds."""
+        return len(task.truths) * (task.num_queries + 1)
+
+    def is_done(self, task: Task) -> bool:
+        """Whether a complete, readable shard exists (a broken one is removed)."""
+        path = self.path(task)
+        if not path.exists():
+            return False
+        try:
+            rows = pq.read_metadata(path).num_rows
+        except Exception:  # noqa: BLE001 - any unreadable file is redone
+            rows = -1
+        if rows != self.expected_rows(task):
+            path.unlink(missing_ok=True)
+            return False
+        return True
+
+    def write(self, task: Task, table: pd.DataFrame) -> Path:
+        """Writes ``task``'s results atomically.
+
+        Raises:
+            ValueError: if the table does not hold the task's rows.
+        """
+        if len(table) != self.expected_rows(task):
+            raise ValueError(
+                f"task {task.key} should have {self.expected_rows(task)} rows, got {len(table)}."
+            )
+        path = self.path(task)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp-{os.getpid()}")
+        table.to_parquet(tmp, index=False)
+        os.replace(tmp, path)
+        return path
+
+    def read(self, preset: str | None = None) -> pd.DataFrame:
+        """Every complete shard (of one preset, or all), concatenated and sorted."""
+        pattern = f"{preset}/*.parquet" if preset else "*/*.parquet"
+        files = sorted((self.root / RESULTS).glob(pattern))
+        if not files:
+            return pd.DataFrame()
+        table = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
+        return table.sort_values(["preset", "arm", "truth", "seed", "step"], ignore_index=True)
+
+    def write_manifest(self, manifest: dict) -> None:
+        """Merges ``manifest`` into ``manifest.json`` (written atomically)."""
+        self.root.mkdir(parents=True, exist_ok=True)
+        path = self.root / MANIFEST
+        current = self.read_manifest()
+        current.update(manifest)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(current, indent=2, sort_keys=True, default=str))
+        os.replace(tmp, path)
+
+    def read_manifest(self) -> dict:
+        """The manifest, or an empty dict."""
+        path = self.root / MANIFEST
+        if not path.exists():
+            return {}
+        try:
+            return json.loads(path.read_text())
+        except json.JSONDecodeError as error:
+            raise ValueError(f"{path} is corrupt ({error}); delete it and rerun.") from None

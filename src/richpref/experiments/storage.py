@@ -48,7 +48,7 @@ class ResultStore:
             return False
         try:
             rows = pq.read_metadata(path).num_rows
-        except Exception:  # noqa: BLE001 - any unreadable file is redone
+        except Exception:  # any unreadable file is redone
             rows = -1
         if rows != self.expected_rows(task):
             path.unlink(missing_ok=True)

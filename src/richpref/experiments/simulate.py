@@ -1,0 +1,88 @@
+"""Running a preset end to end: artifact, tasks, execution, stored results."""
+
+from __future__ import annotations
+
+import platform
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from richpref import __version__
+from richpref.driving import artifact
+from richpref.driving.pool import DrivingDomain
+from richpref.experiments.executors import Progress, RunSummary, run_tasks
+from richpref.experiments.presets import domain_config, get_preset
+from richpref.experiments.runner import make_tasks
+from richpref.experiments.storage import ResultStore
+
+
+def load_domain(scale: str, artifacts: str | Path, progress=None) -> tuple[DrivingDomain, Path]:
+    """Loads (building if needed) the driving artifact of a scale."""
+    domain, directory, _ = artifact.load_or_build(domain_config(scale), artifacts, progress)
+    return domain, directory
+
+
+def simulate(
+    preset: str,
+    scale: str,
+    out: str | Path,
+    *,
+    artifacts: str | Path | None = None,
+    executor: str = "process",
+    workers: int | None = None,
+    scheduler: str | None = None,
+    runs_per_task: int = 100,
+    progress: Progress | None = None,
+    domain_progress=None,
+) -> tuple[pd.DataFrame, RunSummary]:
+    """Runs (or resumes) one preset at one scale and returns its tidy results.
+
+    Args:
+        preset: a name from :data:`~richpref.experiments.presets.PRESETS`.
+        scale: ``"quick"`` or ``"paper"``.
+        out: the output directory (results, manifest).
+        artifacts: where driving artifacts live (default ``OUT/artifacts``).
+        executor: ``"inline"``, ``"process"`` or ``"dask"`` (see
+            :func:`~richpref.experiments.executors.run_tasks`).
+        workers: processes or local Dask workers (default: all cores).
+        scheduler: a Dask scheduler address, for an existing cluster.
+        runs_per_task: runs batched into one learner.
+        progress: task progress callback.
+        domain_progress: artifact build progress callback.
+
+    Returns:
+        The preset's results (one row per run and query count) and what was executed.
+    """
+    spec = get_preset(preset)
+    sizes = spec.scale(scale)
+    out = Path(out)
+    domain, directory = load_domain(scale, artifacts or out / "artifacts", domain_progress)
+    tasks = make_tasks(spec, sizes, domain, directory, runs_per_task=runs_per_task)
+    store = ResultStore(out)
+    store.write_manifest(
+        {
+            f"preset:{preset}": {
+                "scale": scale,
+                "description": spec.description,
+                "arms": [arm.describe() for arm in spec.arms],
+                "num_truths": sizes.num_truths,
+                "seeds_per_truth": sizes.seeds_per_truth,
+                "num_queries": sizes.num_queries,
+                "tasks": sorted(task.key for task in tasks),
+                "artifact": str(directory),
+                "domain_hash": artifact.config_hash(domain.config),
+            },
+            "versions": {
+                "richpref": __version__,
+                "numpy": np.__version__,
+                "python": platform.python_version(),
+            },
+        }
+    )
+    summary = run_tasks(
+        tasks, store, executor=executor, workers=workers, scheduler=scheduler, progress=progress
+    )
+    keys = {task.key for task in tasks}
+    results = store.read(preset)
+    return results[results["task"].isin(keys)].reset_index(drop=True), summary

@@ -1,0 +1,86 @@
+"""A real two-worker Dask LocalCluster on 127.0.0.1."""
+
+import functools
+import os
+import signal
+import threading
+import time
+
+import pandas as pd
+import pytest
+
+from richpref.experiments.executors import run_tasks
+from richpref.experiments.runner import make_tasks
+from richpref.experiments.storage import ResultStore
+
+from . import flaky
+from .conftest import TINY_SCALE
+
+distributed = pytest.importorskip("distributed")
+
+
+@pytest.fixture(scope="module")
+def tasks(tiny_artifact, noisy_preset):
+    domain, directory = tiny_artifact
+    return make_tasks(noisy_preset, TINY_SCALE, domain, directory, runs_per_task=2)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0"
+    ) as cluster:
+        yield cluster
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, tasks):
+    store = ResultStore(tmp_path_factory.mktemp("inline"))
+    run_tasks(tasks, store, executor="inline")
+    return store.read()
+
+
+def test_dask_results_equal_in_process(tmp_path, tasks, cluster, reference):
+    store = ResultStore(tmp_path)
+    summary = run_tasks(tasks, store, executor="dask", scheduler=cluster.scheduler_address)
+    assert summary.computed == len(tasks)
+    pd.testing.assert_frame_equal(store.read(), reference)
+
+
+def test_own_local_cluster(tmp_path, tasks, reference):
+    store = ResultStore(tmp_path)
+    run_tasks(tasks[:2], store, executor="dask", workers=2)
+    got = store.read()
+    assert len(got) == sum(len(t.truths) * (t.num_queries + 1) for t in tasks[:2])
+    expected = reference[reference["task"].isin({t.key for t in tasks[:2]})]
+    pd.testing.assert_frame_equal(got, expected.reset_index(drop=True))
+
+
+def test_a_task_failing_once_is_retried(tmp_path, tasks, cluster, reference):
+    markers = tmp_path / "markers"
+    markers.mkdir()
+    store = ResultStore(tmp_path / "out")
+    fn = functools.partial(flaky.fail_once, markers=str(markers))
+    run_tasks(tasks, store, executor="dask", scheduler=cluster.scheduler_address, fn=fn)
+    assert len(list(markers.iterdir())) == len(tasks)  # every task failed once...
+    pd.testing.assert_frame_equal(store.read(), reference)  # ...and all were redone
+
+
+def test_a_killed_worker_loses_no_results(tmp_path, tasks, reference):
+    store = ResultStore(tmp_path)
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0"
+    ) as cluster:
+        with distributed.Client(cluster) as client:
+            pids = list(client.run(os.getpid).values())
+
+        def kill_one_worker():
+            time.sleep(1.0)  # while the first tasks are running
+            os.kill(pids[0], signal.SIGKILL)
+
+        killer = threading.Thread(target=kill_one_worker)
+        killer.start()
+        fn = functools.partial(flaky.slow, seconds=1.5)
+        run_tasks(tasks, store, executor="dask", scheduler=cluster.scheduler_address, fn=fn)
+        killer.join()
+    pd.testing.assert_frame_equal(store.read(), reference)

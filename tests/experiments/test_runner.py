@@ -1,0 +1,108 @@
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from richpref.experiments.executors import run_tasks
+from richpref.experiments.presets import PRESETS, get_preset
+from richpref.experiments.runner import MEASURES, execute, make_tasks
+from richpref.experiments.storage import ResultStore
+
+from .conftest import TINY_SCALE
+
+
+@pytest.fixture(scope="module")
+def tasks(tiny_artifact, noisy_preset):
+    domain, directory = tiny_artifact
+    return make_tasks(noisy_preset, TINY_SCALE, domain, directory, runs_per_task=3)
+
+
+def test_tasks_cover_every_run_once(tasks):
+    assert len(tasks) == 2 * 2  # two arms, four runs in batches of three
+    runs = [
+        (t.arm.name, truth, seed)
+        for t in tasks
+        for truth, seed in zip(t.truths, t.seeds, strict=True)
+    ]
+    assert len(runs) == len(set(runs)) == 2 * 2 * 2
+    assert len({t.key for t in tasks}) == len(tasks)
+
+
+def test_execute_gives_a_tidy_table(tasks, tiny_artifact):
+    domain, _ = tiny_artifact
+    table = execute(tasks[0])
+    assert len(table) == len(tasks[0].truths) * (TINY_SCALE.num_queries + 1)
+    for column in (*MEASURES, "arm", "query_type", "beta_c_user", "beta_c_model", "step", "truth"):
+        assert column in table
+    start = table[table.step == 0]
+    np.testing.assert_allclose(start.p_truth, 1 / domain.hypotheses.shape[0])
+    assert (table.regret >= 0).all()
+    asked = table[table.step > 0].groupby("run")["query"].nunique()
+    assert (asked == TINY_SCALE.num_queries).all()  # never re-asked
+
+
+def test_a_run_does_not_depend_on_its_batch(tiny_artifact, noisy_preset):
+    domain, directory = tiny_artifact
+    big = make_tasks(noisy_preset, TINY_SCALE, domain, directory, runs_per_task=4)[1]
+    small = make_tasks(noisy_preset, TINY_SCALE, domain, directory, runs_per_task=1)[4:8]
+    together = execute(big).drop(columns=["run", "task"])
+    apart = pd.concat([execute(t) for t in small]).drop(columns=["run", "task"])
+    key = ["truth", "seed", "step"]
+    together, apart = (d.sort_values(key, ignore_index=True) for d in (together, apart))
+    pd.testing.assert_frame_equal(together, apart, check_exact=False, rtol=1e-12)
+
+
+def test_inline_and_process_executors_agree_and_resume(tmp_path, tasks):
+    inline = ResultStore(tmp_path / "inline")
+    summary = run_tasks(tasks, inline, executor="inline")
+    assert summary.computed == len(tasks)
+    again = run_tasks(tasks, inline, executor="inline")
+    assert again.computed == 0 and again.skipped == len(tasks)
+    process = ResultStore(tmp_path / "process")
+    run_tasks(tasks, process, executor="process", workers=2)
+    pd.testing.assert_frame_equal(inline.read(), process.read())
+
+
+def test_interrupted_sweep_resumes_to_the_same_table(tmp_path, tasks):
+    reference = ResultStore(tmp_path / "ref")
+    run_tasks(tasks, reference, executor="inline")
+    store = ResultStore(tmp_path / "interrupted")
+
+    class Interrupt(Exception):
+        pass
+
+    def stop_after_two(done, total, rate):
+        if done == 2:
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        run_tasks(tasks, store, executor="inline", progress=stop_after_two)
+    assert sum(store.is_done(t) for t in tasks) == 2
+    # A half-written shard (e.g. the machine died mid-copy) is detected and redone.
+    broken = store.path(tasks[3])
+    broken.parent.mkdir(parents=True, exist_ok=True)
+    broken.write_bytes(b"PAR1 truncated")
+    assert not store.is_done(tasks[3])
+    summary = run_tasks(tasks, store, executor="inline")
+    assert summary.computed == len(tasks) - 2
+    pd.testing.assert_frame_equal(store.read(), reference.read())
+
+
+def test_presets_are_complete():
+    assert {"oracle", "noisy", "noisy_fig4", "beta_sweep", "skip"} <= set(PRESETS)
+    for preset in PRESETS.values():
+        assert preset.description
+        for scale in ("quick", "paper"):
+            assert preset.scale(scale).num_queries > 0
+    sweep = get_preset("beta_sweep")
+    user_betas = {arm.user.beta_f for arm in sweep.arms if arm.name.startswith("rich-betaf")}
+    assert {0.0, 0.5, 1.0, 2.5, 5.0, 10.0, math.inf} <= user_betas
+    assert all(arm.learner.beta_c == math.inf for arm in sweep.arms)
+    skip = get_preset("skip")
+    assert [a.acquisition for a in skip.arms][-1] == "skip_volume_removal"
+    assert get_preset("noisy").scale("paper").seeds_per_truth == 100
+    with pytest.raises(ValueError, match="unknown preset"):
+        get_preset("nope")
+    with pytest.raises(ValueError, match="unknown scale"):
+        get_preset("noisy").scale("huge")

@@ -91,7 +91,7 @@ pool_app = typer.Typer(help="Build and inspect the driving domain's query pool a
 app.add_typer(pool_app, name="pool")
 
 
-def _load_config(path: Path | None):
+def _load_config(path: Path | None, option: str = "--config"):
     from richpref.driving.artifact import ArtifactError, config_from_dict
     from richpref.driving.pool import DomainConfig
 
@@ -100,17 +100,15 @@ def _load_config(path: Path | None):
     try:
         data = json.loads(path.read_text())
     except FileNotFoundError:
-        raise typer.BadParameter(f"{path} does not exist.", param_hint="--config") from None
+        raise typer.BadParameter(f"{path} does not exist.", param_hint=option) from None
     except json.JSONDecodeError as error:
-        raise typer.BadParameter(
-            f"{path} is not valid JSON: {error}", param_hint="--config"
-        ) from None
+        raise typer.BadParameter(f"{path} is not valid JSON: {error}", param_hint=option) from None
     if not isinstance(data, dict):
-        raise typer.BadParameter(f"{path} must hold a JSON object.", param_hint="--config")
+        raise typer.BadParameter(f"{path} must hold a JSON object.", param_hint=option)
     try:
         return config_from_dict(data)
     except (ArtifactError, ValueError) as error:
-        raise typer.BadParameter(str(error), param_hint="--config") from None
+        raise typer.BadParameter(str(error), param_hint=option) from None
 
 
 @pool_app.command("build")
@@ -209,6 +207,139 @@ def render(
         )
     (render_gif if out.suffix.lower() == ".gif" else render_png)(domain, query, out)
     console.print(f"wrote {out}")
+
+
+def _progress_columns():
+    from rich.progress import MofNCompleteColumn, TimeRemainingColumn
+
+    return (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[rate]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    )
+
+
+def _simulate_one(
+    preset: str, scale: str, out: Path, executor: str, workers, scheduler, runs_per_task, domain
+):
+    from richpref.experiments.simulate import simulate
+
+    with Progress(*_progress_columns(), console=console) as progress:
+        domain_tasks: dict[str, int] = {}
+
+        def domain_report(stage: str, done: int, total: int) -> None:
+            if stage not in domain_tasks:
+                domain_tasks[stage] = progress.add_task(f"artifact: {stage}", total=total, rate="")
+            progress.update(domain_tasks[stage], completed=done, total=total)
+
+        task = progress.add_task(f"{preset} ({scale})", total=None, rate="")
+
+        def report(done: int, total: int, rate: float) -> None:
+            progress.update(task, completed=done, total=total, rate=f"{rate:.1f} runs/s")
+
+        results, summary = simulate(
+            preset,
+            scale,
+            out,
+            executor=executor,
+            workers=workers,
+            scheduler=scheduler,
+            runs_per_task=runs_per_task,
+            domain=domain,
+            progress=report,
+            domain_progress=domain_report,
+        )
+    console.print(
+        f"{preset}: {summary.computed} tasks computed, {summary.skipped} already done, "
+        f"{summary.seconds:.1f} s; {len(results)} rows under {out}"
+    )
+    return results
+
+
+def _check_choice(value: str, choices, name: str) -> str:
+    if value not in choices:
+        raise typer.BadParameter(f"choose one of {', '.join(choices)}.", param_hint=name)
+    return value
+
+
+@app.command()
+def simulate(
+    preset: str = typer.Argument(..., help="oracle, noisy, noisy_fig4, beta_sweep or skip."),
+    scale: str = typer.Option("quick", "--scale", help="quick or paper."),
+    executor: str = typer.Option("process", "--executor", help="inline, process or dask."),
+    workers: int | None = typer.Option(None, "--workers", min=1, help="Default: all cores."),
+    scheduler: str | None = typer.Option(
+        None, "--scheduler", help="Dask scheduler address, e.g. tcp://HOST:8786 (implies dask)."
+    ),
+    out: Path = typer.Option(Path("runs"), "--out", help="Output directory."),
+    runs_per_task: int = typer.Option(100, "--runs-per-task", min=1),
+    domain: Path | None = typer.Option(
+        None, "--domain", help="JSON DomainConfig to use instead of the scale's driving domain."
+    ),
+) -> None:
+    """Runs (or resumes) one preset's simulations; results go to OUT/results."""
+    from richpref.experiments.executors import EXECUTORS
+    from richpref.experiments.presets import PRESETS, SCALES
+
+    _check_choice(preset, sorted(PRESETS), "PRESET")
+    _check_choice(scale, SCALES, "--scale")
+    executor = "dask" if scheduler else _check_choice(executor, EXECUTORS, "--executor")
+    config = _load_config(domain, "--domain") if domain else None
+    _simulate_one(preset, scale, out, executor, workers, scheduler, runs_per_task, config)
+
+
+@app.command()
+def analyze(
+    out: Path = typer.Argument(Path("runs"), help="A directory written by `richpref simulate`."),
+) -> None:
+    """Statistics, figures, claims and report.md from stored results."""
+    from richpref.experiments.report import analyze as run_analysis
+
+    try:
+        analysis = run_analysis(out)
+    except ValueError as error:
+        _fail(error)
+    console.print(
+        f"wrote {analysis.report}, {analysis.stats_csv}, {analysis.claims_csv} and "
+        f"{len(analysis.figures)} figures"
+    )
+    import pandas as pd
+
+    claims = pd.read_csv(analysis.claims_csv)
+    table = Table(title="claims of the paper")
+    table.add_column("claim")
+    table.add_column("reproduces")
+    for row in claims.itertuples():
+        table.add_row(row.claim, row.reproduces)
+    console.print(table)
+
+
+@app.command()
+def reproduce(
+    scale: str = typer.Option("quick", "--scale", help="quick (minutes) or paper."),
+    executor: str = typer.Option("process", "--executor", help="inline, process or dask."),
+    workers: int | None = typer.Option(None, "--workers", min=1),
+    scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address."),
+    out: Path = typer.Option(Path("runs"), "--out", help="Output directory."),
+    domain: Path | None = typer.Option(
+        None, "--domain", help="JSON DomainConfig to use instead of the scale's driving domain."
+    ),
+) -> None:
+    """Builds or loads the artifact, runs every preset, then writes stats, figures and report."""
+    from richpref.experiments.executors import EXECUTORS
+    from richpref.experiments.presets import PRESETS, SCALES
+
+    _check_choice(scale, SCALES, "--scale")
+    executor = "dask" if scheduler else _check_choice(executor, EXECUTORS, "--executor")
+    start = time.perf_counter()
+    config = _load_config(domain, "--domain") if domain else None
+    for preset in PRESETS:
+        _simulate_one(preset, scale, out, executor, workers, scheduler, 100, config)
+    analyze(out)
+    console.print(f"reproduce ({scale}) finished in {time.perf_counter() - start:.1f} s")
 
 
 if __name__ == "__main__":  # pragma: no cover

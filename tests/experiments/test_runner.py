@@ -31,7 +31,8 @@ def test_tasks_cover_every_run_once(tasks):
 
 def test_execute_gives_a_tidy_table(tasks, tiny_artifact):
     domain, _ = tiny_artifact
-    table = execute(tasks[0])
+    result = execute(tasks[0])
+    table = result.measures
     assert len(table) == len(tasks[0].truths) * (TINY_SCALE.num_queries + 1)
     for column in (*MEASURES, "arm", "query_type", "beta_c_user", "beta_c_model", "step", "truth"):
         assert column in table
@@ -40,14 +41,19 @@ def test_execute_gives_a_tidy_table(tasks, tiny_artifact):
     assert (table.regret >= 0).all()
     asked = table[table.step > 0].groupby("run")["query"].nunique()
     assert (asked == TINY_SCALE.num_queries).all()  # never re-asked
+    beliefs = result.beliefs
+    seed0 = sum(s == 0 for s in tasks[0].seeds)
+    assert len(beliefs) == seed0 * domain.hypotheses.shape[0]
+    np.testing.assert_allclose(beliefs.groupby("truth").probability.sum(), 1.0)
+    assert beliefs.dot.max() == pytest.approx(1.0)
 
 
 def test_a_run_does_not_depend_on_its_batch(tiny_artifact, noisy_preset):
     domain, directory = tiny_artifact
     big = make_tasks(noisy_preset, TINY_SCALE, domain, directory, runs_per_task=4)[1]
     small = make_tasks(noisy_preset, TINY_SCALE, domain, directory, runs_per_task=1)[4:8]
-    together = execute(big).drop(columns=["run", "task"])
-    apart = pd.concat([execute(t) for t in small]).drop(columns=["run", "task"])
+    together = execute(big).measures.drop(columns=["run", "task"])
+    apart = pd.concat([execute(t).measures for t in small]).drop(columns=["run", "task"])
     key = ["truth", "seed", "step"]
     together, apart = (d.sort_values(key, ignore_index=True) for d in (together, apart))
     pd.testing.assert_frame_equal(together, apart, check_exact=False, rtol=1e-12)

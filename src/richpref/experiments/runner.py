@@ -69,6 +69,21 @@ def arm_hash(arm: Arm) -> int:
     return int(stable_hash(arm.describe())[:16], 16)
 
 
+@dataclass(frozen=True)
+class TaskResult:
+    """What a task produces.
+
+    Attributes:
+        measures: one row per run and query count (see :func:`execute`).
+        beliefs: the final belief of every run with seed 0: one row per (run, hypothesis) with
+            its probability and its dot product with the run's ground truth (for the paper's
+            scatter plots).
+    """
+
+    measures: pd.DataFrame
+    beliefs: pd.DataFrame
+
+
 @functools.lru_cache(maxsize=2)
 def _domain(path: str) -> DrivingDomain:
     return artifact.load(path)
@@ -80,13 +95,13 @@ def _scorer(path: str, arm_learner, acquisition: str) -> PoolScorer:
     return PoolScorer(domain.hypotheses, domain.delta_phi, arm_learner, acquisition)
 
 
-def execute(task: Task) -> pd.DataFrame:
+def execute(task: Task) -> TaskResult:
     """Runs a task and returns its tidy results.
 
     Returns:
-        One row per run and query count, with the arm's fields, ``truth``, ``seed``, ``step``,
-        the four measures, the query asked to reach that step, the answer, and the number of
-        skips so far.
+        ``measures``: one row per run and query count, with the arm's fields, ``truth``,
+        ``seed``, ``step``, the four measures, the query asked to reach that step, the answer,
+        and the number of skips so far; ``beliefs``: final beliefs of the seed-0 runs.
     """
     domain = _domain(task.artifact)
     arm = task.arm
@@ -150,7 +165,23 @@ def execute(task: Task) -> pd.DataFrame:
     for name, value in {"preset": task.preset, "task": task.key, **arm.describe()}.items():
         table[name] = value
     table["truth_rank"] = table["truth"].map({int(t): i for i, t in enumerate(domain.truths)})
-    return table
+    return TaskResult(table, _final_beliefs(task, domain, learner.probabilities, truths))
+
+
+def _final_beliefs(task: Task, domain: DrivingDomain, probs: np.ndarray, truths) -> pd.DataFrame:
+    keep = np.flatnonzero(np.asarray(task.seeds) == 0)
+    num_h = domain.hypotheses.shape[0]
+    dots = domain.hypotheses[truths[keep]] @ domain.hypotheses.T  # (k, H)
+    return pd.DataFrame(
+        {
+            "preset": task.preset,
+            "arm": task.arm.name,
+            "truth": np.repeat(truths[keep], num_h),
+            "hypothesis": np.tile(np.arange(num_h), keep.size),
+            "probability": probs[keep].ravel(),
+            "dot": dots.ravel(),
+        }
+    )
 
 
 def make_tasks(

@@ -10,16 +10,19 @@ import pandas as pd
 
 from richpref import __version__
 from richpref.driving import artifact
-from richpref.driving.pool import DrivingDomain
+from richpref.driving.pool import DomainConfig, DrivingDomain
 from richpref.experiments.executors import Progress, RunSummary, run_tasks
 from richpref.experiments.presets import domain_config, get_preset
 from richpref.experiments.runner import make_tasks
 from richpref.experiments.storage import ResultStore
 
 
-def load_domain(scale: str, artifacts: str | Path, progress=None) -> tuple[DrivingDomain, Path]:
-    """Loads (building if needed) the driving artifact of a scale."""
-    domain, directory, _ = artifact.load_or_build(domain_config(scale), artifacts, progress)
+def load_domain(
+    scale: str, artifacts: str | Path, progress=None, config: DomainConfig | None = None
+) -> tuple[DrivingDomain, Path]:
+    """Loads (building if needed) the driving artifact of a scale, or of ``config``."""
+    config = config or domain_config(scale)
+    domain, directory, _ = artifact.load_or_build(config, artifacts, progress)
     return domain, directory
 
 
@@ -29,6 +32,7 @@ def simulate(
     out: str | Path,
     *,
     artifacts: str | Path | None = None,
+    domain: DomainConfig | None = None,
     executor: str = "process",
     workers: int | None = None,
     scheduler: str | None = None,
@@ -43,6 +47,7 @@ def simulate(
         scale: ``"quick"`` or ``"paper"``.
         out: the output directory (results, manifest).
         artifacts: where driving artifacts live (default ``OUT/artifacts``).
+        domain: a driving domain config instead of the scale's default.
         executor: ``"inline"``, ``"process"`` or ``"dask"`` (see
             :func:`~richpref.experiments.executors.run_tasks`).
         workers: processes or local Dask workers (default: all cores).
@@ -57,7 +62,7 @@ def simulate(
     spec = get_preset(preset)
     sizes = spec.scale(scale)
     out = Path(out)
-    domain, directory = load_domain(scale, artifacts or out / "artifacts", domain_progress)
+    domain, directory = load_domain(scale, artifacts or out / "artifacts", domain_progress, domain)
     tasks = make_tasks(spec, sizes, domain, directory, runs_per_task=runs_per_task)
     store = ResultStore(out)
     store.write_manifest(

@@ -3,6 +3,7 @@
 Layout under the output directory::
 
     results/<preset>/<task key>.parquet   one task's tidy rows
+    beliefs/<preset>/<task key>.parquet   final beliefs of its seed-0 runs
     manifest.json                         what was asked for: presets, scale, domain, versions
 
 A shard is written to a temporary file and renamed into place, so it is either complete or
@@ -20,9 +21,10 @@ from pathlib import Path
 import pandas as pd
 import pyarrow.parquet as pq
 
-from richpref.experiments.runner import Task
+from richpref.experiments.runner import Task, TaskResult
 
 RESULTS = "results"
+BELIEFS = "beliefs"
 MANIFEST = "manifest.json"
 
 
@@ -32,9 +34,9 @@ class ResultStore:
     def __init__(self, root: str | os.PathLike) -> None:
         self.root = Path(root)
 
-    def path(self, task: Task) -> Path:
-        """Where ``task``'s shard lives."""
-        return self.root / RESULTS / task.preset / f"{task.key}.parquet"
+    def path(self, task: Task, kind: str = RESULTS) -> Path:
+        """Where ``task``'s shard of ``kind`` (results or beliefs) lives."""
+        return self.root / kind / task.preset / f"{task.key}.parquet"
 
     @staticmethod
     def expected_rows(task: Task) -> int:
@@ -44,7 +46,7 @@ class ResultStore:
     def is_done(self, task: Task) -> bool:
         """Whether a complete, readable shard exists (a broken one is removed)."""
         path = self.path(task)
-        if not path.exists():
+        if not path.exists() or not self.path(task, BELIEFS).exists():
             return False
         try:
             rows = pq.read_metadata(path).num_rows
@@ -55,31 +57,38 @@ class ResultStore:
             return False
         return True
 
-    def write(self, task: Task, table: pd.DataFrame) -> Path:
-        """Writes ``task``'s results atomically.
+    def write(self, task: Task, result: TaskResult) -> Path:
+        """Writes ``task``'s results atomically (beliefs first, so results imply beliefs).
 
         Raises:
-            ValueError: if the table does not hold the task's rows.
+            ValueError: if the results do not hold the task's rows.
         """
-        if len(table) != self.expected_rows(task):
+        if len(result.measures) != self.expected_rows(task):
             raise ValueError(
-                f"task {task.key} should have {self.expected_rows(task)} rows, got {len(table)}."
+                f"task {task.key} should have {self.expected_rows(task)} rows, "
+                f"got {len(result.measures)}."
             )
-        path = self.path(task)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".tmp-{os.getpid()}")
-        table.to_parquet(tmp, index=False)
-        os.replace(tmp, path)
-        return path
+        for kind, table in ((BELIEFS, result.beliefs), (RESULTS, result.measures)):
+            path = self.path(task, kind)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".tmp-{os.getpid()}")
+            table.to_parquet(tmp, index=False)
+            os.replace(tmp, path)
+        return self.path(task)
 
-    def read(self, preset: str | None = None) -> pd.DataFrame:
-        """Every complete shard (of one preset, or all), concatenated and sorted."""
+    def read(self, preset: str | None = None, kind: str = RESULTS) -> pd.DataFrame:
+        """Every complete shard of ``kind`` (of one preset, or all), concatenated and sorted."""
         pattern = f"{preset}/*.parquet" if preset else "*/*.parquet"
-        files = sorted((self.root / RESULTS).glob(pattern))
+        files = sorted((self.root / kind).glob(pattern))
         if not files:
             return pd.DataFrame()
         table = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
-        return table.sort_values(["preset", "arm", "truth", "seed", "step"], ignore_index=True)
+        order = (
+            ["preset", "arm", "truth", "seed", "step"]
+            if kind == RESULTS
+            else ["preset", "arm", "truth", "hypothesis"]
+        )
+        return table.sort_values(order, ignore_index=True)
 
     def write_manifest(self, manifest: dict) -> None:
         """Merges ``manifest`` into ``manifest.json`` (written atomically)."""

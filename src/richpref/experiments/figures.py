@@ -1,0 +1,143 @@
+"""Figures matching the paper's (matplotlib, written as PNG and PDF).
+
+* :func:`measures_figure`: the four measures against the number of queries, mean with a
+  standard-error band over ground truths (the oracle, noisy and skip figures).
+* :func:`scatter_figure`: every hypothesis' final probability against its dot product with the
+  truth (the noisy and skip scatter figures).
+* :func:`sweep_figure`: the four measures after the last query across the simulated beta_f.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from richpref.experiments.statistics import MEASURES
+
+TITLES = {
+    "p_truth": r"$P(\theta_{GT})$",
+    "close_mass": r"mass with $\theta\cdot\theta_{GT}>0.9$",
+    "map_alignment": r"$\theta_{GT}\cdot\hat\theta$",
+    "regret": "regret",
+}
+
+
+def save(fig: Figure, path: str | Path) -> list[Path]:
+    """Writes ``fig`` as ``path`` with ``.png`` and ``.pdf``; returns both paths."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    out = []
+    for suffix in (".png", ".pdf"):
+        target = path.with_suffix(suffix)
+        fig.savefig(target, dpi=130, bbox_inches="tight")
+        out.append(target)
+    return out
+
+
+def _per_truth(table: pd.DataFrame, measure: str) -> pd.DataFrame:
+    """Mean over seeds per (arm, truth, step), then mean and SE over truths per (arm, step)."""
+    per_truth = table.groupby(["arm", "truth", "step"])[measure].mean().reset_index()
+    stats = per_truth.groupby(["arm", "step"])[measure].agg(["mean", "std", "count"])
+    stats["se"] = stats["std"].fillna(0.0) / np.sqrt(stats["count"])
+    return stats.reset_index()
+
+
+def measures_figure(table: pd.DataFrame, arms: list[str] | None = None, title: str = "") -> Figure:
+    """Four panels, one per measure: mean over ground truths ± one standard error."""
+    arms = arms or sorted(table["arm"].unique())
+    fig = Figure(figsize=(14, 3.4))
+    axes = fig.subplots(1, 4)
+    for ax, measure in zip(axes, MEASURES, strict=True):
+        stats = _per_truth(table[table["arm"].isin(arms)], measure)
+        for arm in arms:
+            rows = stats[stats["arm"] == arm]
+            ax.plot(rows["step"], rows["mean"], label=arm, lw=1.6)
+            ax.fill_between(
+                rows["step"], rows["mean"] - rows["se"], rows["mean"] + rows["se"], alpha=0.2
+            )
+        ax.set_title(TITLES[measure])
+        ax.set_xlabel("number of queries")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def scatter_figure(beliefs: pd.DataFrame, arms: list[str], truth: int | None = None) -> Figure:
+    """Final probability of every hypothesis against its dot product with the ground truth."""
+    truth = int(beliefs["truth"].min()) if truth is None else truth
+    fig = Figure(figsize=(4.2 * len(arms), 3.6))
+    axes = np.atleast_1d(fig.subplots(1, len(arms), sharey=True))
+    for ax, arm in zip(axes, arms, strict=True):
+        rows = beliefs[(beliefs["arm"] == arm) & (beliefs["truth"] == truth)]
+        ax.scatter(rows["dot"], rows["probability"], s=6, alpha=0.6)
+        ax.set_title(f"{arm} (truth {truth})")
+        ax.set_xlabel(r"$\theta\cdot\theta_{GT}$")
+        ax.set_yscale("symlog", linthresh=1e-4)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel(r"$P(\theta)$ after the last query")
+    fig.tight_layout()
+    return fig
+
+
+def _beta_of(arm: str) -> float:
+    return float(arm.split("=", 1)[1])
+
+
+def sweep_figure(table: pd.DataFrame) -> Figure:
+    """The four measures after the last query across the simulated beta_f (beta_sweep)."""
+    final = table[table["step"] == table["step"].max()]
+    sweep_arms = sorted(
+        (a for a in final["arm"].unique() if a.startswith("rich-betaf_s=")), key=_beta_of
+    )
+    betas = [_beta_of(a) for a in sweep_arms]
+    finite = [b for b in betas if math.isfinite(b)]
+    inf_at = (max(finite) * 2) if finite else 1.0
+    xs = [b if math.isfinite(b) else inf_at for b in betas]
+    fig = Figure(figsize=(14, 3.4))
+    axes = fig.subplots(1, 4)
+    for ax, measure in zip(axes, MEASURES, strict=True):
+        stats = _per_truth(final, measure).set_index("arm")
+        means = [stats.loc[a, "mean"] for a in sweep_arms]
+        ses = [stats.loc[a, "se"] for a in sweep_arms]
+        ax.errorbar(xs, means, yerr=ses, marker="o", label=r"rich, $\beta^f_m=2.5$")
+        for ref, style in (("comparison", "--"), ("rich-oracle", ":")):
+            if ref in stats.index:
+                ax.axhline(stats.loc[ref, "mean"], ls=style, color="grey", label=ref)
+        ax.set_xscale("symlog", linthresh=0.5)
+        ax.set_xticks(xs)
+        ax.set_xticklabels([f"{b:g}" if math.isfinite(b) else "∞" for b in betas], fontsize=7)
+        ax.set_xlabel(r"simulated $\beta^f_s$")
+        ax.set_title(TITLES[measure])
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def preset_figures(
+    preset: str, table: pd.DataFrame, beliefs: pd.DataFrame, out: str | Path
+) -> list[Path]:
+    """All figures of one preset's results, written under ``out``; returns the PNG paths."""
+    out = Path(out)
+    written = []
+    arms = sorted(table["arm"].unique())
+    main = [a for a in arms if "-information_gain" not in a and "-random" not in a]
+    if preset == "beta_sweep":
+        written.append(save(sweep_figure(table), out / f"{preset}_sweep")[0])
+        main = [a for a in main if not a.startswith("rich-betaf_s=")] + [
+            a for a in arms if a in ("rich-betaf_s=0", "rich-betaf_s=2.5")
+        ]
+    written.append(save(measures_figure(table, main, preset), out / f"{preset}_measures")[0])
+    if len(main) != len(arms):
+        written.append(save(measures_figure(table, arms, preset), out / f"{preset}_all_arms")[0])
+    if not beliefs.empty and preset in ("noisy", "noisy_fig4", "skip", "oracle"):
+        scatter_arms = [a for a in main if a in set(beliefs["arm"])]
+        written.append(save(scatter_figure(beliefs, scatter_arms), out / f"{preset}_scatter")[0])
+    return written

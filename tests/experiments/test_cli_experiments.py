@@ -1,0 +1,46 @@
+import json
+
+import pandas as pd
+from typer.testing import CliRunner
+
+from richpref.cli import app
+
+runner = CliRunner()
+TINY_JSON = {
+    "num_train_envs": 4,
+    "num_test_envs": 1,
+    "test_starts_per_env": 2,
+    "num_hypotheses": 40,
+    "num_plausible": 6,
+    "num_truths": 6,
+    "min_plausible_fraction": 0.6,
+    "scale_samples": 100,
+    "optimizer": {"num_restarts": 1, "num_samples": 64, "iterations": 5},
+}
+
+
+def test_reproduce_quick_on_a_tiny_domain(tmp_path):
+    domain = tmp_path / "tiny.json"
+    domain.write_text(json.dumps(TINY_JSON))
+    out = tmp_path / "runs"
+    args = ["--executor", "inline", "--domain", str(domain), "--out", str(out)]
+    result = runner.invoke(app, ["reproduce", "--scale", "quick", *args])
+    assert result.exit_code == 0, result.output
+    assert "reproduce (quick) finished" in result.output
+    for name in ("report.md", "stats.csv", "stats.md", "claims.csv", "claims.md", "manifest.json"):
+        assert (out / name).exists(), name
+    claims = pd.read_csv(out / "claims.csv")
+    assert "not run" not in set(claims.reproduces)
+    again = runner.invoke(app, ["simulate", "noisy", "--scale", "quick", *args])
+    assert again.exit_code == 0 and "0 tasks computed" in again.output  # resumed: nothing to do
+
+
+def test_bad_arguments(tmp_path):
+    result = runner.invoke(app, ["simulate", "nope"])
+    assert result.exit_code != 0 and "oracle" in result.output
+    result = runner.invoke(app, ["simulate", "noisy", "--scale", "huge"])
+    assert result.exit_code != 0 and "quick" in result.output
+    result = runner.invoke(app, ["simulate", "noisy", "--executor", "cloud"])
+    assert result.exit_code != 0 and "dask" in result.output
+    result = runner.invoke(app, ["analyze", str(tmp_path)])
+    assert result.exit_code == 1 and "no results" in " ".join(result.output.split())

@@ -1,0 +1,71 @@
+import numpy as np
+import pandas as pd
+import pytest
+
+from richpref.experiments import statistics
+from richpref.experiments.executors import run_tasks
+from richpref.experiments.presets import PRESETS
+from richpref.experiments.report import analyze
+from richpref.experiments.runner import make_tasks
+from richpref.experiments.storage import ResultStore
+
+from .conftest import TINY_SCALE
+
+
+@pytest.fixture(scope="module")
+def analyzed(tmp_path_factory, tiny_artifact):
+    domain, directory = tiny_artifact
+    out = tmp_path_factory.mktemp("runs")
+    store = ResultStore(out)
+    for preset in PRESETS.values():
+        tasks = make_tasks(preset, TINY_SCALE, domain, directory, runs_per_task=8)
+        run_tasks(tasks, store, executor="inline")
+    return out, analyze(out)
+
+
+def test_analysis_writes_everything(analyzed):
+    out, analysis = analyzed
+    report = analysis.report.read_text()
+    assert "## Claims" in report and "## noisy" in report and "## beta_sweep" in report
+    for figure in analysis.figures:
+        assert figure.exists() and figure.with_suffix(".pdf").exists()
+        assert f"]({figure.relative_to(out).as_posix()})" in report
+    names = {f.stem for f in analysis.figures}
+    assert {"oracle_measures", "noisy_scatter", "beta_sweep_sweep", "skip_measures"} <= names
+    stats = pd.read_csv(analysis.stats_csv)
+    assert set(stats.measure) == set(statistics.MEASURES)
+    assert {("comparison", "rich"), ("no-skip", "skip-allowed")} <= set(
+        zip(stats.arm_a, stats.arm_b, strict=True)
+    )
+    claims = pd.read_csv(analysis.claims_csv)
+    assert len(claims) >= 12
+    assert set(claims.reproduces) <= {"yes", "no", "partly", "not run"}
+    assert "not run" not in set(claims.reproduces)
+
+
+def test_mixed_model_detects_a_real_effect_and_not_a_null_one():
+    rng = np.random.default_rng(0)
+    rows = []
+    for truth in range(8):
+        offset = rng.normal()
+        for arm, shift in (("comparison", 0.0), ("rich", 0.5)):
+            for seed in range(5):
+                for step in range(6):
+                    value = offset + shift + 0.1 * step + rng.normal(scale=0.3)
+                    rows.append((truth, arm, seed, step, value))
+    table = pd.DataFrame(rows, columns=["truth", "arm", "seed", "step", "close_mass"])
+    table["preset"] = "synthetic"
+    real = statistics.compare(table, "close_mass", "comparison", "rich")
+    assert real.effect == pytest.approx(0.5, abs=0.05)
+    assert real.p < 1e-6 and real.b_better
+    assert real.anova_p < 1e-3 and real.anova_df1 == 1 and real.anova_df2 == 7
+    null = table.copy()
+    null.loc[null.arm == "rich", "close_mass"] -= 0.5
+    none = statistics.compare(null, "close_mass", "comparison", "rich")
+    assert none.p > 0.01
+
+
+def test_format_p():
+    assert statistics.format_p(1e-6) == "< .0001"
+    assert statistics.format_p(0.02) == "= .02"
+    assert statistics.format_p(float("nan")) == "n/a"

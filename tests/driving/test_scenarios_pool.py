@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import numpy as np
@@ -94,14 +95,18 @@ def test_small_domain_shapes_and_units(domain):
     num_pairs = 4 * 15
     assert 0 < domain.delta_phi.shape[0] <= num_pairs
     assert domain.query_env.shape == (domain.delta_phi.shape[0],)
-    assert np.linalg.norm(domain.delta_phi, axis=1).max() == pytest.approx(1.0)
+    np.testing.assert_allclose(np.linalg.norm(domain.delta_phi, axis=1), 1.0)
     assert domain.test_features.shape == (30, 4, 7)
     assert np.all(domain.scale > 0)
     # delta_phi is the scaled difference of the stored trajectories' features.
     q = 0
     env, (a, b) = domain.query_env[q], domain.query_pair[q]
     raw = domain.train_features[env, a] - domain.train_features[env, b]
-    np.testing.assert_allclose(domain.delta_phi[q], raw / domain.scale / domain.norm, rtol=1e-9)
+    scaled = raw / domain.scale
+    assert domain.delta_norm[q] == pytest.approx(np.linalg.norm(scaled))
+    expected = scaled / np.linalg.norm(scaled)
+    np.testing.assert_allclose(domain.delta_phi[q], expected, rtol=1e-9)
+    assert domain.norm == 1.0
     states_a, states_b = domain.query_states(q)
     assert states_a.shape == states_b.shape == (WORLD.horizon, 4)
 
@@ -131,7 +136,19 @@ def test_domain_build_is_deterministic(domain):
     np.testing.assert_array_equal(again.test_features, domain.test_features)
 
 
+def test_other_normalisations():
+    domain = build_domain(dataclasses.replace(SMALL, delta_normalization="max"))
+    norms = np.linalg.norm(domain.delta_phi, axis=1)
+    assert norms.max() == pytest.approx(1.0)
+    np.testing.assert_allclose(domain.delta_norm / domain.norm, norms, rtol=1e-9)
+    clipped = build_domain(dataclasses.replace(SMALL, delta_normalization="clip"))
+    expected = np.minimum(1.0, clipped.delta_norm)
+    np.testing.assert_allclose(np.linalg.norm(clipped.delta_phi, axis=1), expected, rtol=1e-9)
+
+
 def test_config_validation():
+    with pytest.raises(ValueError, match="delta_normalization"):
+        DomainConfig(delta_normalization="l1")
     with pytest.raises(ValueError, match="num_train_envs"):
         DomainConfig(num_train_envs=0)
     with pytest.raises(ValueError, match="hypotheses"):

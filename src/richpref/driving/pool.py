@@ -3,10 +3,24 @@
 Units. Raw feature counts differ by orders of magnitude (``reverse`` is tiny, ``road`` is
 about 5), so every reward is computed on scaled features ``Phi / scale``, where ``scale`` is
 the per-feature standard deviation of Phi over random control sequences (uniform within the
-bounds) in the training environments: derived from the data, independent of any reward. The
-pool's differences are further divided by their largest norm so that ``|delta_phi| <= 1``;
-regret tables use the same units, so ``theta . delta_phi`` and the regret of the learning core
-are in one currency. ``scale`` and ``norm`` are stored with the artifact.
+bounds) in the training environments: derived from the data, independent of any reward.
+The authors then "scaled delta_phi to norm <= 1", which admits several readings, chosen by
+``delta_normalization``:
+
+* ``"unit"`` (default): each query's scaled difference is divided by its norm. ``theta .
+  delta_phi`` is then of order one and the paper's betas (estimated in such units) keep their
+  meaning.
+* ``"clip"``: divided by ``max(1, |delta_phi|)``. A quarter of the default pool then has
+  ``|delta_phi| < 0.13`` (near-identical trajectory pairs); with noisy users, expected volume
+  removal prefers exactly those (every hypothesis predicts ~50/50 on them, which maximises
+  ``sum p̄ (1 - p̄)``) and learns nothing, unlike in the paper; information gain is unaffected.
+* ``"max"``: every difference divided by the pool's largest norm: rewards stay exactly linear
+  across queries, but the median difference is ~0.1 and beta_c = 1.6 answers are nearly
+  random.
+
+Regret tables are in ``Phi / scale / norm`` units (``norm`` = 1 except for ``"max"``, where it
+is the largest norm). ``scale``, ``norm`` and each query's scaled norm ``delta_norm`` are
+stored with the artifact.
 
 Steps (:func:`build_domain`):
 
@@ -73,6 +87,9 @@ class DomainConfig:
         num_truths: ground truths drawn from the hypotheses.
         min_delta_norm: pairs with ``|delta_phi|`` below this fraction of the median norm are
             dropped as negligible.
+        delta_normalization: ``"unit"`` (each query's difference divided by its norm),
+            ``"clip"`` (by ``max(1, norm)``) or ``"max"`` (all by the largest norm); see the
+            module docstring.
         scale_samples: random control sequences per training environment for the scales.
         max_plausible_candidates: give up after testing this many candidate rewards.
         seed: the seed of every random choice.
@@ -89,6 +106,7 @@ class DomainConfig:
     min_plausible_fraction: float = 0.95
     num_truths: int = 20
     min_delta_norm: float = 1e-3
+    delta_normalization: str = "unit"
     scale_samples: int = 1000
     max_plausible_candidates: int = 2000
     seed: int = 0
@@ -113,6 +131,11 @@ class DomainConfig:
             raise ValueError(f"num_plausible must be an integer >= 2, got {self.num_plausible!r}.")
         if not 0 < self.min_plausible_fraction <= 1:
             raise ValueError("min_plausible_fraction must be in (0, 1].")
+        if self.delta_normalization not in ("unit", "clip", "max"):
+            raise ValueError(
+                "delta_normalization must be 'unit', 'clip' or 'max', "
+                f"got {self.delta_normalization!r}."
+            )
         if self.hypotheses not in ("grid", "sphere"):
             raise ValueError(f"hypotheses must be 'grid' or 'sphere', got {self.hypotheses!r}.")
         if self.num_truths > self.num_hypotheses:
@@ -129,7 +152,7 @@ class DrivingDomain:
     Attributes:
         config: how it was built.
         scale: per-feature scale, ``(7,)``; rewards are ``theta . Phi / scale``.
-        norm: the pool's largest scaled difference norm (``delta_phi`` is divided by it).
+        norm: the constant regret tables (and, for ``"max"``, ``delta_phi``) are divided by.
         hypotheses: ``(H, 7)``, unit norm.
         truths: ground-truth indices into ``hypotheses``, ``(num_truths,)``.
         plausible: the plausible reward weights, ``(K, 7)``.
@@ -140,6 +163,8 @@ class DrivingDomain:
         query_env: environment of each query, ``(P,)``.
         query_pair: the two plausible-reward indices (A, B) of each query, ``(P, 2)``.
         delta_phi: ``(P, 7)``, in scaled units with norms at most one.
+        delta_norm: each query's norm of ``(Phi_A - Phi_B) / scale`` before normalisation,
+            ``(P,)``.
         test_features: every hypothesis' optimal trajectory's features in every test
             situation, ``(H, S, 7)``, in the units of ``delta_phi``.
         test_controls: those trajectories' controls, ``(H, S, T, 2)``.
@@ -158,6 +183,7 @@ class DrivingDomain:
     query_env: np.ndarray
     query_pair: np.ndarray
     delta_phi: np.ndarray
+    delta_norm: np.ndarray
     test_features: np.ndarray
     test_controls: np.ndarray
 
@@ -286,8 +312,14 @@ def build_domain(
     controls = controls[envs, best].transpose(1, 0, 2, 3)  # (E, K, T, 2)
     features = features[envs, best].transpose(1, 0, 2)  # (E, K, 7)
     query_env, query_pair, delta = _pairs(features, scale, config.min_delta_norm)
-    norm = float(np.linalg.norm(delta, axis=1).max())
-    delta_phi = delta / norm
+    delta_norm = np.linalg.norm(delta, axis=1)
+    if config.delta_normalization == "max":
+        norm = float(delta_norm.max())
+        delta_phi = delta / norm
+    else:
+        norm = 1.0
+        divisor = delta_norm if config.delta_normalization == "unit" else np.maximum(1, delta_norm)
+        delta_phi = delta / divisor[:, None]
 
     num_h, num_s = len(hypotheses), len(test)
     test_features = np.empty((num_h, num_s, 7))
@@ -318,6 +350,7 @@ def build_domain(
         query_env=query_env,
         query_pair=query_pair,
         delta_phi=delta_phi,
+        delta_norm=delta_norm,
         test_features=test_features,
         test_controls=test_controls,
     )
@@ -357,7 +390,7 @@ def _plausible_rewards(hypotheses, train: Environments, scale, config: DomainCon
     num_e, world = len(train), config.world
     accepted, controls, features = [], [], []
     batch = max(1, 4096 // num_e)
-    tested = 0
+    tested, best_fraction = 0, 0.0
     for start in range(0, order.size, batch):
         candidates = order[start : start + batch]
         c_index = np.repeat(candidates, num_e)
@@ -370,6 +403,7 @@ def _plausible_rewards(hypotheses, train: Environments, scale, config: DomainCon
         ).reshape(candidates.size, num_e)
         sol_controls = solution.controls.reshape(candidates.size, num_e, world.horizon, 2)
         sol_features = solution.features.reshape(candidates.size, num_e, 7)
+        best_fraction = max(best_fraction, float(ok.mean(axis=1).max()))
         for k in np.flatnonzero(ok.mean(axis=1) >= config.min_plausible_fraction):
             if len(accepted) < config.num_plausible:
                 accepted.append(candidates[k])
@@ -381,8 +415,10 @@ def _plausible_rewards(hypotheses, train: Environments, scale, config: DomainCon
             break
     if len(accepted) < config.num_plausible:
         raise RuntimeError(
-            f"found only {len(accepted)} plausible rewards among {tested} candidates; raise "
-            "max_plausible_candidates or lower num_plausible."
+            f"found only {len(accepted)} plausible rewards among {tested} candidates (the best "
+            f"was plausible in {best_fraction:.0%} of the training environments, "
+            f"min_plausible_fraction is {config.min_plausible_fraction:.0%}); lower "
+            "min_plausible_fraction or num_plausible, or raise max_plausible_candidates."
         )
     return (
         hypotheses[np.array(accepted)],

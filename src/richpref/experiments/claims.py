@@ -59,10 +59,14 @@ def _significant_claim(stats, cid, text, paper, preset, a, b, measure, alpha) ->
     return Claim(cid, text, paper, measured, verdict)
 
 
-def _final_means(results: pd.DataFrame, preset: str, measure: str) -> pd.Series:
+def _curve_means(results: pd.DataFrame, preset: str, measure: str) -> pd.Series:
+    """Per arm: the measure averaged over all query counts (per truth first).
+
+    With oracle comparisons every arm may reach the truth before the last query, so the final
+    value alone cannot show an interpolation; the height of the learning curve can.
+    """
     data = results[results.preset == preset]
-    final = data[data.step == data.step.max()]
-    return final.groupby(["arm", "truth"])[measure].mean().groupby("arm").mean()
+    return data.groupby(["arm", "truth"])[measure].mean().groupby("arm").mean()
 
 
 def _sweep_claim(results: pd.DataFrame) -> Claim:
@@ -75,21 +79,22 @@ def _sweep_claim(results: pd.DataFrame) -> Claim:
         return Claim("sweep-interpolates", text, paper, "preset 'beta_sweep' not run", "not run")
     parts, ok = [], []
     for measure in ("close_mass", "p_truth"):
-        means = _final_means(results, "beta_sweep", measure)
+        means = _curve_means(results, "beta_sweep", measure)
         sweep = sorted(
             (float(a.split("=", 1)[1]), v)
             for a, v in means.items()
             if a.startswith("rich-betaf_s=")
         )
         _, values = zip(*sweep, strict=True)
-        rho = spearmanr(np.arange(len(values)), values).statistic
+        rho = spearmanr(np.arange(len(values)), values).statistic if np.ptp(values) > 0 else np.nan
         low, high = values[0], values[-1]
         comparison, oracle = means.get("comparison", np.nan), means.get("rich-oracle", np.nan)
         within = comparison - 1e-9 <= low and high <= oracle + 1e-9
-        ok.append(rho > 0.5 and high > low and within)
+        ok.append(bool(np.isfinite(rho) and rho > 0.5 and high > low and within))
         parts.append(
-            f"{measure}: comparison {comparison:.3g}, beta_f_s=0 {low:.3g} … inf {high:.3g}, "
-            f"oracle {oracle:.3g}; Spearman rho over beta_f_s {rho:.2f}"
+            f"{measure} averaged over the learning curve: comparison {comparison:.3g}, "
+            f"beta_f_s=0 {low:.3g} … inf {high:.3g}, oracle {oracle:.3g}; Spearman rho "
+            f"over beta_f_s {rho:.2f}"
         )
     verdict = "yes" if all(ok) else ("partly" if any(ok) else "no")
     return Claim("sweep-interpolates", text, paper, "; ".join(parts), verdict)

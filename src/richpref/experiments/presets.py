@@ -193,6 +193,7 @@ QUICK_DOMAIN = DomainConfig(
     test_starts_per_env=2,
     num_hypotheses=500,
     num_truths=20,
+    min_plausible_fraction=0.9,
     scale_samples=500,
     optimizer=OptimizerConfig(num_restarts=2, num_samples=256),
 )

@@ -45,7 +45,7 @@ def test_execute_gives_a_tidy_table(tasks, tiny_artifact):
     seed0 = sum(s == 0 for s in tasks[0].seeds)
     assert len(beliefs) == seed0 * domain.hypotheses.shape[0]
     np.testing.assert_allclose(beliefs.groupby("truth").probability.sum(), 1.0)
-    assert beliefs.dot.max() == pytest.approx(1.0)
+    assert beliefs["dot_truth"].max() == pytest.approx(1.0)
 
 
 def test_a_run_does_not_depend_on_its_batch(tiny_artifact, noisy_preset):

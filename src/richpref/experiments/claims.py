@@ -89,14 +89,18 @@ def _sweep_claim(results: pd.DataFrame) -> Claim:
         rho = spearmanr(np.arange(len(values)), values).statistic if np.ptp(values) > 0 else np.nan
         low, high = values[0], values[-1]
         comparison, oracle = means.get("comparison", np.nan), means.get("rich-oracle", np.nan)
-        within = comparison - 1e-9 <= low and high <= oracle + 1e-9
-        ok.append(bool(np.isfinite(rho) and rho > 0.5 and high > low and within))
+        # "Interpolates": rises with beta_f_s, from the comparison-only level at beta_f_s = 0
+        # to the oracle level at inf, each end within 10 % of the comparison-oracle gap.
+        tol = 0.1 * abs(oracle - comparison)
+        trend = bool(np.isfinite(rho) and rho > 0.5 and high > low)
+        ends = abs(low - comparison) <= tol and high >= oracle - tol
+        ok.append("yes" if trend and ends else ("partly" if trend else "no"))
         parts.append(
             f"{measure} averaged over the learning curve: comparison {comparison:.3g}, "
             f"beta_f_s=0 {low:.3g} … inf {high:.3g}, oracle {oracle:.3g}; Spearman rho "
             f"over beta_f_s {rho:.2f}"
         )
-    verdict = "yes" if all(ok) else ("partly" if any(ok) else "no")
+    verdict = "yes" if set(ok) == {"yes"} else ("no" if set(ok) == {"no"} else "partly")
     return Claim("sweep-interpolates", text, paper, "; ".join(parts), verdict)
 
 

@@ -76,7 +76,7 @@ def scatter_figure(beliefs: pd.DataFrame, arms: list[str], truth: int | None = N
     axes = np.atleast_1d(fig.subplots(1, len(arms), sharey=True))
     for ax, arm in zip(axes, arms, strict=True):
         rows = beliefs[(beliefs["arm"] == arm) & (beliefs["truth"] == truth)]
-        ax.scatter(rows["dot"], rows["probability"], s=6, alpha=0.6)
+        ax.scatter(rows["dot_truth"], rows["probability"], s=6, alpha=0.6)
         ax.set_title(f"{arm} (truth {truth})")
         ax.set_xlabel(r"$\theta\cdot\theta_{GT}$")
         ax.set_yscale("symlog", linthresh=1e-4)

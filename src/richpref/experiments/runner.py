@@ -179,7 +179,7 @@ def _final_beliefs(task: Task, domain: DrivingDomain, probs: np.ndarray, truths)
             "truth": np.repeat(truths[keep], num_h),
             "hypothesis": np.tile(np.arange(num_h), keep.size),
             "probability": probs[keep].ravel(),
-            "dot": dots.ravel(),
+            "dot_truth": dots.ravel(),
         }
     )
 

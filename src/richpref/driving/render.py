@@ -59,31 +59,27 @@ def _car(ax, state: np.ndarray, color: str, world: World, label: str | None = No
     return patch
 
 
-def _paths(start, states_a, states_b, other_start, other_states):
+def _canvas(domain: DrivingDomain, query: int):
+    """The figure with the road drawn, and the three paths (start included), each ``(T+1, 4)``."""
+    env = domain.query_env[query]
+    states_a, states_b = domain.query_states(query)
+    start = domain.train.starts[env]
     paths = {
         "A": np.vstack([start, states_a]),
         "B": np.vstack([start, states_b]),
-        "other": np.vstack([other_start, other_states]),
+        "other": np.vstack([domain.train.other_start[env], domain.train.other_states[env]]),
     }
     ys = np.concatenate([p[:, 1] for p in paths.values()])
-    return paths, (ys.min() - 0.15, ys.max() + 0.15)
+    fig = Figure(figsize=(3.2, 6))
+    ax = fig.subplots()
+    _road(ax, domain.config.world, (ys.min() - 0.15, ys.max() + 0.15))
+    return fig, ax, paths
 
 
 def query_figure(domain: DrivingDomain, query: int):
     """A matplotlib figure of one query (no pyplot: nothing global to close)."""
     world = domain.config.world
-    env = domain.query_env[query]
-    states_a, states_b = domain.query_states(query)
-    paths, y_range = _paths(
-        domain.train.starts[env],
-        states_a,
-        states_b,
-        domain.train.other_start[env],
-        domain.train.other_states[env],
-    )
-    fig = Figure(figsize=(3.2, 6))
-    ax = fig.subplots()
-    _road(ax, world, y_range)
+    fig, ax, paths = _canvas(domain, query)
     for name, path in paths.items():
         ax.plot(path[:, 0], path[:, 1], "-o", color=COLORS[name], ms=3, lw=1.8, zorder=5)
         for t, (x, y) in enumerate(path[1:, :2], start=1):
@@ -100,7 +96,7 @@ def query_figure(domain: DrivingDomain, query: int):
             fontsize=14,
             weight="bold",
         )
-    ax.set_title(f"query {query} ({domain.train.kinds[env]})", fontsize=9)
+    ax.set_title(f"query {query} ({domain.train.kinds[domain.query_env[query]]})", fontsize=9)
     fig.tight_layout()
     return fig
 
@@ -116,18 +112,7 @@ def render_gif(
 ) -> Path:
     """Animates a query as a GIF at ``path``: the three cars move step by step."""
     world = domain.config.world
-    env = domain.query_env[query]
-    states_a, states_b = domain.query_states(query)
-    paths, y_range = _paths(
-        domain.train.starts[env],
-        states_a,
-        states_b,
-        domain.train.other_start[env],
-        domain.train.other_states[env],
-    )
-    fig = Figure(figsize=(3.2, 6))
-    ax = fig.subplots()
-    _road(ax, world, y_range)
+    fig, ax, paths = _canvas(domain, query)
     for name, p in paths.items():
         ax.plot(p[:, 0], p[:, 1], ":", color=COLORS[name], lw=1, zorder=2)
     cars = {name: _car(ax, paths[name][0], COLORS[name], world) for name in paths}

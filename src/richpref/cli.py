@@ -240,18 +240,22 @@ def _simulate_one(
         def report(done: int, total: int, rate: float) -> None:
             progress.update(task, completed=done, total=total, rate=f"{rate:.1f} runs/s")
 
-        results, summary = simulate(
-            preset,
-            scale,
-            out,
-            executor=executor,
-            workers=workers,
-            scheduler=scheduler,
-            runs_per_task=runs_per_task,
-            domain=domain,
-            progress=report,
-            domain_progress=domain_report,
-        )
+        try:
+            results, summary = simulate(
+                preset,
+                scale,
+                out,
+                executor=executor,
+                workers=workers,
+                scheduler=scheduler,
+                runs_per_task=runs_per_task,
+                domain=domain,
+                progress=report,
+                domain_progress=domain_report,
+            )
+        except (ValueError, RuntimeError) as error:
+            progress.stop()
+            _fail(error)
     console.print(
         f"{preset}: {summary.computed} tasks computed, {summary.skipped} already done, "
         f"{summary.seconds:.1f} s; {len(results)} rows under {out}"

@@ -7,11 +7,11 @@ from richpref.cli import app
 
 runner = CliRunner()
 TINY_JSON = {
-    "num_train_envs": 4,
+    "num_train_envs": 8,
     "num_test_envs": 1,
     "test_starts_per_env": 2,
     "num_hypotheses": 40,
-    "num_plausible": 6,
+    "num_plausible": 8,
     "num_truths": 6,
     "min_plausible_fraction": 0.6,
     "scale_samples": 100,

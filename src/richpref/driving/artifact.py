@@ -32,7 +32,8 @@ from richpref.driving.pool import (
 from richpref.driving.scenarios import Environments
 from richpref.driving.world import World
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""Bump when the arrays or the code that builds them change (part of every config hash)."""
 MANIFEST = "manifest.json"
 ARRAYS = "arrays.npz"
 
@@ -58,7 +59,7 @@ def config_from_dict(data: dict) -> DomainConfig:
         optimizer = data.pop("optimizer", {})
         world = World(**{k: tuple(v) if isinstance(v, list) else v for k, v in world.items()})
         return DomainConfig(**data, world=world, optimizer=OptimizerConfig(**optimizer))
-    except TypeError as error:
+    except (TypeError, AttributeError) as error:
         raise ArtifactError(f"invalid driving config: {error}") from None
 
 

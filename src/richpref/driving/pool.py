@@ -29,8 +29,8 @@ Steps (:func:`build_domain`):
 3. "plausible" rewards (default 19), rejection-sampled from the hypotheses: in (nearly) every
    training environment their optimal trajectory does not hit the other car, stays on the
    road and moves forward;
-4. the pool: in each training environment, every pair of the plausible rewards' optimal
-   trajectories, minus pairs whose difference is negligible;
+4. the pool: in each training environment, every pair of the distinct optimal trajectories of
+   the plausible rewards, minus pairs whose difference is negligible;
 5. regret tables: every hypothesis' optimal trajectory in every test situation.
 
 After steps 3 and 5 each reward's trajectory is replaced by the best one found for any reward
@@ -85,8 +85,9 @@ class DomainConfig:
             is plausible (:func:`trajectory_is_plausible`) in at least this fraction of the
             training environments.
         num_truths: ground truths drawn from the hypotheses.
-        min_delta_norm: pairs with ``|delta_phi|`` below this fraction of the median norm are
-            dropped as negligible.
+        min_delta_norm: pairs whose scaled difference ``|(Phi_A - Phi_B) / scale|`` is at most
+            this are dropped as negligible (0.1: a tenth of one feature's spread). Without
+            it, near-identical pairs would become full-strength queries once normalised.
         delta_normalization: ``"unit"`` (each query's difference divided by its norm),
             ``"clip"`` (by ``max(1, norm)``) or ``"max"`` (all by the largest norm); see the
             module docstring.
@@ -105,7 +106,7 @@ class DomainConfig:
     num_plausible: int = 19
     min_plausible_fraction: float = 0.95
     num_truths: int = 20
-    min_delta_norm: float = 1e-3
+    min_delta_norm: float = 0.1
     delta_normalization: str = "unit"
     scale_samples: int = 1000
     max_plausible_candidates: int = 2000
@@ -166,7 +167,7 @@ class DrivingDomain:
         delta_norm: each query's norm of ``(Phi_A - Phi_B) / scale`` before normalisation,
             ``(P,)``.
         test_features: every hypothesis' optimal trajectory's features in every test
-            situation, ``(H, S, 7)``, in the units of ``delta_phi``.
+            situation, ``(H, S, 7)``, as ``Phi / scale / norm``.
         test_controls: those trajectories' controls, ``(H, S, T, 2)``.
     """
 
@@ -296,15 +297,16 @@ def build_domain(
     config = config or DomainConfig()
     report = progress or (lambda stage, done, total: None)
     world, seed = config.world, config.seed
-    train = generate_environments(config.num_train_envs, world, seed=seed)
-    test_envs = generate_environments(config.num_test_envs, world, seed=seed + 1)
-    test = with_start_states(test_envs, config.test_starts_per_env, world, seed=seed + 2)
-    scale = feature_scales(train, world, config.scale_samples, seed + 3)
+    streams = _streams(seed)
+    train = generate_environments(config.num_train_envs, world, seed=streams[0])
+    test_envs = generate_environments(config.num_test_envs, world, seed=streams[1])
+    test = with_start_states(test_envs, config.test_starts_per_env, world, seed=streams[2])
+    scale = feature_scales(train, world, config.scale_samples, streams[3])
     if config.hypotheses == "grid":
-        hypotheses = grid_hypotheses(config.num_hypotheses, seed=seed + 4)
+        hypotheses = grid_hypotheses(config.num_hypotheses, seed=streams[4])
     else:
-        hypotheses = sphere_hypotheses(config.num_hypotheses, seed=seed + 4)
-    truths = choose_ground_truths(len(hypotheses), config.num_truths, seed=seed + 5)
+        hypotheses = sphere_hypotheses(config.num_hypotheses, seed=streams[4])
+    truths = choose_ground_truths(len(hypotheses), config.num_truths, seed=streams[5])
 
     plausible, controls, features = _plausible_rewards(hypotheses, train, scale, config, report)
     best = best_known(plausible / scale, features.transpose(1, 0, 2))  # (K, E)
@@ -329,7 +331,7 @@ def build_domain(
         rows = np.arange(start, min(start + block, num_h))
         h_index = np.repeat(rows, num_s)
         s_index = np.tile(np.arange(num_s), rows.size)
-        solution = _solve(hypotheses[h_index] / scale, test, s_index, config, seed + 6 + start)
+        solution = _solve(hypotheses[h_index] / scale, test, s_index, config, streams[6] + start)
         test_features[rows] = (solution.features / scale / norm).reshape(rows.size, num_s, 7)
         test_controls[rows] = solution.controls.reshape(rows.size, num_s, world.horizon, 2)
         report("regret tables", int(rows[-1]) + 1, num_h)
@@ -383,9 +385,15 @@ def best_known(thetas: np.ndarray, features: np.ndarray, block: int = 256) -> np
     return out
 
 
+def _streams(seed: int) -> list[int]:
+    """Independent integer seeds for the build's steps, all derived from ``seed``."""
+    return [int(x) for x in np.random.SeedSequence(seed).generate_state(9)]
+
+
 def _plausible_rewards(hypotheses, train: Environments, scale, config: DomainConfig, report):
     """Rejection-samples ``num_plausible`` rewards; returns them with their trajectories."""
-    rng = np.random.default_rng(config.seed + 7)
+    streams = _streams(config.seed)
+    rng = np.random.default_rng(streams[7])
     order = rng.permutation(len(hypotheses))[: config.max_plausible_candidates]
     num_e, world = len(train), config.world
     accepted, controls, features = [], [], []
@@ -395,9 +403,7 @@ def _plausible_rewards(hypotheses, train: Environments, scale, config: DomainCon
         candidates = order[start : start + batch]
         c_index = np.repeat(candidates, num_e)
         e_index = np.tile(np.arange(num_e), candidates.size)
-        solution = _solve(
-            hypotheses[c_index] / scale, train, e_index, config, config.seed + 8 + start
-        )
+        solution = _solve(hypotheses[c_index] / scale, train, e_index, config, streams[8] + start)
         ok = trajectory_is_plausible(
             train.starts[e_index], solution.controls, train.other_states[e_index], world
         ).reshape(candidates.size, num_e)
@@ -428,13 +434,22 @@ def _plausible_rewards(hypotheses, train: Environments, scale, config: DomainCon
 
 
 def _pairs(features: np.ndarray, scale: np.ndarray, min_delta_norm: float):
-    """All pairs (a < b) of each environment's trajectories with a non-negligible difference."""
-    num_e, num_k = features.shape[:2]
-    a, b = np.triu_indices(num_k, k=1)
-    delta = (features[:, a] - features[:, b]) / scale  # (E, pairs, 7)
-    env = np.repeat(np.arange(num_e), a.size)
-    pair = np.tile(np.stack([a, b], axis=1), (num_e, 1))
-    delta = delta.reshape(-1, features.shape[2])
-    norms = np.linalg.norm(delta, axis=1)
-    keep = norms > min_delta_norm * np.median(norms)
-    return env[keep], pair[keep], delta[keep]
+    """Each environment's pairs (a < b) of distinct trajectories with a non-negligible difference.
+
+    After :func:`best_known` several rewards can share one trajectory; only the first reward
+    of each distinct trajectory is paired, so no two queries of an environment ask the same
+    comparison (nor its mirror image). Pairs whose scaled difference has norm at most
+    ``min_delta_norm`` are dropped.
+    """
+    env_out, pair_out, delta_out = [], [], []
+    for env in range(features.shape[0]):
+        _, first = np.unique(features[env], axis=0, return_index=True)
+        distinct = np.sort(first)
+        a, b = np.triu_indices(distinct.size, k=1)
+        a, b = distinct[a], distinct[b]
+        delta = (features[env, a] - features[env, b]) / scale
+        keep = np.linalg.norm(delta, axis=1) > min_delta_norm
+        env_out.append(np.full(int(keep.sum()), env))
+        pair_out.append(np.stack([a[keep], b[keep]], axis=1))
+        delta_out.append(delta[keep])
+    return np.concatenate(env_out), np.concatenate(pair_out), np.concatenate(delta_out)

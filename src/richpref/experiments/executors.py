@@ -114,13 +114,35 @@ def run_tasks(
         context = multiprocessing.get_context("spawn")  # JAX and fork do not mix
         with _single_threaded_children(), ProcessPoolExecutor(workers, mp_context=context) as pool:
             futures = {pool.submit(fn, task): task for task in pending}
-            for future in as_completed(futures):
-                stored(futures[future], future.result())
+            _collect(as_completed(futures), futures, stored)
     else:
         _run_dask(fn, pending, stored, workers, scheduler, retries)
     return RunSummary(
         len(tasks), len(tasks) - len(pending), len(pending), time.perf_counter() - start
     )
+
+
+class TaskFailedError(RuntimeError):
+    """Some tasks failed; every other task's results were stored."""
+
+
+def _collect(completed, futures: dict, stored) -> None:
+    """Stores each finished task's results; failures are raised only after all the others."""
+    failures = []
+    for future in completed:
+        task = futures[future]
+        try:
+            result = future.result()
+        except Exception as error:  # a failed task must not cost the others their results
+            failures.append((task, error))
+            continue
+        stored(task, result)
+    if failures:
+        task, error = failures[0]
+        raise TaskFailedError(
+            f"{len(failures)} of {len(futures)} tasks failed (the others were stored; rerun to "
+            f"retry the failed ones). First: task {task.key} ({task.arm.name}): {error!r}"
+        ) from error
 
 
 def _run_dask(fn, pending, stored, workers: int, scheduler: str | None, retries: int) -> None:
@@ -148,5 +170,4 @@ def _run_dask(fn, pending, stored, workers: int, scheduler: str | None, retries:
             ): task
             for task in pending
         }
-        for future in dask_completed(futures):
-            stored(futures[future], future.result())
+        _collect(dask_completed(futures), futures, stored)

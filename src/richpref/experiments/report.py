@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from richpref.experiments import claims as claims_lib
@@ -32,7 +33,7 @@ def analyze(out: str | Path) -> Analysis:
     """
     out = Path(out)
     store = ResultStore(out)
-    results = store.read()
+    results = _current(store.read(), store.read_manifest())
     if results.empty:
         raise ValueError(f"no results under {out}; run `richpref simulate` first.")
     beliefs = store.read(kind=BELIEFS)
@@ -51,6 +52,24 @@ def analyze(out: str | Path) -> Analysis:
     report = out / "report.md"
     report.write_text(_report(store, results, stats, verdicts, figures, out))
     return Analysis(report, stats_csv, claims_csv, figures)
+
+
+def _current(results: pd.DataFrame, manifest: dict) -> pd.DataFrame:
+    """Only the shards of each preset's latest ``simulate`` (as listed in the manifest).
+
+    Earlier runs of a preset at another scale or batch size leave shards behind; mixing them
+    would count runs twice or pool different domains. Presets the manifest does not list are
+    kept whole.
+    """
+    if results.empty:
+        return results
+    keep = np.ones(len(results), dtype=bool)
+    for preset in results["preset"].unique():
+        entry = manifest.get(f"preset:{preset}")
+        if entry is not None:
+            rows = (results["preset"] == preset).to_numpy()
+            keep[rows] = results.loc[rows, "task"].isin(set(entry["tasks"])).to_numpy()
+    return results[keep].reset_index(drop=True)
 
 
 def _report(store, results, stats, verdicts, figures, out: Path) -> str:

@@ -25,6 +25,8 @@ from richpref.experiments.users import SimulatedUser, answer_batch
 from richpref.learning import NO_FEATURE, Learner, PoolScorer, all_measures
 
 MEASURES = ("p_truth", "close_mass", "map_alignment", "regret")
+RESULTS_VERSION = 2
+"""Part of every task key: bump it when a code change alters results, so old shards are redone."""
 
 
 @dataclass(frozen=True)
@@ -60,6 +62,7 @@ class Task:
                 "seeds": list(self.seeds),
                 "num_queries": self.num_queries,
                 "domain": self.domain_hash,
+                "version": RESULTS_VERSION,
             }
         )[:24]
 
@@ -202,12 +205,17 @@ def make_tasks(
         runs_per_task: batch size of a task.
 
     Raises:
-        ValueError: if the scale asks for more truths than the domain has.
+        ValueError: if the scale asks for more truths or queries than the domain has.
     """
     if scale.num_truths > domain.truths.size:
         raise ValueError(
             f"the scale asks for {scale.num_truths} ground truths; the domain has "
             f"{domain.truths.size}."
+        )
+    if scale.num_queries > domain.delta_phi.shape[0]:
+        raise ValueError(
+            f"the scale asks for {scale.num_queries} queries per run; the pool has only "
+            f"{domain.delta_phi.shape[0]}."
         )
     runs = [
         (int(t), s) for t in domain.truths[: scale.num_truths] for s in range(scale.seeds_per_truth)
@@ -224,7 +232,7 @@ def make_tasks(
                     tuple(t for t, _ in chunk),
                     tuple(s for _, s in chunk),
                     scale.num_queries,
-                    str(artifact_dir),
+                    str(Path(artifact_dir).resolve()),
                     domain_hash,
                 )
             )

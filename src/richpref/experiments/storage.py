@@ -15,6 +15,7 @@ same table as an uninterrupted one.
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 
@@ -97,7 +98,7 @@ class ResultStore:
         current = self.read_manifest()
         current.update(manifest)
         tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(current, indent=2, sort_keys=True, default=str))
+        tmp.write_text(json.dumps(_plain(current), indent=2, sort_keys=True, default=str))
         os.replace(tmp, path)
 
     def read_manifest(self) -> dict:
@@ -109,3 +110,14 @@ class ResultStore:
             return json.loads(path.read_text())
         except json.JSONDecodeError as error:
             raise ValueError(f"{path} is corrupt ({error}); delete it and rerun.") from None
+
+
+def _plain(value):
+    """JSON-safe copy: NaN becomes null and infinities the strings "inf" / "-inf"."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value

@@ -32,6 +32,11 @@ from richpref.learning.acquisition import RANDOM, Acquisition, get_acquisition
 from richpref.learning.observation import NO_FEATURE, ObservationModel, observation_log_likelihood
 from richpref.learning.scoring import DEFAULT_MEMORY_BUDGET, PoolScorer
 
+NEAR_TIE = 1e-5
+"""Scores within this (relative) of a run's maximum are re-scored exactly before choosing."""
+EXACT_TIE = 1e-12
+"""Exactly re-scored candidates within this (relative) of the best are ties: lowest index wins."""
+
 
 @dataclass(frozen=True)
 class Observation:
@@ -66,10 +71,11 @@ class Learner:
         memory_budget: see :class:`PoolScorer`.
         prune_tol: see :class:`PoolScorer`.
 
-    Selection picks the highest-scoring query not yet asked in the run (the lowest index among
-    equal scores) and never re-asks one. Scores of a batch are computed by one matrix product
-    whose float rounding can depend on the batch size (about 1e-7 in float32), so a near-tie
-    may be broken differently in a batch than alone; beliefs do not depend on the batch.
+    Selection picks the highest-scoring query not yet asked in the run and never re-asks one.
+    Scores of a batch come from one float32 matrix product whose rounding depends on the
+    batch (about 1e-7); so that a run's choices do not, the candidates within
+    :data:`NEAR_TIE` of the maximum are re-scored exactly in float64 and the lowest index
+    among exact ties (:data:`EXACT_TIE`) wins.
 
     Updates follow the paper: an answered rich query multiplies the belief by
     P(c | theta, q) P(f | theta, q), and a skip ("I don't know") by P(c | theta, q) only, whether
@@ -183,6 +189,23 @@ class Learner:
         scores = self._scorer.scores(belief_lib.probabilities(self.log_belief))
         return np.where(self.asked, -np.inf, scores)
 
+    def _best_queries(self, scores: np.ndarray) -> np.ndarray:
+        """Each run's best query, independent of the batch the run is in.
+
+        Candidates within float32 rounding of the maximum are re-scored exactly (float64,
+        every hypothesis), and the lowest index among exact ties wins.
+        """
+        best = np.argmax(scores, axis=1)
+        probs = belief_lib.probabilities(self.log_belief)
+        for run in range(scores.shape[0]):
+            top = scores[run, best[run]]
+            candidates = np.flatnonzero(scores[run] >= top - NEAR_TIE * max(1.0, abs(top)))
+            if candidates.size > 1:
+                exact = self._scorer.exact_scores(probs[run], candidates)
+                peak = exact.max()
+                best[run] = candidates[np.argmax(exact >= peak - EXACT_TIE * max(1.0, abs(peak)))]
+        return best
+
     def select(self) -> int | np.ndarray:
         """Chooses the next query of each run; it is the one :meth:`observe` expects next.
 
@@ -202,7 +225,7 @@ class Learner:
                 ]
             )
         else:
-            queries = np.argmax(self._masked_scores(), axis=1)
+            queries = self._best_queries(self._masked_scores())
         self._pending = queries.astype(np.int64)
         return int(queries[0]) if not self._batched else self._pending.copy()
 

@@ -110,6 +110,27 @@ class PoolScorer:
             table[:, chunk.start * k : chunk.stop * k] = self._moments(slice(None), chunk)
         return table
 
+    def exact_scores(self, belief_probs: np.ndarray, queries: np.ndarray) -> np.ndarray:
+        """Scores of some queries for one belief in float64, over every hypothesis.
+
+        Unlike :meth:`scores`, the result does not depend on the batch or on pruning: it is
+        what :class:`~richpref.learning.Learner` uses to break near-ties reproducibly.
+
+        Args:
+            belief_probs: shape ``(num_hypotheses,)``.
+            queries: indices into the pool, shape ``(k,)``.
+
+        Returns:
+            Shape ``(k,)``.
+        """
+        out = []
+        for start in range(0, queries.size, 128):
+            chunk = queries[start : start + 128]
+            moments = self.acquisition.moments(self.model, self.hypotheses, self.delta_phi[chunk])
+            expected = np.einsum("h,hqk->qk", belief_probs, moments)
+            out.append(self.acquisition.score(self.model, expected))
+        return np.concatenate(out) if out else np.empty(0)
+
     def expected_moments(self, belief_probs: np.ndarray) -> np.ndarray:
         """Belief expectations of the moments, ``sum_theta b_r(theta) M[theta, q, k]``.
 

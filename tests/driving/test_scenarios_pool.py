@@ -117,10 +117,6 @@ def test_each_hypothesis_is_best_on_its_own_test_trajectory(domain):
     rewards = np.einsum("hd,ksd->hks", domain.hypotheses, domain.test_features)
     own = rewards[np.arange(30), np.arange(30)]
     assert np.all(own[:, None, :] >= rewards - 1e-9)
-    scaled = domain.plausible / domain.scale
-    train = np.einsum("kd,ejd->kej", scaled, domain.train_features)
-    own_train = train[np.arange(6), :, np.arange(6)]
-    assert np.all(own_train[:, :, None] >= train - 1e-9)
 
 
 def test_best_known_picks_the_best_trajectory():
@@ -156,3 +152,15 @@ def test_config_validation():
     with pytest.raises(ValueError, match="num_plausible"):
         DomainConfig(num_plausible=1)
     assert math.isclose(DomainConfig().world.dt, 0.2)
+
+
+def test_pool_asks_each_comparison_once(domain):
+    # No two queries of an environment share a difference, even mirrored.
+    for env in np.unique(domain.query_env):
+        rows = np.round(domain.delta_phi[domain.query_env == env], 12)
+        canonical = np.where(rows[:, :1] < 0, -rows, rows)  # sign-normalise
+        assert len(np.unique(canonical, axis=0)) == len(rows)
+        pairs = domain.query_pair[domain.query_env == env]
+        states = domain.train_features[env]
+        assert not any(np.array_equal(states[a], states[b]) for a, b in pairs)
+    assert np.all(domain.delta_norm > domain.config.min_delta_norm)

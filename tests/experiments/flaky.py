@@ -19,3 +19,10 @@ def slow(task, seconds: float):
     """Sleeps before executing, so that a test can kill the worker mid-task."""
     time.sleep(seconds)
     return execute(task)
+
+
+def fail_for(task, key: str):
+    """Fails for the task whose key is ``key``; executes every other task."""
+    if task.key == key:
+        raise RuntimeError(f"injected permanent failure of {task.key}")
+    return execute(task)

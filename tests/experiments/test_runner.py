@@ -112,3 +112,45 @@ def test_presets_are_complete():
         get_preset("nope")
     with pytest.raises(ValueError, match="unknown scale"):
         get_preset("noisy").scale("huge")
+
+
+def test_a_failing_task_does_not_discard_the_others(tmp_path, tasks):
+    import functools
+
+    from richpref.experiments.executors import TaskFailedError
+
+    from . import flaky
+
+    store = ResultStore(tmp_path)
+    fn = functools.partial(flaky.fail_for, key=tasks[1].key)
+    with pytest.raises(TaskFailedError, match="1 of 4 tasks failed"):
+        run_tasks(tasks, store, executor="process", workers=2, fn=fn)
+    assert [store.is_done(t) for t in tasks] == [True, False, True, True]
+    summary = run_tasks(tasks, store, executor="inline")  # the rerun does only the failed one
+    assert summary.computed == 1
+
+
+def test_analysis_reads_only_the_latest_tasks_of_a_preset(tmp_path, tiny_artifact, noisy_preset):
+    from richpref.experiments.report import _current
+
+    domain, directory = tiny_artifact
+    store = ResultStore(tmp_path)
+    old = make_tasks(noisy_preset, TINY_SCALE, domain, directory, runs_per_task=4)
+    new = make_tasks(noisy_preset, TINY_SCALE, domain, directory, runs_per_task=2)
+    run_tasks(old + new, store, executor="inline")
+    everything = store.read()
+    assert len(everything) == 2 * 2 * 4 * (TINY_SCALE.num_queries + 1)  # both batchings
+    store.write_manifest({"preset:noisy": {"tasks": [t.key for t in new]}})
+    current = _current(everything, store.read_manifest())
+    assert len(current) == len(everything) // 2
+    assert set(current.task) == {t.key for t in new}
+    assert not current.duplicated(["arm", "truth", "seed", "step"]).any()
+
+
+def test_too_many_queries_for_the_pool_is_a_clear_error(tiny_artifact, noisy_preset):
+    import dataclasses
+
+    domain, directory = tiny_artifact
+    scale = dataclasses.replace(TINY_SCALE, num_queries=domain.delta_phi.shape[0] + 1)
+    with pytest.raises(ValueError, match="pool has only"):
+        make_tasks(noisy_preset, scale, domain, directory)

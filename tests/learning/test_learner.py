@@ -434,3 +434,45 @@ def test_constructor_rejects_bad_input():
 def test_observation_model_rejects_bad_settings(kwargs, message):
     with pytest.raises(ValueError, match=message):
         ObservationModel(**kwargs)
+
+
+def test_exact_ties_are_broken_the_same_batched_and_alone():
+    # A pool where every query appears twice (and mirrored): exact score ties everywhere.
+    rng = np.random.default_rng(5)
+    hyps = rng.normal(size=(60, 4))
+    hyps /= np.linalg.norm(hyps, axis=1, keepdims=True)
+    base = rng.normal(size=(15, 4))
+    pool = np.concatenate([base, -base, base])
+    model = ObservationModel("rich", beta_c=3.0, beta_f=2.0)
+    truths = [0, 7, 13, 21, 33]
+    batched = Learner(hyps, pool, model, num_runs=len(truths))
+    alone = [Learner(hyps, pool, model) for _ in truths]
+    answer_rng = np.random.default_rng(0)
+    for _ in range(10):
+        queries = batched.select()
+        singles = [learner.select() for learner in alone]
+        np.testing.assert_array_equal(queries, singles)
+        choices = answer_rng.integers(0, 2, size=len(truths))
+        features = answer_rng.integers(0, 4, size=len(truths))
+        batched.observe(choices, features)
+        for learner, c, f in zip(alone, choices, features, strict=True):
+            learner.observe(int(c), int(f))
+    # Among exact ties the lowest index wins, so the duplicates (index >= 15) are never asked
+    # while their first copy is unasked.
+    first = batched.history[0].queries
+    assert np.all(first < 15)
+
+
+def test_near_ties_in_float32_scores_are_decided_exactly():
+    rng = np.random.default_rng(6)
+    hyps = rng.normal(size=(30, 3))
+    hyps /= np.linalg.norm(hyps, axis=1, keepdims=True)
+    q = rng.normal(size=(1, 3))
+    pool = np.concatenate([q, q, 2 * q])  # queries 0 and 1 are identical: an exact tie
+    learner = Learner(hyps, pool, ObservationModel("comparison", beta_c=2.0))
+    exact = learner._scorer.exact_scores(learner.probabilities, np.arange(3))
+    assert exact[0] == exact[1] != exact[2]
+    # Rounding made the duplicate look better by 1e-7: the exact re-score restores the tie,
+    # and the lowest index wins.
+    fake = np.array([[exact[0], exact[0] + 1e-7, exact[2] - 1.0]])
+    assert learner._best_queries(fake)[0] == 0

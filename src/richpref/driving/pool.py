@@ -33,8 +33,10 @@ Steps (:func:`build_domain`):
    the plausible rewards, minus pairs whose difference is negligible;
 5. regret tables: every hypothesis' optimal trajectory in every test situation.
 
-After steps 3 and 5 each reward's trajectory is replaced by the best one found for any reward
-(:func:`best_known`), which repairs the optimiser's local optima.
+After step 5 each hypothesis' trajectory is replaced by the best one found for any hypothesis
+(:func:`best_known`), which repairs the optimiser's local optima where regret depends on them.
+The pool's trajectories are left as optimised: polishing them too would make many rewards
+share a trajectory and collapse the pool.
 """
 
 from __future__ import annotations
@@ -104,7 +106,7 @@ class DomainConfig:
     num_hypotheses: int = 2000
     hypotheses: str = "grid"
     num_plausible: int = 19
-    min_plausible_fraction: float = 0.95
+    min_plausible_fraction: float = 0.9
     num_truths: int = 20
     min_delta_norm: float = 0.1
     delta_normalization: str = "unit"
@@ -309,10 +311,6 @@ def build_domain(
     truths = choose_ground_truths(len(hypotheses), config.num_truths, seed=streams[5])
 
     plausible, controls, features = _plausible_rewards(hypotheses, train, scale, config, report)
-    best = best_known(plausible / scale, features.transpose(1, 0, 2))  # (K, E)
-    envs = np.arange(len(train))[None, :]
-    controls = controls[envs, best].transpose(1, 0, 2, 3)  # (E, K, T, 2)
-    features = features[envs, best].transpose(1, 0, 2)  # (E, K, 7)
     query_env, query_pair, delta = _pairs(features, scale, config.min_delta_norm)
     delta_norm = np.linalg.norm(delta, axis=1)
     if config.delta_normalization == "max":

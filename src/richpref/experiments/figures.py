@@ -4,7 +4,8 @@
   standard-error band over ground truths (the oracle, noisy and skip figures).
 * :func:`scatter_figure`: every hypothesis' final probability against its dot product with the
   truth (the noisy and skip scatter figures).
-* :func:`sweep_figure`: the four measures after the last query across the simulated beta_f.
+* :func:`sweep_figure`: the four measures, averaged over the learning curve, across the
+  simulated beta_f.
 """
 
 from __future__ import annotations
@@ -91,8 +92,12 @@ def _beta_of(arm: str) -> float:
 
 
 def sweep_figure(table: pd.DataFrame) -> Figure:
-    """The four measures after the last query across the simulated beta_f (beta_sweep)."""
-    final = table[table["step"] == table["step"].max()]
+    """The four measures across the simulated beta_f (beta_sweep), averaged over all queries.
+
+    The sweep claim is judged on the height of the learning curve: with oracle comparisons
+    every arm may reach the truth before the last query.
+    """
+    final = table
     sweep_arms = sorted(
         (a for a in final["arm"].unique() if a.startswith("rich-betaf_s=")), key=_beta_of
     )
@@ -114,7 +119,7 @@ def sweep_figure(table: pd.DataFrame) -> Figure:
         ax.set_xticks(xs)
         ax.set_xticklabels([f"{b:g}" if math.isfinite(b) else "∞" for b in betas], fontsize=7)
         ax.set_xlabel(r"simulated $\beta^f_s$")
-        ax.set_title(TITLES[measure])
+        ax.set_title(f"{TITLES[measure]}, mean over queries")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     fig.tight_layout()

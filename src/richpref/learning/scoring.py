@@ -123,11 +123,14 @@ class PoolScorer:
         Returns:
             Shape ``(k,)``.
         """
+        rows = np.flatnonzero(belief_probs > 0)  # exact zeros contribute exactly nothing
         out = []
         for start in range(0, queries.size, 128):
             chunk = queries[start : start + 128]
-            moments = self.acquisition.moments(self.model, self.hypotheses, self.delta_phi[chunk])
-            expected = np.einsum("h,hqk->qk", belief_probs, moments)
+            moments = self.acquisition.moments(
+                self.model, self.hypotheses[rows], self.delta_phi[chunk]
+            )
+            expected = np.einsum("h,hqk->qk", belief_probs[rows], moments)
             out.append(self.acquisition.score(self.model, expected))
         return np.concatenate(out) if out else np.empty(0)
 

@@ -223,7 +223,15 @@ def _progress_columns():
 
 
 def _simulate_one(
-    preset: str, scale: str, out: Path, executor: str, workers, scheduler, runs_per_task, domain
+    preset: str,
+    scale: str,
+    out: Path,
+    executor: str,
+    workers,
+    scheduler,
+    runs_per_task,
+    domain,
+    artifacts=None,
 ):
     from richpref.experiments.simulate import simulate
 
@@ -250,6 +258,7 @@ def _simulate_one(
                 scheduler=scheduler,
                 runs_per_task=runs_per_task,
                 domain=domain,
+                artifacts=artifacts,
                 progress=report,
                 domain_progress=domain_report,
             )
@@ -283,6 +292,9 @@ def simulate(
     domain: Path | None = typer.Option(
         None, "--domain", help="JSON DomainConfig to use instead of the scale's driving domain."
     ),
+    artifacts: Path | None = typer.Option(
+        None, "--artifacts", help="Where driving artifacts live (default OUT/artifacts)."
+    ),
 ) -> None:
     """Runs (or resumes) one preset's simulations; results go to OUT/results."""
     from richpref.experiments.executors import EXECUTORS
@@ -292,7 +304,9 @@ def simulate(
     _check_choice(scale, SCALES, "--scale")
     executor = "dask" if scheduler else _check_choice(executor, EXECUTORS, "--executor")
     config = _load_config(domain, "--domain") if domain else None
-    _simulate_one(preset, scale, out, executor, workers, scheduler, runs_per_task, config)
+    _simulate_one(
+        preset, scale, out, executor, workers, scheduler, runs_per_task, config, artifacts
+    )
 
 
 @app.command()
@@ -331,6 +345,9 @@ def reproduce(
     domain: Path | None = typer.Option(
         None, "--domain", help="JSON DomainConfig to use instead of the scale's driving domain."
     ),
+    artifacts: Path | None = typer.Option(
+        None, "--artifacts", help="Where driving artifacts live (default OUT/artifacts)."
+    ),
 ) -> None:
     """Builds or loads the artifact, runs every preset, then writes stats, figures and report."""
     from richpref.experiments.executors import EXECUTORS
@@ -341,7 +358,7 @@ def reproduce(
     start = time.perf_counter()
     config = _load_config(domain, "--domain") if domain else None
     for preset in PRESETS:
-        _simulate_one(preset, scale, out, executor, workers, scheduler, 100, config)
+        _simulate_one(preset, scale, out, executor, workers, scheduler, 100, config, artifacts)
     analyze(out)
     console.print(f"reproduce ({scale}) finished in {time.perf_counter() - start:.1f} s")
 

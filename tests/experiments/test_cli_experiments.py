@@ -23,12 +23,15 @@ def test_reproduce_quick_on_a_tiny_domain(tmp_path):
     domain = tmp_path / "tiny.json"
     domain.write_text(json.dumps(TINY_JSON))
     out = tmp_path / "runs"
+    arts = tmp_path / "shared-artifacts"
     args = ["--executor", "inline", "--domain", str(domain), "--out", str(out)]
+    args += ["--artifacts", str(arts)]
     result = runner.invoke(app, ["reproduce", "--scale", "quick", *args])
     assert result.exit_code == 0, result.output
     assert "reproduce (quick) finished" in result.output
     for name in ("report.md", "stats.csv", "stats.md", "claims.csv", "claims.md", "manifest.json"):
         assert (out / name).exists(), name
+    assert len(list(arts.glob("driving-*"))) == 1 and not (out / "artifacts").exists()
     claims = pd.read_csv(out / "claims.csv")
     assert "not run" not in set(claims.reproduces)
     again = runner.invoke(app, ["simulate", "noisy", "--scale", "quick", *args])

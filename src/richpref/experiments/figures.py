@@ -108,7 +108,9 @@ def sweep_figure(table: pd.DataFrame) -> Figure:
     fig = Figure(figsize=(14, 3.4))
     axes = fig.subplots(1, 4)
     for ax, measure in zip(axes, MEASURES, strict=True):
-        stats = _per_truth(final, measure).set_index("arm")
+        per_truth = final.groupby(["arm", "truth"])[measure].mean()  # the curve's height
+        stats = per_truth.groupby("arm").agg(["mean", "std", "count"])
+        stats["se"] = stats["std"].fillna(0.0) / np.sqrt(stats["count"])
         means = [stats.loc[a, "mean"] for a in sweep_arms]
         ses = [stats.loc[a, "se"] for a in sweep_arms]
         ax.errorbar(xs, means, yerr=ses, marker="o", label=r"rich, $\beta^f_m=2.5$")

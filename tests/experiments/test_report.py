@@ -27,6 +27,7 @@ def test_analysis_writes_everything(analyzed):
     out, analysis = analyzed
     report = analysis.report.read_text()
     assert "## Claims" in report and "## noisy" in report and "## beta_sweep" in report
+    assert "skipped" in report and "skip-allowed" in report
     for figure in analysis.figures:
         assert figure.exists() and figure.with_suffix(".pdf").exists()
         assert f"]({figure.relative_to(out).as_posix()})" in report

@@ -110,6 +110,15 @@ def _report(store, results, stats, verdicts, figures, out: Path) -> str:
         for figure in figures:
             if figure.name.startswith(f"{preset}_"):
                 lines += [f"![{figure.stem}]({figure.relative_to(out).as_posix()})", ""]
+        rich = table[table.query_type == "rich"]
+        if not rich.empty:
+            last = rich[rich.step == rich.step.max()]
+            rates = (last.groupby("arm")["skips"].mean() / int(rich.step.max())).sort_index()
+            lines += [
+                'Share of feature answers skipped ("I don\'t know"), by arm: '
+                + ", ".join(f"{arm} {rate:.0%}" for arm, rate in rates.items()),
+                "",
+            ]
         rows = stats[stats.preset == preset]
         if not rows.empty:
             lines += [statistics.to_markdown(rows), ""]

@@ -32,8 +32,9 @@ from richpref.learning.acquisition import RANDOM, Acquisition, get_acquisition
 from richpref.learning.observation import NO_FEATURE, ObservationModel, observation_log_likelihood
 from richpref.learning.scoring import DEFAULT_MEMORY_BUDGET, PoolScorer
 
-NEAR_TIE = 1e-5
-"""Scores within this (relative) of a run's maximum are re-scored exactly before choosing."""
+NEAR_TIE = 1e-6
+"""Scores within this (relative) of a run's maximum are re-scored in float64 before choosing
+(float32 scores differ from float64 ones by at most ~3e-7 relative in the benchmarks)."""
 EXACT_TIE = 1e-12
 """Exactly re-scored candidates within this (relative) of the best are ties: lowest index wins."""
 
@@ -74,8 +75,8 @@ class Learner:
     Selection picks the highest-scoring query not yet asked in the run and never re-asks one.
     Scores of a batch come from one float32 matrix product whose rounding depends on the
     batch (about 1e-7); so that a run's choices do not, the candidates within
-    :data:`NEAR_TIE` of the maximum are re-scored exactly in float64 and the lowest index
-    among exact ties (:data:`EXACT_TIE`) wins.
+    :data:`NEAR_TIE` of the maximum are re-scored in float64 in a fixed order and the lowest
+    index among exact ties (:data:`EXACT_TIE`) wins.
 
     Updates follow the paper: an answered rich query multiplies the belief by
     P(c | theta, q) P(f | theta, q), and a skip ("I don't know") by P(c | theta, q) only, whether
@@ -192,8 +193,8 @@ class Learner:
     def _best_queries(self, scores: np.ndarray) -> np.ndarray:
         """Each run's best query, independent of the batch the run is in.
 
-        Candidates within float32 rounding of the maximum are re-scored exactly (float64,
-        every hypothesis), and the lowest index among exact ties wins.
+        Candidates within float32 rounding of the maximum are re-scored in float64 in a fixed
+        order (:meth:`PoolScorer.exact_scores`), and the lowest index among exact ties wins.
         """
         best = np.argmax(scores, axis=1)
         probs = belief_lib.probabilities(self.log_belief)

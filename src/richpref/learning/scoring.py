@@ -2,9 +2,9 @@
 
 The moments ``M`` an :class:`~richpref.learning.acquisition.Acquisition` needs depend only on
 the pool and the observation model, never on the belief, so :class:`PoolScorer` computes them
-once, keeps them as one ``(num_hypotheses, num_queries * num_moments)`` matrix when it fits the
-memory budget, and scores ``num_runs`` beliefs with a single matrix product
-``(num_runs, num_hypotheses) @ (num_hypotheses, num_queries * num_moments)``. When the table
+once, keeps them as one ``(num_queries * num_moments, num_hypotheses)`` matrix when it fits the
+memory budget, and scores ``num_runs`` beliefs with a single matrix product of it with the
+``(num_hypotheses, num_runs)`` beliefs. When the table
 does not fit it is recomputed in query chunks at every call instead, so memory stays bounded.
 Hypotheses whose probability is at most ``prune_tol`` times the run's largest, in every run,
 are left out of the product (with the default ``prune_tol = 0`` only exact zeros are, which
@@ -105,16 +105,21 @@ class PoolScorer:
 
     def _build_table(self) -> np.ndarray:
         k = self.num_moments
-        table = np.empty((self.num_hypotheses, self.num_queries * k), dtype=self.dtype)
+        # Stored transposed, (num_queries * num_moments, num_hypotheses): a query's moments are
+        # contiguous rows, so exact re-scoring of a few candidates reads little memory.
+        table = np.empty((self.num_queries * k, self.num_hypotheses), dtype=self.dtype)
         for chunk in self._query_chunks(self.num_hypotheses):
-            table[:, chunk.start * k : chunk.stop * k] = self._moments(slice(None), chunk)
+            table[chunk.start * k : chunk.stop * k] = self._moments(slice(None), chunk).T
         return table
 
     def exact_scores(self, belief_probs: np.ndarray, queries: np.ndarray) -> np.ndarray:
-        """Scores of some queries for one belief in float64, over every hypothesis.
+        """Scores of some queries for one belief, accumulated in float64 in a fixed order.
 
-        Unlike :meth:`scores`, the result does not depend on the batch or on pruning: it is
-        what :class:`~richpref.learning.Learner` uses to break near-ties reproducibly.
+        Unlike :meth:`scores`, whose float32 matrix product rounds differently for different
+        batch sizes, the result depends only on the belief and the query: identical queries
+        get identical scores. It uses the cached table when there is one (float32 moments,
+        float64 sums), else recomputes the moments in float64. :class:`~richpref.learning.
+        Learner` uses it to break near-ties reproducibly.
 
         Args:
             belief_probs: shape ``(num_hypotheses,)``.
@@ -124,14 +129,20 @@ class PoolScorer:
             Shape ``(k,)``.
         """
         rows = np.flatnonzero(belief_probs > 0)  # exact zeros contribute exactly nothing
+        weights = belief_probs[rows]
+        k = self.num_moments
+        if self._table is not None:
+            columns = (queries[:, None] * k + np.arange(k)).ravel()
+            block = self._table[columns][:, rows].astype(np.float64)
+            expected = np.einsum("ch,h->c", block, weights).reshape(queries.size, k)
+            return self.acquisition.score(self.model, expected)
         out = []
         for start in range(0, queries.size, 128):
             chunk = queries[start : start + 128]
             moments = self.acquisition.moments(
                 self.model, self.hypotheses[rows], self.delta_phi[chunk]
             )
-            expected = np.einsum("h,hqk->qk", belief_probs[rows], moments)
-            out.append(self.acquisition.score(self.model, expected))
+            out.append(self.acquisition.score(self.model, np.einsum("h,hqk->qk", weights, moments)))
         return np.concatenate(out) if out else np.empty(0)
 
     def expected_moments(self, belief_probs: np.ndarray) -> np.ndarray:
@@ -171,12 +182,12 @@ class PoolScorer:
             if active.size < self.num_hypotheses:
                 weights = np.zeros((num_runs, self.num_hypotheses), dtype=self.dtype)
                 weights[:, active] = belief_probs[:, active]
-            expected = (weights @ self._table).reshape(num_runs, self.num_queries, k)
+            expected = (self._table @ weights.T).T.reshape(num_runs, self.num_queries, k)
             return np.asarray(finish(expected), dtype=np.float64)
         out = []
         for chunk in self._query_chunks(active.size):
             if self._table is not None:
-                block = self._table[active, chunk.start * k : chunk.stop * k]
+                block = self._table[chunk.start * k : chunk.stop * k][:, active].T
             else:
                 block = self._moments(active, chunk)
             expected = (weights @ block).reshape(num_runs, -1, k)

@@ -10,7 +10,7 @@ of how it defined its lane normal; see DESIGN.md.)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 FEATURE_NAMES = (
     "lanes",
@@ -76,7 +76,6 @@ class World:
     start_y: tuple[float, float] = (-0.1, 0.2)
     start_heading: tuple[float, float] = (0.4 * math.pi, 0.6 * math.pi)
     start_speed: tuple[float, float] = (0.0, 1.0)
-    names: tuple[str, ...] = field(default=FEATURE_NAMES, repr=False)
 
     def __post_init__(self) -> None:
         for name in ("dt", "steer_bound", "accel_bound", "lane_width", "lane_sigma"):

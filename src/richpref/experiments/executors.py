@@ -106,7 +106,7 @@ def run_tasks(
     report(counts["tasks"], len(tasks), 0.0)
     workers = workers or os.cpu_count() or 1
     if not pending:
-        pass
+        pass  # everything is stored already
     elif executor == "inline":
         for task in pending:
             stored(task, fn(task))

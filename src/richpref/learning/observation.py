@@ -290,10 +290,7 @@ def skip_probabilities(
     """
     if model.epsilon is None:
         raise ValueError("skip probabilities need a model with epsilon set.")
-    log_feature = feature_log_probabilities(
-        feature_scores(hypotheses, delta_phi, model.feature_score), model.beta_f
-    )
-    return skip_indicator(log_feature, model.epsilon).astype(np.float64)
+    return np.array(answer_probabilities(model, hypotheses, delta_phi, with_skip=True)[1])
 
 
 def observation_log_likelihood(

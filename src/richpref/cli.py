@@ -87,6 +87,10 @@ def demo(
         console.print(table)
 
 
+from richpref.study.commands import study_app  # noqa: E402  (light: imports lazily)
+
+app.add_typer(study_app, name="study")
+
 pool_app = typer.Typer(help="Build and inspect the driving domain's query pool artifact.")
 app.add_typer(pool_app, name="pool")
 

@@ -1,0 +1,1 @@
+"""The paper's user study (Section 6) as a web app: FastAPI, SQLAlchemy, a canvas front end."""

@@ -1,0 +1,126 @@
+"""What a study is: block sizes, the learners' models of the participant, the questionnaires.
+
+A :class:`StudyConfig` is stored in the database when the study is created; a server started
+later on the same database with a different config refuses to start, so that one study's
+participants are never answered by two different learners.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+
+from richpref.learning import ACQUISITIONS, ObservationModel
+
+BLOCKS = ("comparison", "rich")
+"""The two training blocks: comparison-only queries and rich queries."""
+
+FEATURE_LABELS = {
+    "lanes": ("Lanes", "staying near the middle of a lane rather than between lanes"),
+    "fences": ("Road edges", "driving close to the edge of the road"),
+    "road": ("Heading", "pointing along the road rather than across it"),
+    "cars": ("Other car", "getting close to the other (grey) car"),
+    "speed": ("Speed", "driving at the normal target speed"),
+    "right_lane": ("Right lane", "being in the right-hand lane"),
+    "reverse": ("Reversing", "moving backwards down the road"),
+}
+"""The paper's seven features in plain words: ``name -> (label, explanation)``."""
+
+VALIDATION_ITEMS = (
+    "Trajectory X matches what I want the car to do.",
+    "Trajectory X is what I would expect the car to do.",
+    "I would like to ride in the car using trajectory X.",
+    "I think trajectory X is the right combination of safety and efficiency.",
+)
+"""Table 1 of the paper: rated for each trajectory of each test environment (1-7)."""
+
+POST_ITEMS = (
+    "I thought answering feature queries was useful.",
+    "The method where the car uses feature queries was annoying.",
+    "I thought answering feature queries gave more transparency into the working of the car.",
+    "I thought answering feature queries improved my ability to compare between the two "
+    "trajectories.",
+    "I liked when I did not have to answer feature queries.",
+)
+"""Table 2 of the paper: the post-study questionnaire (1-7)."""
+
+LIKERT_POINTS = 7
+MAX_COMMENT = 4000
+"""Longest free-text comment accepted, in characters."""
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """One study's settings.
+
+    Attributes:
+        queries_per_block: answered queries in each training block (the paper: 20).
+        validation_items: test situations in the validation phase (the paper: 10), at most
+            the domain's number of test situations; one per test environment first.
+        comparison_model: the learner's model of the participant in the comparison block
+            (the paper's pilot: beta_c = 1.6).
+        rich_model: the model in the rich block (pilot: beta_c = 5.65, beta_f = 2.5). An
+            "I don't know" updates with the comparison only.
+        acquisition: how the next query is chosen in both blocks (volume removal, eq. 7).
+        seed: the study's seed; each participant's sides, order and validation situations
+            come from it and the participant's number.
+    """
+
+    queries_per_block: int = 20
+    validation_items: int = 10
+    comparison_model: ObservationModel = field(
+        default_factory=lambda: ObservationModel("comparison", beta_c=1.6)
+    )
+    rich_model: ObservationModel = field(
+        default_factory=lambda: ObservationModel("rich", beta_c=5.65, beta_f=2.5)
+    )
+    acquisition: str = "volume_removal"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("queries_per_block", "validation_items"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}.")
+        if self.comparison_model.query != "comparison":
+            raise ValueError("comparison_model must ask comparison-only queries.")
+        if self.rich_model.query != "rich":
+            raise ValueError("rich_model must ask rich queries.")
+        if self.acquisition not in ACQUISITIONS:
+            raise ValueError(
+                f"acquisition must be one of {sorted(ACQUISITIONS)}, got {self.acquisition!r}."
+            )
+
+    def model(self, block: str) -> ObservationModel:
+        """The learner's model in ``block``."""
+        return self.comparison_model if block == "comparison" else self.rich_model
+
+    def to_json(self) -> str:
+        """Canonical JSON (infinite betas written as strings)."""
+
+        def clean(value):
+            if isinstance(value, float) and value in (float("inf"), float("-inf")):
+                return repr(value)
+            return value
+
+        data = dataclasses.asdict(self)
+        for key in ("comparison_model", "rich_model"):
+            data[key] = {k: clean(v) for k, v in data[key].items()}
+        return json.dumps(data, sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> StudyConfig:
+        """Inverse of :meth:`to_json`.
+
+        Raises:
+            ValueError: when ``text`` is not a study config.
+        """
+        try:
+            data = json.loads(text)
+            for key in ("comparison_model", "rich_model"):
+                model = {k: float(v) if v in ("inf", "-inf") else v for k, v in data[key].items()}
+                data[key] = ObservationModel(**model)
+            return cls(**data)
+        except (json.JSONDecodeError, KeyError, TypeError) as error:
+            raise ValueError(f"not a study config: {error}") from None

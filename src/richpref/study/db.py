@@ -1,0 +1,114 @@
+"""Database engines and schema migrations.
+
+SQLite (a file path or ``sqlite:///study.db``) is the embedded default; any SQLAlchemy URL
+works, PostgreSQL included (``postgresql+psycopg2://user:pass@host/db``). :func:`open_database`
+migrates the schema to the newest revision with Alembic before anything is read.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from alembic import command
+from alembic.config import Config
+from alembic.runtime.migration import MigrationContext
+from alembic.script import ScriptDirectory
+from sqlalchemy import Engine, create_engine, event
+from sqlalchemy.engine import make_url
+from sqlalchemy.exc import ArgumentError
+from sqlalchemy.orm import Session, sessionmaker
+
+MIGRATIONS = Path(__file__).parent / "migrations"
+
+
+class DatabaseError(ValueError):
+    """A database URL that cannot be used, or a database this version cannot serve."""
+
+
+def database_url(target: str) -> str:
+    """A SQLAlchemy URL from ``target``: a URL as is, or a file path for SQLite."""
+    if "://" in target:
+        try:
+            make_url(target)
+        except ArgumentError as error:
+            raise DatabaseError(f"invalid database URL {target!r}: {error}") from None
+        return target
+    path = Path(target).expanduser().resolve()
+    if path.is_dir():
+        raise DatabaseError(f"{path} is a directory; give a file such as {path / 'study.db'}.")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return f"sqlite:///{path}"
+
+
+def _sqlite_pragmas(dbapi_connection, _record) -> None:
+    cursor = dbapi_connection.cursor()
+    cursor.execute("PRAGMA foreign_keys=ON")
+    cursor.execute("PRAGMA journal_mode=WAL")
+    cursor.execute("PRAGMA synchronous=FULL")
+    cursor.close()
+
+
+def make_engine(target: str) -> Engine:
+    """An engine for ``target`` (see :func:`database_url`).
+
+    SQLite gets foreign keys (for cascading deletes), write-ahead logging (readers don't
+    block the writer), full fsync on commit and a 30 s busy timeout, so concurrent
+    participants queue for the write lock instead of failing.
+    """
+    url = database_url(target)
+    try:
+        if url.startswith("sqlite"):
+            engine = create_engine(url, connect_args={"timeout": 30, "check_same_thread": False})
+            event.listen(engine, "connect", _sqlite_pragmas)
+        else:
+            engine = create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=30)
+    except (ArgumentError, ModuleNotFoundError) as error:
+        raise DatabaseError(f"cannot use database {url!r}: {error}") from None
+    return engine
+
+
+def _alembic_config() -> Config:
+    config = Config()
+    config.set_main_option("script_location", str(MIGRATIONS))
+    return config
+
+
+def head_revision() -> str:
+    """The newest schema revision this version of richpref knows."""
+    return ScriptDirectory.from_config(_alembic_config()).get_current_head()
+
+
+def current_revision(engine: Engine) -> str | None:
+    """The database's schema revision (``None`` for an empty database)."""
+    with engine.connect() as connection:
+        return MigrationContext.configure(connection).get_current_revision()
+
+
+def migrate(engine: Engine, revision: str = "head") -> None:
+    """Upgrades the schema to ``revision`` (default: the newest)."""
+    config = _alembic_config()
+    current = current_revision(engine)
+    known = {s.revision for s in ScriptDirectory.from_config(config).walk_revisions()}
+    if current is not None and current not in known:
+        raise DatabaseError(
+            f"the database's schema revision {current!r} is newer than this richpref "
+            f"(which knows up to {head_revision()!r}); upgrade richpref."
+        )
+    with engine.begin() as connection:
+        config.attributes["connection"] = connection
+        command.upgrade(config, revision)
+
+
+def downgrade(engine: Engine, revision: str = "base") -> None:
+    """Downgrades the schema to ``revision`` (default: empty; every table is dropped)."""
+    config = _alembic_config()
+    with engine.begin() as connection:
+        config.attributes["connection"] = connection
+        command.downgrade(config, revision)
+
+
+def open_database(target: str) -> tuple[Engine, sessionmaker[Session]]:
+    """An engine on ``target`` migrated to the newest schema, and its session factory."""
+    engine = make_engine(target)
+    migrate(engine)
+    return engine, sessionmaker(engine, expire_on_commit=False)

@@ -1,0 +1,143 @@
+"""The study's database schema (SQLAlchemy 2 declarative; migrations in ``migrations/``).
+
+Nothing personal is stored: a participant is a random code, a hash of their access token,
+their block order and seed, timestamps, and their answers. Choices are stored in the pool's
+terms (0 = trajectory A, 1 = B) together with which side A was shown on, so the answer a
+person clicked can always be recovered.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+
+from sqlalchemy import (
+    BigInteger,
+    Boolean,
+    DateTime,
+    ForeignKey,
+    Integer,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+
+def utcnow() -> datetime:
+    """The current time, timezone-aware (UTC)."""
+    return datetime.now(UTC)
+
+
+class Base(DeclarativeBase):
+    """Base of every table."""
+
+
+class Setting(Base):
+    """Study-wide settings: the study config, the domain's hash, the admin password hash."""
+
+    __tablename__ = "settings"
+
+    key: Mapped[str] = mapped_column(String(64), primary_key=True)
+    value: Mapped[str] = mapped_column(Text)
+
+
+class Participant(Base):
+    """One participant."""
+
+    __tablename__ = "participants"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    code: Mapped[str] = mapped_column(String(16), unique=True)
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    block_order: Mapped[str] = mapped_column(String(32))
+    seed: Mapped[int] = mapped_column(BigInteger)
+    simulated: Mapped[bool] = mapped_column(Boolean, default=False)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    completed_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
+
+    queries: Mapped[list[TrainingQuery]] = relationship(
+        back_populates="participant", cascade="all, delete-orphan", passive_deletes=True
+    )
+    validations: Mapped[list[ValidationItem]] = relationship(
+        back_populates="participant", cascade="all, delete-orphan", passive_deletes=True
+    )
+    post: Mapped[PostAnswer | None] = relationship(
+        back_populates="participant", cascade="all, delete-orphan", passive_deletes=True
+    )
+
+    @property
+    def blocks(self) -> tuple[str, ...]:
+        """The training blocks in this participant's order."""
+        return tuple(self.block_order.split(","))
+
+
+class TrainingQuery(Base):
+    """A query shown in a training block, and its answer once given."""
+
+    __tablename__ = "training_queries"
+    __table_args__ = (UniqueConstraint("participant_id", "block", "position"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    participant_id: Mapped[int] = mapped_column(
+        ForeignKey("participants.id", ondelete="CASCADE"), index=True
+    )
+    block: Mapped[str] = mapped_column(String(16))
+    position: Mapped[int] = mapped_column(Integer)
+    query_index: Mapped[int] = mapped_column(Integer)
+    a_on_left: Mapped[bool] = mapped_column(Boolean)
+    shown_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    answered_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
+    choice: Mapped[int | None] = mapped_column(Integer)
+    feature: Mapped[int | None] = mapped_column(Integer)
+
+    participant: Mapped[Participant] = relationship(back_populates="queries")
+
+
+class ValidationItem(Base):
+    """A validation situation: the trajectories optimal for each block's MAP reward."""
+
+    __tablename__ = "validation_items"
+    __table_args__ = (UniqueConstraint("participant_id", "position"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    participant_id: Mapped[int] = mapped_column(
+        ForeignKey("participants.id", ondelete="CASCADE"), index=True
+    )
+    position: Mapped[int] = mapped_column(Integer)
+    situation: Mapped[int] = mapped_column(Integer)
+    rich_hypothesis: Mapped[int] = mapped_column(Integer)
+    comparison_hypothesis: Mapped[int] = mapped_column(Integer)
+    rich_on_left: Mapped[bool] = mapped_column(Boolean)
+    shown_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    answered_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
+    chosen: Mapped[str | None] = mapped_column(String(16))
+    rich_q1: Mapped[int | None] = mapped_column(Integer)
+    rich_q2: Mapped[int | None] = mapped_column(Integer)
+    rich_q3: Mapped[int | None] = mapped_column(Integer)
+    rich_q4: Mapped[int | None] = mapped_column(Integer)
+    comparison_q1: Mapped[int | None] = mapped_column(Integer)
+    comparison_q2: Mapped[int | None] = mapped_column(Integer)
+    comparison_q3: Mapped[int | None] = mapped_column(Integer)
+    comparison_q4: Mapped[int | None] = mapped_column(Integer)
+
+    participant: Mapped[Participant] = relationship(back_populates="validations")
+
+
+class PostAnswer(Base):
+    """The post-study questionnaire."""
+
+    __tablename__ = "post_answers"
+
+    participant_id: Mapped[int] = mapped_column(
+        ForeignKey("participants.id", ondelete="CASCADE"), primary_key=True
+    )
+    q1: Mapped[int] = mapped_column(Integer)
+    q2: Mapped[int] = mapped_column(Integer)
+    q3: Mapped[int] = mapped_column(Integer)
+    q4: Mapped[int] = mapped_column(Integer)
+    q5: Mapped[int] = mapped_column(Integer)
+    comment: Mapped[str] = mapped_column(Text, default="")
+    answered_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+    participant: Mapped[Participant] = relationship(back_populates="post")

@@ -73,30 +73,34 @@ class PostBody(_Body):
 
 
 Token = Annotated[str, Header(alias="X-Participant-Token", min_length=1)]
+_basic = HTTPBasic(realm="richpref study admin")
+
+
+def _require_admin(
+    request: Request, credentials: Annotated[HTTPBasicCredentials, Depends(_basic)]
+) -> None:
+    """Checks the admin's HTTP Basic credentials (user ``admin``) against the stored hash."""
+    study: Study = request.app.state.study
+    if not study.has_admin_password():
+        raise HTTPException(503, "no admin password is set: run `richpref study admin --db URL`.")
+    user_ok = hmac.compare_digest(credentials.username.encode(), b"admin")
+    if not (study.check_admin_password(credentials.password) and user_ok):
+        raise HTTPException(
+            401, "wrong admin user or password.", headers={"WWW-Authenticate": "Basic"}
+        )
+
+
+Admin = Annotated[None, Depends(_require_admin)]
 
 
 def create_app(study: Study) -> FastAPI:
     """The web app serving ``study``."""
     app = FastAPI(title="richpref study", docs_url=None, redoc_url=None)
     app.state.study = study
-    basic = HTTPBasic(realm="richpref study admin")
 
     @app.exception_handler(StudyError)
     def _study_error(_request: Request, error: StudyError) -> JSONResponse:
         return JSONResponse({"detail": str(error)}, status_code=error.status)
-
-    def admin(credentials: Annotated[HTTPBasicCredentials, Depends(basic)]) -> None:
-        if not study.has_admin_password():
-            raise HTTPException(
-                503, "no admin password is set: run `richpref study admin --db URL`."
-            )
-        user_ok = hmac.compare_digest(credentials.username.encode(), b"admin")
-        if not (study.check_admin_password(credentials.password) and user_ok):
-            raise HTTPException(
-                401, "wrong admin user or password.", headers={"WWW-Authenticate": "Basic"}
-            )
-
-    Admin = Annotated[None, Depends(admin)]
 
     @app.get("/", include_in_schema=False)
     def index() -> FileResponse:

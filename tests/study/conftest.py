@@ -1,0 +1,143 @@
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import httpx
+import pytest
+
+from richpref.driving import artifact
+from richpref.driving.pool import DomainConfig, OptimizerConfig, build_domain
+from richpref.study.config import StudyConfig
+from richpref.study.db import open_database
+from richpref.study.service import Study
+
+STUDY_DOMAIN = DomainConfig(
+    num_train_envs=4,
+    num_test_envs=2,
+    test_starts_per_env=2,
+    num_hypotheses=30,
+    num_plausible=6,
+    num_truths=5,
+    min_plausible_fraction=0.75,
+    scale_samples=200,
+    optimizer=OptimizerConfig(num_restarts=2, num_samples=128, iterations=10),
+)
+SMALL_STUDY = StudyConfig(queries_per_block=3, validation_items=3)
+
+
+@pytest.fixture(scope="session")
+def study_artifacts(tmp_path_factory):
+    """A small driving domain saved where `--artifacts DIR --domain FILE` finds it."""
+    root = tmp_path_factory.mktemp("study-artifacts")
+    domain = build_domain(STUDY_DOMAIN)
+    artifact.save(domain, artifact.artifact_dir(STUDY_DOMAIN, root))
+    config_file = root / "domain.json"
+    config_file.write_text(json.dumps(artifact.config_to_dict(STUDY_DOMAIN)))
+    return domain, root, config_file
+
+
+@pytest.fixture(scope="session")
+def study_domain(study_artifacts):
+    return study_artifacts[0]
+
+
+@pytest.fixture
+def make_study(study_domain, tmp_path):
+    """Builds studies on fresh SQLite files: make_study(config=..., db=...)."""
+    engines = []
+
+    def make(config=SMALL_STUDY, db=None):
+        engine, sessions = open_database(str(db or tmp_path / "study.db"))
+        engines.append(engine)
+        return Study(study_domain, sessions, config)
+
+    yield make
+    for engine in engines:
+        engine.dispose()
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+class Server:
+    """`richpref study serve` in a subprocess, on a free loopback port."""
+
+    def __init__(self, db, artifacts, config_file, *extra):
+        self.db, self.artifacts, self.config_file, self.extra = db, artifacts, config_file, extra
+        self.process = None
+        self.port = free_port()
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def start(self, timeout: float = 120.0) -> "Server":
+        args = [
+            sys.executable,
+            "-m",
+            "richpref.cli",
+            "study",
+            "serve",
+            "--db",
+            str(self.db),
+            "--port",
+            str(self.port),
+            "--artifacts",
+            str(self.artifacts),
+            "--domain",
+            str(self.config_file),
+            "--queries-per-block",
+            str(SMALL_STUDY.queries_per_block),
+            "--validation-items",
+            str(SMALL_STUDY.validation_items),
+            *self.extra,
+        ]
+        env = dict(os.environ, JAX_PLATFORMS="cpu")
+        self.log = open(self.db.parent / f"server-{self.port}.log", "ab")
+        self.process = subprocess.Popen(args, stdout=self.log, stderr=subprocess.STDOUT, env=env)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.process.poll() is not None:
+                raise RuntimeError(f"server exited: {self.read_log()}")
+            try:
+                if httpx.get(f"{self.url}/api/meta", timeout=2).status_code == 200:
+                    return self
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.3)
+        self.stop()
+        raise RuntimeError(f"server did not start: {self.read_log()}")
+
+    def read_log(self) -> str:
+        self.log.flush()
+        return (self.db.parent / f"server-{self.port}.log").read_text(errors="replace")[-3000:]
+
+    def kill(self) -> None:
+        """Kills the server without letting it shut down (as a crash would)."""
+        self.process.send_signal(signal.SIGKILL)
+        self.process.wait(30)
+
+    def stop(self) -> None:
+        if self.process and self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(30)
+            except subprocess.TimeoutExpired:
+                self.kill()
+        self.log.close()
+
+
+@pytest.fixture
+def server(study_artifacts, tmp_path):
+    """A running study server on a fresh SQLite database (``server.db``)."""
+    _, root, config_file = study_artifacts
+    running = Server(tmp_path / "study.db", root, config_file).start()
+    yield running
+    running.stop()

@@ -123,6 +123,7 @@ class Server:
         """Kills the server without letting it shut down (as a crash would)."""
         self.process.send_signal(signal.SIGKILL)
         self.process.wait(30)
+        self.log.close()
 
     def stop(self) -> None:
         if self.process and self.process.poll() is None:
@@ -130,8 +131,9 @@ class Server:
             try:
                 self.process.wait(30)
             except subprocess.TimeoutExpired:
-                self.kill()
-        self.log.close()
+                self.process.kill()
+        if not self.log.closed:
+            self.log.close()
 
 
 @pytest.fixture

@@ -103,7 +103,7 @@ function drawCar(ctx, view, state, color) {
 }
 
 function at(path, t) {
-  const k = Math.min(Math.floor(t), path.length - 1);
+  const k = Math.max(0, Math.min(Math.floor(t), path.length - 1));
   const next = Math.min(k + 1, path.length - 1);
   const f = Math.min(1, t - k);
   return path[k].map((v, i) => v + (path[next][i] - v) * f);
@@ -128,7 +128,8 @@ function tick(now) {
   const scene = current && (current.query || current.item);
   if (!scene) return;
   const steps = scene.left.length - 1;
-  const t = animation.paused ? animation.pausedAt : (now - animation.start) / STEP_MS;
+  // A frame's timestamp may precede the performance.now() of the replay that scheduled it.
+  const t = Math.max(0, animation.paused ? animation.pausedAt : (now - animation.start) / STEP_MS);
   drawScene(Math.min(t, steps));
   if (!animation.paused && t < steps + 1.5) animation.frame = requestAnimationFrame(tick);
 }

@@ -30,7 +30,7 @@ def database_url(target: str) -> str:
     if "://" in target:
         try:
             make_url(target)
-        except ArgumentError as error:
+        except (ArgumentError, ValueError) as error:
             raise DatabaseError(f"invalid database URL {target!r}: {error}") from None
         return target
     path = Path(target).expanduser().resolve()

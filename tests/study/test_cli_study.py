@@ -1,0 +1,86 @@
+import pandas as pd
+from tests.study.conftest import SMALL_STUDY
+from typer.testing import CliRunner
+
+from richpref.cli import app
+from richpref.study.db import open_database
+from richpref.study.service import Study, export_tables
+
+runner = CliRunner()
+
+
+def _serve_args(db, study_artifacts, *extra):
+    _, root, config_file = study_artifacts
+    return [
+        "study",
+        "serve",
+        "--db",
+        str(db),
+        "--artifacts",
+        str(root),
+        "--domain",
+        str(config_file),
+        "--queries-per-block",
+        str(SMALL_STUDY.queries_per_block),
+        "--validation-items",
+        str(SMALL_STUDY.validation_items),
+        *extra,
+    ]
+
+
+def test_simulate_export_analyze_and_admin(study_artifacts, tmp_path):
+    db = tmp_path / "cli.db"
+    result = runner.invoke(app, _serve_args(db, study_artifacts, "--simulate", "4", "--no-serve"))
+    assert result.exit_code == 0, result.output
+    assert "admin password" in result.output
+    password = result.output.split("richpref study admin`):")[1].split()[0]
+    engine, sessions = open_database(str(db))
+    people = export_tables(sessions)["participants"]
+    assert len(people) == 4 and people["completed_at"].notna().all()
+    study = Study(study_artifacts[0], sessions, SMALL_STUDY)
+    assert study.check_admin_password(password)
+
+    result = runner.invoke(app, ["study", "admin", "--db", str(db), "--password", "new-pass"])
+    assert result.exit_code == 0 and study.check_admin_password("new-pass")
+
+    out = tmp_path / "export"
+    result = runner.invoke(
+        app, ["study", "export", "--db", str(db), "--out", str(out), "--format", "parquet"]
+    )
+    assert result.exit_code == 0, result.output
+    assert len(pd.read_parquet(out / "training.parquet")) == 4 * 2 * SMALL_STUDY.queries_per_block
+
+    out = tmp_path / "analysis"
+    _, root, _ = study_artifacts
+    result = runner.invoke(
+        app, ["study", "analyze", "--db", str(db), "--out", str(out), "--artifacts", str(root)]
+    )
+    assert result.exit_code == 0, result.output
+    assert (out / "study_report.md").exists() and (out / "study.png").exists()
+    assert len(pd.read_csv(out / "betas.csv")) == 4
+
+    # More simulated participants continue the numbering; a different config is refused.
+    result = runner.invoke(app, _serve_args(db, study_artifacts, "--simulate", "1", "--no-serve"))
+    assert result.exit_code == 0 and "admin password" not in result.output
+    assert len(export_tables(sessions)["participants"]) == 5
+    result = runner.invoke(app, [*_serve_args(db, study_artifacts, "--no-serve"), "--seed", "9"])
+    assert result.exit_code == 1 and "another study config" in result.output
+    engine.dispose()
+
+
+def test_clear_errors_for_bad_databases_and_options(study_artifacts, tmp_path):
+    result = runner.invoke(app, _serve_args("nonsense://::", study_artifacts, "--no-serve"))
+    assert result.exit_code == 1 and "invalid database URL" in result.output
+    result = runner.invoke(app, _serve_args(tmp_path, study_artifacts, "--no-serve"))
+    assert result.exit_code == 1 and "is a directory" in result.output
+    result = runner.invoke(app, ["study", "analyze", "--db", str(tmp_path / "empty.db")])
+    assert result.exit_code == 1 and "holds no study yet" in result.output
+    result = runner.invoke(
+        app, ["study", "export", "--db", str(tmp_path / "x.db"), "--format", "xls"]
+    )
+    assert result.exit_code != 0 and "csv or parquet" in result.output
+    result = runner.invoke(
+        app,
+        _serve_args(tmp_path / "v.db", study_artifacts, "--no-serve", "--validation-items", "99"),
+    )
+    assert result.exit_code == 1 and "validation_items" in result.output

@@ -1,0 +1,108 @@
+import os
+import secrets
+from concurrent.futures import ThreadPoolExecutor
+
+import pytest
+import sqlalchemy as sa
+from alembic.autogenerate import compare_metadata
+from alembic.runtime.migration import MigrationContext
+from tests.study.conftest import SMALL_STUDY
+
+from richpref.study.db import (
+    DatabaseError,
+    current_revision,
+    database_url,
+    downgrade,
+    head_revision,
+    make_engine,
+    migrate,
+    open_database,
+)
+from richpref.study.models import Base
+from richpref.study.service import Study, export_tables
+from richpref.study.simulate import participant_for, run_participant
+
+POSTGRES = os.environ.get("RICHPREF_TEST_POSTGRES_URL")
+
+
+def _schema_matches(engine) -> list:
+    with engine.connect() as connection:
+        return compare_metadata(MigrationContext.configure(connection), Base.metadata)
+
+
+def test_the_migration_creates_exactly_the_models_schema(tmp_path):
+    engine = make_engine(str(tmp_path / "m.db"))
+    assert current_revision(engine) is None
+    migrate(engine)
+    assert current_revision(engine) == head_revision()
+    assert _schema_matches(engine) == []
+    migrate(engine)  # idempotent
+    downgrade(engine)
+    assert current_revision(engine) is None
+    assert set(sa.inspect(engine).get_table_names()) <= {"alembic_version"}
+    engine.dispose()
+
+
+def test_a_database_from_a_newer_richpref_is_refused(tmp_path):
+    engine = make_engine(str(tmp_path / "new.db"))
+    migrate(engine)
+    with engine.begin() as connection:
+        connection.execute(sa.text("UPDATE alembic_version SET version_num = '9999'"))
+    with pytest.raises(DatabaseError, match="newer than this richpref"):
+        migrate(engine)
+    engine.dispose()
+
+
+def test_database_targets_are_checked(tmp_path):
+    assert database_url("postgresql://u@h/db") == "postgresql://u@h/db"
+    assert database_url(str(tmp_path / "a" / "b.db")).startswith("sqlite:////")
+    assert (tmp_path / "a").is_dir()  # the folder is made for the file
+    with pytest.raises(DatabaseError, match="is a directory"):
+        database_url(str(tmp_path))
+    with pytest.raises(DatabaseError, match="invalid database URL"):
+        database_url("nonsense://::")
+    with pytest.raises(DatabaseError, match="cannot use database"):
+        make_engine("nosuchdialect://u@h/db")
+
+
+def test_cascading_deletes_are_on_for_sqlite(tmp_path):
+    engine, _ = open_database(str(tmp_path / "fk.db"))
+    with engine.connect() as connection:
+        assert connection.execute(sa.text("PRAGMA foreign_keys")).scalar() == 1
+        assert connection.execute(sa.text("PRAGMA journal_mode")).scalar() == "wal"
+    engine.dispose()
+
+
+@pytest.fixture
+def postgres_url():
+    if not POSTGRES:
+        pytest.skip("set RICHPREF_TEST_POSTGRES_URL (.ci/run starts a PostgreSQL server)")
+    name = f"richpref_test_{secrets.token_hex(4)}"
+    admin = sa.create_engine(POSTGRES, isolation_level="AUTOCOMMIT")
+    with admin.connect() as connection:
+        connection.execute(sa.text(f"CREATE DATABASE {name}"))
+    url = sa.engine.make_url(POSTGRES).set(database=name).render_as_string(hide_password=False)
+    yield url
+    with admin.connect() as connection:
+        connection.execute(sa.text(f"DROP DATABASE {name} WITH (FORCE)"))
+    admin.dispose()
+
+
+def test_postgresql_serves_a_study(postgres_url, study_domain):
+    engine, sessions = open_database(postgres_url)
+    assert engine.dialect.name == "postgresql"
+    assert _schema_matches(engine) == []
+    study = Study(study_domain, sessions, SMALL_STUDY)
+    with ThreadPoolExecutor(6) as pool:
+        codes = list(
+            pool.map(lambda k: run_participant(study, participant_for(study_domain, k)), range(6))
+        )
+    tables = export_tables(sessions)
+    assert sorted(tables["participants"]["participant"]) == sorted(codes)
+    assert tables["participants"]["completed_at"].notna().all()
+    assert len(tables["training"]) == 6 * 2 * SMALL_STUDY.queries_per_block
+    study.delete_participant(codes[0])
+    assert len(export_tables(sessions)["training"]) == 5 * 2 * SMALL_STUDY.queries_per_block
+    downgrade(engine)
+    assert current_revision(engine) is None
+    engine.dispose()

@@ -34,7 +34,10 @@ BLUE_PIXELS = """(id) => {
 @pytest.fixture
 def page(server):
     if not Path(CHROMIUM).exists():
-        pytest.fail("Debian's chromium is not installed: run .ci/run, or apt-get install chromium")
+        message = "Debian's chromium is not installed: apt-get install chromium (.ci/run does)"
+        if os.environ.get("RICHPREF_REQUIRE_BROWSER"):
+            pytest.fail(message)
+        pytest.skip(message)
     with sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
         page = browser.new_page(viewport={"width": 1100, "height": 1300})

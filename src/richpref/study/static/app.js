@@ -79,9 +79,9 @@ function drawRoad(ctx, canvas, view) {
 
 function drawPath(ctx, view, path, color) {
   ctx.strokeStyle = color;
-  ctx.globalAlpha = 0.45;
-  ctx.lineWidth = 2;
-  ctx.setLineDash([4, 4]);
+  ctx.globalAlpha = 0.7;
+  ctx.lineWidth = 3;
+  ctx.setLineDash([5, 4]);
   ctx.beginPath();
   path.forEach((s, i) => (i ? ctx.lineTo(view.px(s[0]), view.py(s[1])) : ctx.moveTo(view.px(s[0]), view.py(s[1]))));
   ctx.stroke();
@@ -89,9 +89,10 @@ function drawPath(ctx, view, path, color) {
   ctx.globalAlpha = 1;
 }
 
-function drawCar(ctx, view, state, color) {
+function drawCar(ctx, view, state, color, alpha = 1) {
   const w = meta.world;
   ctx.save();
+  ctx.globalAlpha = alpha;
   ctx.translate(view.px(state[0]), view.py(state[1]));
   ctx.rotate(-state[2]);
   ctx.fillStyle = color;
@@ -119,6 +120,9 @@ function drawScene(t) {
     drawRoad(ctx, canvas, view);
     drawPath(ctx, view, scene.other, COLORS.other);
     drawPath(ctx, view, scene[side], COLORS.you);
+    const last = scene[side].length - 1;
+    drawCar(ctx, view, scene[side][last], COLORS.you, 0.3);  // where this drive ends
+    drawCar(ctx, view, scene.other[last], COLORS.other, 0.3);
     drawCar(ctx, view, at(scene.other, t), COLORS.other);
     drawCar(ctx, view, at(scene[side], t), COLORS.you);
   }

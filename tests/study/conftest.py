@@ -8,24 +8,15 @@ import time
 
 import httpx
 import pytest
+from tests.driving.conftest import SMALL
 
 from richpref.driving import artifact
-from richpref.driving.pool import DomainConfig, OptimizerConfig, build_domain
+from richpref.driving.pool import build_domain
 from richpref.study.config import StudyConfig
 from richpref.study.db import open_database
 from richpref.study.service import Study
 
-STUDY_DOMAIN = DomainConfig(
-    num_train_envs=4,
-    num_test_envs=2,
-    test_starts_per_env=2,
-    num_hypotheses=30,
-    num_plausible=6,
-    num_truths=5,
-    min_plausible_fraction=0.75,
-    scale_samples=200,
-    optimizer=OptimizerConfig(num_restarts=2, num_samples=128, iterations=10),
-)
+STUDY_DOMAIN = SMALL  # the driving tests' small domain: 35 queries, 30 hypotheses
 SMALL_STUDY = StudyConfig(queries_per_block=3, validation_items=3)
 
 

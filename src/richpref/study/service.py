@@ -685,6 +685,10 @@ class Study:
         """Deletes a participant and every answer of theirs."""
         delete_participant(self._sessions, code)
 
+    def tables(self) -> dict[str, pd.DataFrame]:
+        """Every answer as tidy tables (:func:`export_tables`)."""
+        return export_tables(self._sessions)
+
 
 @dataclass(frozen=True)
 class _Answer:

@@ -24,7 +24,7 @@ from fastapi.security import HTTPBasic, HTTPBasicCredentials
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field
 
-from richpref.study.service import Study, StudyError, export_tables
+from richpref.study.service import Study, StudyError
 
 STATIC = Path(__file__).parent / "static"
 TABLES = ("participants", "training", "validation", "post")
@@ -149,7 +149,7 @@ def create_app(study: Study) -> FastAPI:
     def export(table: str, fmt: str, _: Admin) -> Response:
         if table not in TABLES or fmt not in ("csv", "parquet"):
             raise HTTPException(404, f"export one of {TABLES} as .csv or .parquet.")
-        frame = export_tables(study._sessions)[table]
+        frame = study.tables()[table]
         if fmt == "csv":
             return Response(
                 frame.to_csv(index=False),

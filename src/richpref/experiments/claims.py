@@ -147,6 +147,22 @@ def evaluate(stats: pd.DataFrame, results: pd.DataFrame) -> pd.DataFrame:
                 1e-4,
             )
         )
+    for measure in ("p_truth", "close_mass"):
+        claims.append(
+            _significant_claim(
+                stats,
+                f"noisy-control-{measure}",
+                f"Control (not in the paper): rich queries {words[measure]} than comparison-only "
+                "queries answered with the rich block's beta_c = 5.65, i.e. the feature answers "
+                "help beyond the pilot's more accurate rich-block comparisons.",
+                "not tested in the paper",
+                "noisy",
+                "comparison-betac=5.65",
+                "rich",
+                measure,
+                1e-4,
+            )
+        )
     claims.append(
         _significant_claim(
             stats,

@@ -128,7 +128,13 @@ def _presets() -> dict[str, Preset]:
             "noisy",
             "Noisy users at the pilot-estimated noise, modelled exactly: comparison-only "
             "beta_c = 1.6; rich beta_c = 5.65, beta_f = 2.5 (Fig. 3).",
-            _with_extras([_same("comparison", noisy_c), _same("rich", noisy_r)]),
+            (
+                *_with_extras([_same("comparison", noisy_c), _same("rich", noisy_r)]),
+                # A control the paper does not run: comparison-only queries answered as
+                # accurately as the rich block's comparisons, to separate the feature answers'
+                # contribution from the pilot's higher beta_c for rich queries.
+                _same("comparison-betac=5.65", _comparison(5.65)),
+            ),
             {"quick": Scale(6, 4, 30), "paper": Scale(20, 100, 40)},
         ),
         Preset(

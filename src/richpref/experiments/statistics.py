@@ -141,6 +141,7 @@ def default_pairs(arms: list[str]) -> list[tuple[str, str]]:
     """The comparisons the paper makes between a preset's arms (those present)."""
     candidates = [
         ("comparison", "rich"),
+        ("comparison-betac=5.65", "rich"),
         ("comparison-information_gain", "rich-information_gain"),
         ("comparison-random", "rich-random"),
         ("rich-random", "rich"),

@@ -133,7 +133,10 @@ class PoolScorer:
         k = self.num_moments
         if self._table is not None:
             columns = (queries[:, None] * k + np.arange(k)).ravel()
-            block = self._table[columns][:, rows].astype(np.float64)
+            # Gather only the candidates' rows at the hypotheses still believed possible: with
+            # oracle models most of the belief is exactly zero, and near-ties can span the
+            # whole pool once the belief has collapsed.
+            block = self._table[np.ix_(columns, rows)].astype(np.float64)
             expected = np.einsum("ch,h->c", block, weights).reshape(queries.size, k)
             return self.acquisition.score(self.model, expected)
         out = []

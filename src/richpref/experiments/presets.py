@@ -134,6 +134,13 @@ def _presets() -> dict[str, Preset]:
                 # accurately as the rich block's comparisons, to separate the feature answers'
                 # contribution from the pilot's higher beta_c for rich queries.
                 _same("comparison-betac=5.65", _comparison(5.65)),
+                # Another: users (and the model) naming a feature whose weighted difference
+                # favours their choice (the sign-consistent score described after eq. 5),
+                # which tells the learner the sign of a weight as well as its size.
+                _same(
+                    "rich-signed",
+                    ObservationModel("rich", beta_c=5.65, beta_f=2.5, feature_score="signed"),
+                ),
             ),
             {"quick": Scale(6, 4, 30), "paper": Scale(20, 100, 40)},
         ),

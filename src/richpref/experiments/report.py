@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from richpref.driving import artifact
 from richpref.experiments import claims as claims_lib
-from richpref.experiments import statistics
+from richpref.experiments import diagnostics, statistics
 from richpref.experiments.figures import preset_figures
 from richpref.experiments.presets import PRESETS
 from richpref.experiments.storage import BELIEFS, ResultStore
@@ -122,7 +123,27 @@ def _report(store, results, stats, verdicts, figures, out: Path) -> str:
         rows = stats[stats.preset == preset]
         if not rows.empty:
             lines += [statistics.to_markdown(rows), ""]
+        lines += _regret_diagnosis(str(preset), table, info)
     return "\n".join(lines)
+
+
+def _regret_diagnosis(preset: str, table: pd.DataFrame, info: dict) -> list[str]:
+    """The regret-by-feature table of the preset's volume-removal arms (noisy users only)."""
+    spec = PRESETS.get(preset)
+    artifact_dir = info.get("artifact")
+    if preset != "noisy" or spec is None or not artifact_dir or not Path(artifact_dir).exists():
+        return []
+    arms = [a for a in spec.arms if a.acquisition == "volume_removal" and a.name in set(table.arm)]
+    diagnosis = diagnostics.regret_by_feature(table, arms, artifact.load(artifact_dir))
+    return [
+        "### Where the regret comes from",
+        "",
+        "Each arm's regret after the last query, split into the features' contributions "
+        "(before the clip at zero), with the share of runs whose MAP weight has the wrong "
+        "sign and the mean absolute weight error (beliefs rebuilt from the stored answers).",
+        "",
+        diagnostics.to_markdown(diagnosis),
+    ]
 
 
 def results_table(out: str | Path) -> pd.DataFrame:

@@ -142,6 +142,7 @@ def default_pairs(arms: list[str]) -> list[tuple[str, str]]:
     candidates = [
         ("comparison", "rich"),
         ("comparison-betac=5.65", "rich"),
+        ("rich", "rich-signed"),
         ("comparison-information_gain", "rich-information_gain"),
         ("comparison-random", "rich-random"),
         ("rich-random", "rich"),

@@ -1,0 +1,112 @@
+"""Diagnostics that replay stored runs: where a learner's regret comes from.
+
+Every results row stores the query asked and the answer given, so the belief of any run at
+any step can be rebuilt exactly from its answers (eq. 2 with a uniform prior) without
+simulating again. :func:`regret_by_feature` uses that to split each arm's final regret into
+the seven features' contributions and to count sign errors of the MAP weights.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from richpref.driving.pool import DrivingDomain
+from richpref.driving.world import FEATURE_NAMES
+from richpref.experiments.presets import Arm
+from richpref.learning import observation_log_likelihood
+
+SIGN_THRESHOLD = 0.05
+"""A weight counts for sign errors when ``|theta_GT_i|`` exceeds this."""
+
+
+def final_maps(table: pd.DataFrame, arm: Arm, domain: DrivingDomain) -> pd.DataFrame:
+    """Each run's MAP hypothesis after its last answer, rebuilt from the stored answers.
+
+    Args:
+        table: one arm's results rows (all steps of its runs).
+        arm: the arm (its learner's model rebuilds the belief).
+        domain: the driving domain the runs used.
+
+    Returns:
+        One row per run: ``truth``, ``seed``, ``map`` (hypothesis index), ``regret`` (stored,
+        after the last query).
+    """
+    answered = table[table.step > 0].sort_values(["truth", "seed", "step"])
+    runs = answered.groupby(["truth", "seed"], sort=True)
+    keys = list(runs.groups)
+    shape = (len(keys), -1)
+    queries = answered["query"].to_numpy().reshape(shape)
+    choices = answered["choice"].to_numpy().reshape(shape)
+    features = answered["feature"].to_numpy().reshape(shape)
+    log_belief = np.zeros((len(keys), domain.hypotheses.shape[0]))
+    for step in range(queries.shape[1]):
+        log_belief += observation_log_likelihood(
+            arm.learner,
+            domain.hypotheses,
+            domain.delta_phi[queries[:, step]],
+            choices[:, step],
+            features[:, step],
+        )
+    last = table[table.step == table.step.max()].set_index(["truth", "seed"])
+    return pd.DataFrame(
+        {
+            "truth": [k[0] for k in keys],
+            "seed": [k[1] for k in keys],
+            "map": np.argmax(log_belief, axis=1),
+            "regret": last.loc[keys, "regret"].to_numpy(),
+        }
+    )
+
+
+def regret_by_feature(table: pd.DataFrame, arms: list[Arm], domain: DrivingDomain) -> pd.DataFrame:
+    """Each arm's final regret split by feature, with the MAP's sign errors and weight errors.
+
+    The regret of a run is ``mean_e max(0, sum_i theta_GT_i (Phi_e,i(theta_GT) -
+    Phi_e,i(theta_hat)))``; the contribution of feature ``i`` is its term averaged over test
+    situations and runs (before the clip, so contributions sum to the unclipped regret).
+
+    Returns:
+        One row per (arm, feature): ``contribution``, ``sign_error`` (share of runs whose MAP
+        weight has the other sign, among truths with ``|theta_GT_i| > 0.05``),
+        ``abs_error`` (mean ``|theta_hat_i - theta_GT_i|``); and the arm's ``regret``.
+    """
+    rows = []
+    for arm in arms:
+        maps = final_maps(table[table.arm == arm.name], arm, domain)
+        truth, learned = maps["truth"].to_numpy(), maps["map"].to_numpy()
+        theta, theta_hat = domain.hypotheses[truth], domain.hypotheses[learned]
+        terms = theta[:, None, :] * (domain.test_features[truth] - domain.test_features[learned])
+        contribution = terms.mean(axis=1).mean(axis=0)  # (7,)
+        counted = np.abs(theta) > SIGN_THRESHOLD
+        wrong = (np.sign(theta_hat) != np.sign(theta)) & counted
+        for i, name in enumerate(FEATURE_NAMES):
+            rows.append(
+                {
+                    "arm": arm.name,
+                    "feature": name,
+                    "contribution": float(contribution[i]),
+                    "sign_error": float(wrong[:, i].sum() / max(1, counted[:, i].sum())),
+                    "abs_error": float(np.abs(theta_hat[:, i] - theta[:, i]).mean()),
+                    "regret": float(maps["regret"].mean()),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def to_markdown(diagnosis: pd.DataFrame) -> str:
+    """A feature-by-arm Markdown table of :func:`regret_by_feature`."""
+    arms = list(dict.fromkeys(diagnosis["arm"]))
+    head = "| feature | " + " | ".join(
+        f"{a}: regret part / sign errors / abs. error" for a in arms
+    )
+    lines = [head + " |", "|---" * (len(arms) + 1) + "|"]
+    for name in FEATURE_NAMES:
+        cells = []
+        for arm in arms:
+            row = diagnosis[(diagnosis.arm == arm) & (diagnosis.feature == name)].iloc[0]
+            cells.append(f"{row.contribution:.3f} / {row.sign_error:.0%} / {row.abs_error:.3f}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    totals = [f"{diagnosis[diagnosis.arm == a].regret.iloc[0]:.3f}" for a in arms]
+    lines.append("| regret (clipped, as measured) | " + " | ".join(totals) + " |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,43 @@
+import numpy as np
+import pandas as pd
+from tests.experiments.conftest import TINY_SCALE
+
+from richpref.experiments import diagnostics
+from richpref.experiments.runner import execute, make_tasks
+from richpref.learning import Learner, metrics
+
+
+def test_replayed_maps_give_the_stored_regret(tiny_artifact, noisy_preset):
+    domain, directory = tiny_artifact
+    tasks = make_tasks(noisy_preset, TINY_SCALE, domain, directory, runs_per_task=4)
+    table = pd.concat([execute(t).measures for t in tasks])
+    for arm in noisy_preset.arms:
+        maps = diagnostics.final_maps(table[table.arm == arm.name], arm, domain)
+        probs = np.eye(domain.hypotheses.shape[0])[maps["map"]]
+        truths = maps["truth"].to_numpy()
+        recomputed = metrics.regret(
+            probs, domain.test_features, domain.hypotheses[truths], domain.test_features[truths]
+        )
+        np.testing.assert_allclose(recomputed, maps["regret"], rtol=0, atol=1e-12)
+    diagnosis = diagnostics.regret_by_feature(table, list(noisy_preset.arms), domain)
+    assert len(diagnosis) == 7 * len(noisy_preset.arms)
+    assert diagnosis["sign_error"].between(0, 1).all()
+    for _, rows in diagnosis.groupby("arm"):
+        # The contributions add up to the unclipped regret, which the clip can only raise.
+        assert rows["contribution"].sum() <= rows["regret"].iloc[0] + 1e-12
+    assert "| speed |" in diagnostics.to_markdown(diagnosis)
+
+
+def test_replay_matches_a_learner_fed_the_same_answers(tiny_artifact, noisy_preset):
+    domain, directory = tiny_artifact
+    arm = noisy_preset.arms[1]
+    task = next(t for t in make_tasks(noisy_preset, TINY_SCALE, domain, directory) if t.arm == arm)
+    table = execute(task).measures
+    maps = diagnostics.final_maps(table, arm, domain)
+    for (truth, seed), run in table[table.step > 0].groupby(["truth", "seed"]):
+        learner = Learner(domain.hypotheses, domain.delta_phi, arm.learner)
+        for row in run.sort_values("step").itertuples():
+            feature = None if row.feature < 0 else row.feature
+            learner.observe(row.choice, feature, query=row.query)
+        expected = int(np.argmax(learner.probabilities))
+        assert maps.set_index(["truth", "seed"]).loc[(truth, seed), "map"] == expected

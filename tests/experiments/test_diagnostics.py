@@ -26,6 +26,13 @@ def test_replayed_maps_give_the_stored_regret(tiny_artifact, noisy_preset):
         # The contributions add up to the unclipped regret, which the clip can only raise.
         assert rows["contribution"].sum() <= rows["regret"].iloc[0] + 1e-12
     assert "| speed |" in diagnostics.to_markdown(diagnosis)
+    profile = diagnostics.asked_profile(table, domain)
+    assert list(profile.index) == [*sorted(set(table.arm)), "(pool)"]
+    rich = table[(table.arm == noisy_preset.arms[1].name) & (table.step > 0)]
+    expected = np.abs(domain.delta_phi[rich["query"].to_numpy()]).mean(axis=0)
+    np.testing.assert_allclose(profile.loc[noisy_preset.arms[1].name].iloc[:7], expected)
+    assert profile.loc["(pool)", "distinct"] == domain.delta_phi.shape[0]
+    assert "| (pool) |" in diagnostics.profile_markdown(profile)
 
 
 def test_replay_matches_a_learner_fed_the_same_answers(tiny_artifact, noisy_preset):

@@ -94,12 +94,42 @@ def regret_by_feature(table: pd.DataFrame, arms: list[Arm], domain: DrivingDomai
     return pd.DataFrame(rows)
 
 
+def asked_profile(table: pd.DataFrame, domain: DrivingDomain) -> pd.DataFrame:
+    """What each arm asks: the mean ``|delta_phi_i|`` of its asked queries, per feature.
+
+    Returns:
+        One row per arm and a last row ``(pool)`` with the pool's own mean, columns the
+        features and ``distinct`` (how many different queries the arm asked over all runs).
+    """
+    asked = table[table.step > 0]
+    rows, distinct = {}, {}
+    for arm, group in asked.groupby("arm", sort=True):
+        queries = group["query"].to_numpy()
+        rows[arm] = np.abs(domain.delta_phi[queries]).mean(axis=0)
+        distinct[arm] = np.unique(queries).size
+    rows["(pool)"] = np.abs(domain.delta_phi).mean(axis=0)
+    distinct["(pool)"] = domain.delta_phi.shape[0]
+    profile = pd.DataFrame(rows, index=list(FEATURE_NAMES)).T
+    profile["distinct"] = pd.Series(distinct)
+    return profile
+
+
+def profile_markdown(profile: pd.DataFrame) -> str:
+    """A Markdown table of :func:`asked_profile`."""
+    lines = [
+        "| arm | " + " | ".join(FEATURE_NAMES) + " | distinct queries |",
+        "|---" * (len(FEATURE_NAMES) + 2) + "|",
+    ]
+    for arm, row in profile.iterrows():
+        values = " | ".join(f"{row[name]:.3f}" for name in FEATURE_NAMES)
+        lines.append(f"| {arm} | {values} | {int(row['distinct'])} |")
+    return "\n".join(lines) + "\n"
+
+
 def to_markdown(diagnosis: pd.DataFrame) -> str:
     """A feature-by-arm Markdown table of :func:`regret_by_feature`."""
     arms = list(dict.fromkeys(diagnosis["arm"]))
-    head = "| feature | " + " | ".join(
-        f"{a}: regret part / sign errors / abs. error" for a in arms
-    )
+    head = "| feature | " + " | ".join(f"{a}: regret part / sign errors / abs. error" for a in arms)
     lines = [head + " |", "|---" * (len(arms) + 1) + "|"]
     for name in FEATURE_NAMES:
         cells = []

@@ -134,8 +134,15 @@ def _regret_diagnosis(preset: str, table: pd.DataFrame, info: dict) -> list[str]
     if preset != "noisy" or spec is None or not artifact_dir or not Path(artifact_dir).exists():
         return []
     arms = [a for a in spec.arms if a.acquisition == "volume_removal" and a.name in set(table.arm)]
-    diagnosis = diagnostics.regret_by_feature(table, arms, artifact.load(artifact_dir))
+    domain = artifact.load(artifact_dir)
+    diagnosis = diagnostics.regret_by_feature(table, arms, domain)
     return [
+        "### What each arm asks",
+        "",
+        "Mean |ΔΦ_i| of the queries each arm asked (over all runs and steps), against the "
+        "pool's mean, and how many distinct queries it asked.",
+        "",
+        diagnostics.profile_markdown(diagnostics.asked_profile(table, domain)),
         "### Where the regret comes from",
         "",
         "Each arm's regret after the last query, split into the features' contributions "

@@ -16,6 +16,8 @@ from richpref.driving.world import FEATURE_NAMES
 from richpref.experiments.presets import Arm
 from richpref.learning import observation_log_likelihood
 
+RUN_CHUNK = 128
+"""Runs replayed together."""
 SIGN_THRESHOLD = 0.05
 """A weight counts for sign errors when ``|theta_GT_i|`` exceeds this."""
 
@@ -40,14 +42,16 @@ def final_maps(table: pd.DataFrame, arm: Arm, domain: DrivingDomain) -> pd.DataF
     choices = answered["choice"].to_numpy().reshape(shape)
     features = answered["feature"].to_numpy().reshape(shape)
     log_belief = np.zeros((len(keys), domain.hypotheses.shape[0]))
-    for step in range(queries.shape[1]):
-        log_belief += observation_log_likelihood(
-            arm.learner,
-            domain.hypotheses,
-            domain.delta_phi[queries[:, step]],
-            choices[:, step],
-            features[:, step],
-        )
+    for start in range(0, len(keys), RUN_CHUNK):  # bounds the (H, runs, 2, d) temporaries
+        rows = slice(start, start + RUN_CHUNK)
+        for step in range(queries.shape[1]):
+            log_belief[rows] += observation_log_likelihood(
+                arm.learner,
+                domain.hypotheses,
+                domain.delta_phi[queries[rows, step]],
+                choices[rows, step],
+                features[rows, step],
+            )
     last = table[table.step == table.step.max()].set_index(["truth", "seed"])
     return pd.DataFrame(
         {

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -96,22 +95,14 @@ app.add_typer(pool_app, name="pool")
 
 
 def _load_config(path: Path | None, option: str = "--config"):
-    from richpref.driving.artifact import ArtifactError, config_from_dict
+    from richpref.driving.artifact import ArtifactError, read_config
     from richpref.driving.pool import DomainConfig
 
     if path is None:
         return DomainConfig()
     try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise typer.BadParameter(f"{path} does not exist.", param_hint=option) from None
-    except json.JSONDecodeError as error:
-        raise typer.BadParameter(f"{path} is not valid JSON: {error}", param_hint=option) from None
-    if not isinstance(data, dict):
-        raise typer.BadParameter(f"{path} must hold a JSON object.", param_hint=option)
-    try:
-        return config_from_dict(data)
-    except (ArtifactError, ValueError) as error:
+        return read_config(path)
+    except ArtifactError as error:
         raise typer.BadParameter(str(error), param_hint=option) from None
 
 

@@ -63,6 +63,27 @@ def config_from_dict(data: dict) -> DomainConfig:
         raise ArtifactError(f"invalid driving config: {error}") from None
 
 
+def read_config(path: str | os.PathLike) -> DomainConfig:
+    """A :class:`DomainConfig` from a JSON file of its fields (missing fields keep defaults).
+
+    Raises:
+        ArtifactError: when the file is missing, not JSON, not an object or not a config.
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ArtifactError(f"{path} does not exist.") from None
+    except json.JSONDecodeError as error:
+        raise ArtifactError(f"{path} is not valid JSON: {error}") from None
+    if not isinstance(data, dict):
+        raise ArtifactError(f"{path} must hold a JSON object.")
+    try:
+        return config_from_dict(data)
+    except ValueError as error:  # invalid values rejected by DomainConfig itself
+        raise ArtifactError(str(error)) from None
+
+
 def config_hash(config: DomainConfig) -> str:
     """SHA-256 of the canonical JSON of the config and the format version."""
     payload = json.dumps(

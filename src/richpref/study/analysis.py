@@ -39,6 +39,7 @@ from richpref.learning import (
     observation_log_likelihood,
 )
 from richpref.study.config import BLOCKS, POST_ITEMS, VALIDATION_ITEMS, StudyConfig
+from richpref.study.service import Answer
 
 METHODS = ("rich", "comparison")
 
@@ -154,13 +155,6 @@ def post_summary(post: pd.DataFrame) -> pd.DataFrame:
     )
 
 
-@dataclass(frozen=True)
-class _Answer:
-    query_index: int
-    choice: int
-    feature: int | None
-
-
 def beta_estimates(
     training: pd.DataFrame, domain: DrivingDomain, config: StudyConfig
 ) -> pd.DataFrame:
@@ -184,7 +178,7 @@ def beta_estimates(
         parsed = {}
         for block, table in blocks.items():
             parsed[block] = [
-                _Answer(
+                Answer(
                     int(r.query_index),
                     0 if r.choice == "A" else 1,
                     None

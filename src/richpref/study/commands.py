@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import secrets
 from pathlib import Path
 
@@ -35,7 +34,7 @@ def _open(db: str):
 
 
 def _domain(scale: str, domain_file: Path | None, artifacts: Path):
-    from richpref.driving.artifact import ArtifactError, config_from_dict
+    from richpref.driving.artifact import ArtifactError, read_config
     from richpref.experiments.presets import SCALES
     from richpref.experiments.simulate import load_domain
 
@@ -44,8 +43,8 @@ def _domain(scale: str, domain_file: Path | None, artifacts: Path):
     config = None
     if domain_file is not None:
         try:
-            config = config_from_dict(json.loads(domain_file.read_text()))
-        except (OSError, json.JSONDecodeError, ArtifactError, ValueError) as error:
+            config = read_config(domain_file)
+        except ArtifactError as error:
             raise typer.BadParameter(str(error), param_hint="--domain") from None
     with console.status("loading (or building) the driving artifact…"):
         domain, _ = load_domain(scale, artifacts, config=config)

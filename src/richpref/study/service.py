@@ -455,40 +455,66 @@ class Study:
         }
 
     # ----------------------------------------------------------------------- answers
-    def _commit_answer(self, token: str, build, stored_equal) -> dict:
+    def _commit_answer(self, token: str, find, values_of, follow_up, what: str) -> dict:
         """Runs one answer: read, compute, then write in one short transaction.
 
-        ``build(session, participant)`` validates against the current state and returns
-        ``(row_class, row_id, values, new_rows)`` or ``None`` when the same answer is already
-        stored; ``stored_equal(session, participant)`` re-checks after a concurrent write.
+        Args:
+            token: the participant's token.
+            find: ``find(session, participant)`` returns the answered item's row, or raises
+                :class:`WrongItemError` when there is none.
+            values_of: ``values_of(row)`` returns the columns the answer sets on ``row``.
+            follow_up: ``follow_up(session, participant, row, values)`` checks that ``row`` is
+                the current item and returns the rows to show next (written with the answer).
+            what: names the item in the error for a changed answer.
+
+        Returns:
+            The new state. Resubmitting the stored answer (also one that raced in from another
+            request) returns the state and writes nothing; a different answer to an answered
+            item is a :class:`WrongItemError`.
         """
+
+        def check_unchanged(row) -> None:
+            values = values_of(row)
+            if row.answered_at is None or {k: getattr(row, k) for k in values} != values:
+                raise WrongItemError(
+                    f"{what} was already answered differently; answers cannot be changed."
+                )
+
         with self._sessions() as session:
             participant = self._participant(session, token)
-            plan = build(session, participant)
-            participant_id = participant.id
-        if plan is not None:
-            table, row_id, values, new_rows = plan
-            try:
-                with self._sessions.begin() as session:
-                    done = session.execute(
-                        update(table)
-                        .where(table.id == row_id)
-                        .where(table.answered_at.is_(None))
-                        .values(answered_at=utcnow(), **values)
-                    )
-                    if done.rowcount != 1:
-                        raise _Concurrent
-                    session.add_all(new_rows)
-                    session.execute(
-                        update(Participant)
-                        .where(Participant.id == participant_id)
-                        .values(updated_at=utcnow())
-                    )
-            except (_Concurrent, IntegrityError):
-                # The same answer raced in from another request: idempotent if it is equal.
-                with self._sessions() as session:
-                    stored_equal(session, self._participant(session, token))
+            row = find(session, participant)
+            if row.answered_at is not None:
+                check_unchanged(row)
+                return self._state(session, participant)
+            values = values_of(row)
+            new_rows = follow_up(session, participant, row, values)
+            table, row_id, participant_id = type(row), row.id, participant.id
+        try:
+            with self._sessions.begin() as session:
+                done = session.execute(
+                    update(table)
+                    .where(table.id == row_id)
+                    .where(table.answered_at.is_(None))
+                    .values(answered_at=utcnow(), **values)
+                )
+                if done.rowcount != 1:
+                    raise _Concurrent
+                session.add_all(new_rows)
+                session.execute(
+                    update(Participant)
+                    .where(Participant.id == participant_id)
+                    .values(updated_at=utcnow())
+                )
+        except (_Concurrent, IntegrityError):
+            with self._sessions() as session:
+                check_unchanged(find(session, self._participant(session, token)))
         return self.state(token)
+
+    def _missing(self, session: Session, participant: Participant, what: str) -> WrongItemError:
+        state = self._state(session, participant)
+        return WrongItemError(
+            f"there is no {what} for you yet; your current item is {_describe(state)}."
+        )
 
     def answer_query(
         self, token: str, block: str, position: int, choice: str, feature: str | None = None
@@ -530,50 +556,34 @@ class Study:
                 )
             )
             if row is None:
-                raise WrongItemError(
-                    f"there is no query {position} in the {block} block for you yet; "
-                    f"your current item is {_describe(self._state(session, participant))}."
-                )
+                raise self._missing(session, participant, f"query {position} in the {block} block")
             return row
 
-        def same(session, participant) -> None:
-            row = find(session, participant)
-            pool_choice = int((choice == "left") != row.a_on_left)
-            if row.answered_at is None or (row.choice, row.feature) != (pool_choice, feature_index):
-                raise WrongItemError(
-                    f"query {position} of the {block} block was already answered differently; "
-                    "answers cannot be changed."
-                )
+        def values_of(row: TrainingQuery) -> dict:
+            return {"choice": int((choice == "left") != row.a_on_left), "feature": feature_index}
 
-        def build(session, participant):
-            row = find(session, participant)
-            if row.answered_at is not None:
-                same(session, participant)
-                return None
-            pool_choice = int((choice == "left") != row.a_on_left)
-            answers = list(
-                session.scalars(
-                    select(TrainingQuery)
-                    .where(TrainingQuery.participant_id == participant.id)
-                    .where(TrainingQuery.answered_at.is_not(None))
-                    .order_by(TrainingQuery.position)
-                )
+        def follow_up(session, participant, row, values) -> list:
+            # An unanswered training row is always the participant's current item.
+            answers = session.scalars(
+                select(TrainingQuery)
+                .where(TrainingQuery.participant_id == participant.id)
+                .where(TrainingQuery.answered_at.is_not(None))
+                .order_by(TrainingQuery.position)
             )
-            by_block = {
-                b: [_Answer(r.query_index, r.choice, r.feature) for r in answers if r.block == b]
-                for b in BLOCKS
-            }
-            by_block[block].append(_Answer(row.query_index, pool_choice, feature_index))
+            by_block = {b: [] for b in BLOCKS}
+            for r in answers:
+                by_block[r.block].append(Answer(r.query_index, r.choice, r.feature))
+            by_block[block].append(Answer(row.query_index, values["choice"], feature_index))
             if position + 1 < self.config.queries_per_block:
-                new = [self._new_query(participant, block, position + 1, by_block[block])]
-            elif block == participant.blocks[0]:
+                return [self._new_query(participant, block, position + 1, by_block[block])]
+            if block == participant.blocks[0]:
                 second = participant.blocks[1]
-                new = [self._new_query(participant, second, 0, by_block[second])]
-            else:
-                new = self._validation_items(participant, by_block)
-            return TrainingQuery, row.id, {"choice": pool_choice, "feature": feature_index}, new
+                return [self._new_query(participant, second, 0, by_block[second])]
+            return self._validation_items(participant, by_block)
 
-        return self._commit_answer(token, build, same)
+        return self._commit_answer(
+            token, find, values_of, follow_up, f"query {position} of the {block} block"
+        )
 
     def answer_validation(
         self,
@@ -597,6 +607,17 @@ class Study:
         left = _ratings("left_ratings", left_ratings, len(VALIDATION_ITEMS))
         right = _ratings("right_ratings", right_ratings, len(VALIDATION_ITEMS))
 
+        def find(session, participant) -> ValidationItem:
+            item = session.scalar(
+                select(ValidationItem).where(
+                    ValidationItem.participant_id == participant.id,
+                    ValidationItem.position == position,
+                )
+            )
+            if item is None:
+                raise self._missing(session, participant, f"validation item {position}")
+            return item
+
         def values_of(item: ValidationItem) -> dict:
             rich, comparison = (left, right) if item.rich_on_left else (right, left)
             chosen = "rich" if (choice == "left") == item.rich_on_left else "comparison"
@@ -606,40 +627,13 @@ class Study:
                 values[f"comparison_q{k + 1}"] = comparison[k]
             return values
 
-        def find(session, participant) -> ValidationItem:
-            item = session.scalar(
-                select(ValidationItem).where(
-                    ValidationItem.participant_id == participant.id,
-                    ValidationItem.position == position,
-                )
-            )
-            if item is None:
-                raise WrongItemError(
-                    f"there is no validation item {position} for you yet; your current item "
-                    f"is {_describe(self._state(session, participant))}."
-                )
-            return item
-
-        def same(session, participant) -> None:
-            item = find(session, participant)
-            stored = {key: getattr(item, key) for key in values_of(item)}
-            if item.answered_at is None or stored != values_of(item):
-                raise WrongItemError(
-                    f"validation item {position} was already answered differently; answers "
-                    "cannot be changed."
-                )
-
-        def build(session, participant):
-            item = find(session, participant)
-            if item.answered_at is not None:
-                same(session, participant)
-                return None
-            state = self._state(session, participant)
+        def follow_up(session, participant, item, values) -> list:
+            state = self._state(session, participant)  # items are answered in order
             if state["phase"] != "validation" or state["position"] != position:
                 raise WrongItemError(f"your current item is {_describe(state)}.")
-            return ValidationItem, item.id, values_of(item), []
+            return []
 
-        return self._commit_answer(token, build, same)
+        return self._commit_answer(token, find, values_of, follow_up, f"validation item {position}")
 
     def answer_post(self, token: str, ratings: Sequence[int], comment: str = "") -> dict:
         """Stores the post-study questionnaire (Table 2) and completes the participation."""
@@ -691,8 +685,8 @@ class Study:
 
 
 @dataclass(frozen=True)
-class _Answer:
-    """A training answer as the learner needs it."""
+class Answer:
+    """A training answer as :meth:`Study.learner` needs it (choice 0 = A, feature or None)."""
 
     query_index: int
     choice: int

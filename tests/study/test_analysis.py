@@ -114,15 +114,17 @@ def test_beta_estimates_use_the_map_of_all_answers_as_reference(make_study, stud
         q, c, f = (np.array(x) for x in zip(*answers["rich"], strict=True))
         beta_c_rich = estimate_beta_c(study_domain.delta_phi[q], c, theta).beta
         assert betas.loc[code, "beta_c_rich"] == beta_c_rich
-        assert (
-            betas.loc[code, "beta_f"]
-            == estimate_beta_f(study_domain.delta_phi[q], c, f, theta, beta_c_rich).beta
-        )
+        beta_f = estimate_beta_f(study_domain.delta_phi[q], c, f, theta, beta_c_rich)
+        assert betas.loc[code, "beta_f_at_bound"] == analysis.beta_bound(beta_f)
+        if (f == -1).all():  # skips only: a flat likelihood, no estimate (not grid[0])
+            assert np.isnan(betas.loc[code, "beta_f"])
+            assert betas.loc[code, "beta_f_at_bound"] == "unidentified"
+        else:
+            assert betas.loc[code, "beta_f"] == beta_f.beta
         qc, cc, _ = (np.array(x) for x in zip(*answers["comparison"], strict=True))
-        assert (
-            betas.loc[code, "beta_c_comparison"]
-            == estimate_beta_c(study_domain.delta_phi[qc], cc, theta).beta
-        )
+        beta_c = estimate_beta_c(study_domain.delta_phi[qc], cc, theta)
+        assert betas.loc[code, "beta_c_comparison"] == beta_c.beta
+        assert betas.loc[code, "beta_c_comparison_at_bound"] == analysis.beta_bound(beta_c)
         assert betas.loc[code, "skips"] == int((f == -1).sum())
 
 
@@ -130,10 +132,13 @@ def test_the_report_and_figure_are_written(make_study, study_domain, tmp_path):
     study = make_study()
     for k in range(4):
         run_participant(study, participant_for(study_domain, k))
-    result = analysis.analyze_tables(export_tables(study._sessions), study_domain, study.config)
+    result = analysis.analyze_tables(
+        export_tables(study._sessions), study_domain, study.config, include_simulated=True
+    )
     written = analysis.write(result, tmp_path / "out")
     names = {p.name for p in written}
-    assert {"likert.csv", "betas.csv", "study.png", "study.pdf", "study_report.md"} <= names
+    assert {"sample.csv", "likert.csv", "betas.csv", "study.png", "study.pdf"} <= names
+    assert "study_report.md" in names
     report = (tmp_path / "out" / "study_report.md").read_text()
     assert "repeated-measures ANOVA" in report and "| Q4 |" in report and "β" in report
     assert len(pd.read_csv(tmp_path / "out" / "betas.csv")) == 4
@@ -141,3 +146,169 @@ def test_the_report_and_figure_are_written(make_study, study_domain, tmp_path):
         export_tables(make_study(db=tmp_path / "e.db")._sessions), None, study.config
     )
     assert "No participant" in analysis.to_markdown(empty)
+
+
+def _take(study, participant, *, simulated=False, until=None):
+    """Like ``run_participant``, as a real (or simulated) participant, stopping at ``until``."""
+    token, code = study.create_participant(simulated=simulated)
+    calls = {
+        "/api/answer": lambda b: study.answer_query(
+            token, b["block"], b["position"], b["choice"], b.get("feature")
+        ),
+        "/api/validation": lambda b: study.answer_validation(
+            token, b["position"], b["choice"], b["ratings"]["left"], b["ratings"]["right"]
+        ),
+        "/api/post": lambda b: study.answer_post(token, b["ratings"], b["comment"]),
+    }
+    state = study.state(token)
+    while state["phase"] != until and (request := participant.respond(state)) is not None:
+        path, body = request
+        state = calls[path](body)
+    return code
+
+
+def test_simulated_participants_are_excluded_unless_asked_for(make_study, study_domain, tmp_path):
+    study = make_study()
+    real = [_take(study, participant_for(study_domain, k)) for k in range(2)]
+    fake = [run_participant(study, participant_for(study_domain, k)) for k in range(2, 4)]
+    tables = export_tables(study._sessions)
+    flags = tables["participants"].set_index("participant")["simulated"]
+    assert not flags[real].any() and flags[fake].all()  # run_participant flags its own
+
+    default = analysis.analyze_tables(tables, study_domain, study.config)
+    assert default.counts == {
+        "participants": 4,
+        "analysed": 2,
+        "unfinished": 0,
+        "simulated": 2,
+        "include_simulated": False,
+    }
+    assert set(default.betas["participant"]) == set(default.choices["participant"]) == set(real)
+    assert default.likert["participants"].tolist() == [2] * 4
+    assert default.post["n"].tolist() == [2] * 5
+    real_post = tables["post"][tables["post"]["participant"].isin(real)]
+    assert default.post["mean"].tolist() == analysis.post_summary(real_post)["mean"].tolist()
+    sample = default.sample.set_index("participant")
+    assert sample.loc[fake, "excluded"].eq("simulated").all() and sample.loc[real, "analysed"].all()
+    report = analysis.to_markdown(default)
+    assert report.index("## Participants") < report.index("## Validation ratings")
+    assert "**2 participants analysed**: finished, none of them simulated." in report
+    assert "- 2 participants simulated (finished): excluded" in report
+
+    pooled = analysis.analyze_tables(tables, study_domain, study.config, include_simulated=True)
+    assert pooled.counts["analysed"] == 4 and pooled.counts["simulated"] == 2
+    assert set(pooled.betas["participant"]) == set(real + fake)
+    assert pooled.post["n"].tolist() == [4] * 5
+    assert pooled.choice_summary["situations"] == 4 * study.config.validation_items
+    assert default.choice_summary["situations"] == 2 * study.config.validation_items
+    report = analysis.to_markdown(pooled)
+    assert "**4 participants analysed**: finished, 2 of them simulated." in report
+    assert "simulated (finished): included" in report and "pooled" in report
+
+
+def test_unfinished_participants_are_excluded(make_study, study_domain):
+    study = make_study()
+    done = _take(study, participant_for(study_domain, 0))
+    # Both training blocks and the validation answered, the post-study questions not.
+    stopped = _take(study, participant_for(study_domain, 1), until="post")
+    tables = export_tables(study._sessions)
+    assert stopped in set(tables["validation"]["participant"])  # it has answers to leave out
+    result = analysis.analyze_tables(tables, study_domain, study.config)
+    assert result.counts["analysed"] == 1 and result.counts["unfinished"] == 1
+    assert result.betas["participant"].tolist() == [done]
+    assert result.choices["participant"].tolist() == [done]
+    assert result.sample.set_index("participant").loc[stopped, "excluded"] == "unfinished"
+    assert "- 1 participant unfinished (no completion time): excluded." in (
+        analysis.to_markdown(result)
+    )
+
+
+def test_a_study_with_nobody_left_says_so(make_study, study_domain, tmp_path):
+    study = make_study()
+    run_participant(study, participant_for(study_domain, 0))
+    _take(study, participant_for(study_domain, 1), until="validation")
+    result = analysis.analyze_tables(export_tables(study._sessions), study_domain, study.config)
+    assert result.counts["analysed"] == 0 and result.betas.empty
+    analysis.write(result, tmp_path / "out")  # tables and an empty figure, no failure
+    report = (tmp_path / "out" / "study_report.md").read_text()
+    assert "No participant is left to analyse" in report
+    assert "1 participant unfinished" in report and "1 participant simulated" in report
+    assert "## Validation ratings" not in report
+
+
+def test_error_bars_stay_on_the_likert_scale():
+    post = pd.DataFrame(
+        {
+            f"q{k}": pd.array(ratings, dtype="Int64")
+            for k, ratings in enumerate(
+                [[1, 1, 1, 7], [7, 7, 7, 1], [4, 4, 4, 4], [2, 6, 4, 4], [1, None, None, None]],
+                start=1,
+            )
+        }
+    )
+    summary = analysis.post_summary(post)
+    low, high = summary["bar_low"].to_numpy(), summary["bar_high"].to_numpy()
+    mean, sd = summary["mean"].to_numpy(), summary["sd"].to_numpy()
+    assert mean[0] - sd[0] < 1 and mean[1] + sd[1] > 7  # the unclipped bars would leave 1-7
+    assert low[:4] == pytest.approx([1, mean[1] - sd[1], 4, mean[3] - sd[3]])
+    assert high[:4] == pytest.approx([mean[0] + sd[0], 7, 4, mean[3] + sd[3]])
+    assert np.all((low[:4] >= 1) & (high[:4] <= 7))
+    assert np.isnan(low[4]) and np.isnan(high[4])  # one answer: no sd, no bar
+    low, high = analysis.likert_error_bars([1.5, 6.5], [3.0, 3.0])
+    assert low.tolist() == [1, 3.5] and high.tolist() == [4.5, 7]
+
+
+def test_beta_bounds_are_flagged_and_reported_as_bounds(make_study, study_domain):
+    # The participant answers one query k times per block: against it in the comparison
+    # block, for it in the rich block ("I don't know" for the feature). With a hypothesis of
+    # small positive margin on it, the MAP (rich block: beta_c 5.65 > 1.6) has a positive
+    # margin, so every comparison answer disagrees with theta* (beta_c -> the grid's lowest
+    # value), every rich answer agrees (beta_c -> its highest) and beta_f has nothing to go on.
+    margins = study_domain.hypotheses @ study_domain.delta_phi.T  # (hypotheses, queries)
+    hits = np.argwhere((margins > 0) & (margins <= 0.5))
+    assert len(hits), "the small domain has a query with a small positive margin"
+    query = int(hits[0][1])
+    study = make_study()
+    code = _take(study, participant_for(study_domain, 0))
+    tables = export_tables(study._sessions)
+    k = 3
+    tables["training"] = pd.DataFrame(
+        [
+            {
+                "participant": code,
+                "block": block,
+                "position": i,
+                "query_index": query,
+                "choice": choice,
+                "feature": None if block == "comparison" else "unknown",
+            }
+            for block, choice in (("comparison", "B"), ("rich", "A"))
+            for i in range(k)
+        ]
+    )
+    result = analysis.analyze_tables(tables, study_domain, study.config)
+    row = result.betas.iloc[0]
+    assert (row.beta_c_comparison, row.beta_c_comparison_at_bound) == (0.01, "lower")
+    assert (row.beta_c_rich, row.beta_c_rich_at_bound) == (100.0, "upper")
+    assert np.isnan(row.beta_f) and row.beta_f_at_bound == "unidentified"
+    report = analysis.to_markdown(result)
+    assert f"| {code} | ≤ 0.01 | ≥ 100 | n/a | {k} |" in report
+    assert "| beta_c_rich | ≥ 100.00 | 1 | 0 | 0 |" in report
+    assert "| beta_c_comparison | ≤ 0.01 | 0 | 1 | 0 |" in report
+
+
+def test_beta_bound_and_format():
+    delta = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+    theta = np.array([1.0, 0.5])
+    agree = estimate_beta_c(delta, np.zeros(3, dtype=int), theta)
+    disagree = estimate_beta_c(delta, np.ones(3, dtype=int), theta)
+    mixed = estimate_beta_c(np.vstack([delta, delta]), np.array([0, 0, 0, 1, 1, 0]), theta)
+    assert analysis.beta_bound(agree) == "upper" and agree.beta == agree.grid.max()
+    assert analysis.beta_bound(disagree) == "lower" and disagree.beta == disagree.grid.min()
+    assert analysis.beta_bound(mixed) == "" and 0.01 < mixed.beta < 100
+    skips = estimate_beta_f(delta, np.zeros(3, dtype=int), np.full(3, -1), theta, 1.0)
+    assert analysis.beta_bound(skips) == "unidentified"
+    assert analysis.format_beta(100.0, "upper") == "≥ 100"
+    assert analysis.format_beta(0.01, "lower") == "≤ 0.01"
+    assert analysis.format_beta(2.345, "") == "2.35"
+    assert analysis.format_beta(0.01, "unidentified") == "n/a"

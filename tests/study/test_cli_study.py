@@ -50,14 +50,22 @@ def test_simulate_export_analyze_and_admin(study_artifacts, tmp_path):
     assert result.exit_code == 0, result.output
     assert len(pd.read_parquet(out / "training.parquet")) == 4 * 2 * SMALL_STUDY.queries_per_block
 
+    # Every participant is simulated: excluded by default, analysed with --include-simulated.
     out = tmp_path / "analysis"
     _, root, _ = study_artifacts
-    result = runner.invoke(
-        app, ["study", "analyze", "--db", str(db), "--out", str(out), "--artifacts", str(root)]
-    )
+    analyze = ["study", "analyze", "--db", str(db), "--out", str(out), "--artifacts", str(root)]
+    result = runner.invoke(app, analyze)
+    assert result.exit_code == 0, result.output
+    report = (out / "study_report.md").read_text()
+    assert "No participant is left to analyse" in report
+    assert "4 participants simulated (finished): excluded" in report
+    assert (out / "study.png").exists() and len(pd.read_csv(out / "betas.csv")) == 0
+    result = runner.invoke(app, [*analyze, "--include-simulated"])
     assert result.exit_code == 0, result.output
     assert (out / "study_report.md").exists() and (out / "study.png").exists()
+    assert "4 of them simulated" in (out / "study_report.md").read_text()
     assert len(pd.read_csv(out / "betas.csv")) == 4
+    assert pd.read_csv(out / "sample.csv")["analysed"].all()
 
     # More simulated participants continue the numbering; a different config is refused.
     result = runner.invoke(app, _serve_args(db, study_artifacts, "--simulate", "1", "--no-serve"))

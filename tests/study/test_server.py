@@ -23,7 +23,7 @@ def _replay_matches(study_like, training) -> None:
     for (_, block), rows in training.groupby(["participant", "block"]):
         answers = []
         for row in rows.sort_values("position").itertuples():
-            expected = int(study_like.learner(block, answers).select())
+            expected = study_like.next_query(block, answers)
             assert row.query_index == expected
             feature = (
                 None

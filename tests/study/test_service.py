@@ -5,9 +5,10 @@ import numpy as np
 import pandas as pd
 import pytest
 from tests.learning import reference
+from tests.study import perceptible_reference
 from tests.study.conftest import SMALL_STUDY
 
-from richpref.driving.world import FEATURE_NAMES
+from richpref.driving.world import CAR_LENGTH, FEATURE_NAMES
 from richpref.study.config import StudyConfig
 from richpref.study.service import (
     InvalidAnswerError,
@@ -68,8 +69,11 @@ def test_blocks_are_counterbalanced(make_study):
 
 
 def test_every_query_is_the_volume_removal_choice_of_the_block_belief(make_study, study_domain):
-    """Brute force: each shown query maximises eq. 7 under the belief from earlier answers."""
+    """Brute force: each shown query maximises eq. 7 under the belief from earlier answers,
+    among the pool queries whose drives a person can tell apart (computed independently)."""
     study = make_study(StudyConfig(queries_per_block=8, validation_items=3))
+    visible, borderline = perceptible_reference.perceptible(study_domain, CAR_LENGTH, margin=1e-5)
+    assert not borderline and 8 < len(visible) < len(study_domain.delta_phi)
     rng = np.random.default_rng(3)
     for _ in range(3):
         token, _ = study.create_participant()
@@ -91,7 +95,7 @@ def test_every_query_is_the_volume_removal_choice_of_the_block_belief(make_study
             belief = [math.exp(v) for v in reference.log_posterior(model, hyps, uniform, answers)]
             scores = {
                 q: reference.volume_removal(model, hyps, belief, study_domain.delta_phi[q].tolist())
-                for q in range(len(study_domain.delta_phi))
+                for q in visible
                 if q not in asked
             }
             assert row.query_index not in asked
@@ -269,11 +273,14 @@ def test_a_database_serves_one_study(make_study, tmp_path):
     make_study(db=tmp_path / "one.db")  # the same settings again: fine
 
 
-def test_config_must_fit_the_domain(make_study, study_domain):
+def test_config_must_fit_the_domain(make_study, tmp_path):
     with pytest.raises(ValueError, match="validation_items"):
         make_study(StudyConfig(validation_items=99))
-    with pytest.raises(ValueError, match="queries_per_block"):
-        make_study(StudyConfig(queries_per_block=len(study_domain.delta_phi) + 1))
+    visible = len(make_study().queries)
+    with pytest.raises(ValueError, match=f"queries_per_block={visible + 1} exceeds the {visible} "):
+        make_study(
+            StudyConfig(queries_per_block=visible + 1, validation_items=3), db=tmp_path / "other.db"
+        )
 
 
 def test_config_round_trips_and_validates():

@@ -206,7 +206,8 @@ class DrivingDomain:
 
 
 _features_batch = jax.jit(jax.vmap(trajectory_features, in_axes=(0, 0, 0, None)), static_argnums=3)
-_rollout_batch = jax.jit(jax.vmap(rollout, in_axes=(0, 0, None)), static_argnums=2)
+rollout_batch = jax.jit(jax.vmap(rollout, in_axes=(0, 0, None)), static_argnums=2)
+"""``rollout`` over a batch: starts ``(N, 4)``, controls ``(N, T, 2)``, world -> ``(N, T, 4)``."""
 
 
 def feature_scales(envs: Environments, world: World, num_samples: int, seed: int) -> np.ndarray:
@@ -267,7 +268,7 @@ def trajectory_is_plausible(
         along the road and no step back by more than :data:`FORWARD_TOL`.
     """
     states = np.asarray(
-        _rollout_batch(jnp.asarray(start, jnp.float32), jnp.asarray(controls, jnp.float32), world)
+        rollout_batch(jnp.asarray(start, jnp.float32), jnp.asarray(controls, jnp.float32), world)
     )
     dx = states[..., 0] - other_states[..., 0]
     dy = states[..., 1] - other_states[..., 1]

@@ -33,6 +33,12 @@ FEATURE_DESCRIPTIONS = {
     "reverse": "moving backwards",
 }
 
+CAR_LENGTH = 0.09
+"""How long a car is drawn (world units): the size people judge drives by. Not part of
+:class:`World` (it changes no dynamics or feature, so no artifact's hash)."""
+CAR_WIDTH = 0.045
+"""How wide a car is drawn (world units)."""
+
 
 @dataclass(frozen=True)
 class World:

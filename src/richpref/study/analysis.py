@@ -1,5 +1,8 @@
 """The user study's analysis (paper Section 6): Likert ANOVAs, validation choices, beta MLE.
 
+* **Who is analysed**: finished participants (``completed_at`` set) only, as in the paper;
+  simulated participants (``participants.simulated``) are excluded unless asked for, so
+  simulated and real answers are never pooled silently. The report opens with the counts.
 * **Validation ratings** (Table 1): for each item, a repeated-measures ANOVA with the
   learning method (rich vs comparison) as the within-subjects factor. Each participant's
   ratings are averaged over their validation situations first, so the test has
@@ -9,17 +12,22 @@
 * **Validation choices**: the share of situations in which the rich method's trajectory was
   chosen, overall and per participant, with a two-sided sign test of the per-participant
   majority against one half.
-* **Post-study items** (Table 2): mean, standard deviation and count.
+* **Post-study items** (Table 2): mean, standard deviation and count. The figure's error bars
+  are mean +- sd clipped to the Likert scale (1-7), so they never leave it.
 * **Beta MLE** (eq. 11-12) from each participant's training answers: the reference weights
   theta* are the MAP of a belief updated with all of the participant's answers (both blocks,
   each under its block's model; a real participant's true weights are unknown); beta_c is
   estimated separately from the comparison block and from the rich block, and beta_f from the
-  rich block given the rich block's beta_c, as in the paper's pilot.
+  rich block given the rich block's beta_c, as in the paper's pilot. The MLE is a grid search
+  (0.01 to 100); an estimate on the grid's edge only says the MLE is at least (or at most)
+  that value, so it is flagged (``*_at_bound``: ``upper`` or ``lower``) and reported as a bound
+  (``>= 100``). A flat likelihood (a rich block of skips only, for beta_f) identifies nothing:
+  the estimate is NaN and flagged ``unidentified``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -38,10 +46,29 @@ from richpref.learning import (
     estimate_beta_f,
     observation_log_likelihood,
 )
-from richpref.study.config import BLOCKS, POST_ITEMS, VALIDATION_ITEMS, StudyConfig
+from richpref.learning.beta import DEFAULT_GRID, BetaEstimate
+from richpref.study.config import (
+    BLOCKS,
+    LIKERT_POINTS,
+    POST_ITEMS,
+    VALIDATION_ITEMS,
+    StudyConfig,
+)
 from richpref.study.service import Answer
 
 METHODS = ("rich", "comparison")
+LIKERT_RANGE = (1, LIKERT_POINTS)
+"""The Likert scale's range: error bars are clipped to it."""
+BETA_ESTIMATES = ("beta_c_comparison", "beta_c_rich", "beta_f")
+BETA_COLUMNS = (
+    "participant",
+    *BETA_ESTIMATES,
+    *(f"{name}_at_bound" for name in BETA_ESTIMATES),
+    "comparison_answers",
+    "rich_answers",
+    "skips",
+)
+UPPER, LOWER, UNIDENTIFIED = "upper", "lower", "unidentified"
 
 
 @dataclass
@@ -52,9 +79,15 @@ class StudyAnalysis:
         likert: one row per Table 1 item: means, F, degrees of freedom, p, participants.
         choices: one row per participant: situations answered, share choosing rich.
         choice_summary: overall share choosing rich and the sign test.
-        post: one row per Table 2 item: mean, sd, n.
+        post: one row per Table 2 item: mean, sd, n and the figure's error bar
+            (``bar_low``, ``bar_high``: mean +- sd clipped to the Likert scale).
         betas: one row per participant: beta_c (comparison block), beta_c and beta_f
-            (rich block), answers used, skips.
+            (rich block), whether each is at a grid bound (``*_at_bound``), answers used,
+            skips.
+        sample: one row per participant in the database: ``simulated``, ``finished``,
+            ``analysed`` and ``excluded`` (``unfinished``, ``simulated`` or empty).
+        counts: ``participants``, ``analysed``, ``unfinished``, ``simulated`` (finished
+            simulated participants) and ``include_simulated``.
     """
 
     likert: pd.DataFrame
@@ -62,6 +95,119 @@ class StudyAnalysis:
     choice_summary: dict
     post: pd.DataFrame
     betas: pd.DataFrame
+    sample: pd.DataFrame = field(default_factory=pd.DataFrame)
+    counts: dict = field(default_factory=dict)
+
+
+def select_participants(
+    participants: pd.DataFrame, *, include_simulated: bool = False
+) -> tuple[pd.DataFrame, dict]:
+    """Who is analysed: finished participants, real ones only unless ``include_simulated``.
+
+    Args:
+        participants: the ``participants`` export (``participant``, ``simulated``,
+            ``completed_at``).
+        include_simulated: also analyse finished simulated participants.
+
+    Returns:
+        ``(sample, counts)`` as in :class:`StudyAnalysis`. An unfinished participant counts
+        as unfinished whether simulated or not, so
+        ``participants = analysed + unfinished (+ simulated when excluded)``.
+    """
+    finished = participants["completed_at"].notna().to_numpy(dtype=bool)
+    simulated = participants["simulated"].fillna(False).astype(bool).to_numpy()
+    analysed = finished & (include_simulated | ~simulated)
+    excluded = np.where(~finished, "unfinished", np.where(analysed, "", "simulated"))
+    sample = pd.DataFrame(
+        {
+            "participant": participants["participant"].to_numpy(),
+            "simulated": simulated,
+            "finished": finished,
+            "analysed": analysed,
+            "excluded": excluded,
+        }
+    )
+    counts = {
+        "participants": len(sample),
+        "analysed": int(analysed.sum()),
+        "unfinished": int((~finished).sum()),
+        "simulated": int((finished & simulated).sum()),
+        "include_simulated": bool(include_simulated),
+    }
+    return sample, counts
+
+
+def likert_error_bars(
+    mean: np.ndarray, spread: np.ndarray, scale: tuple[float, float] = LIKERT_RANGE
+) -> tuple[np.ndarray, np.ndarray]:
+    """The limits of ``mean +- spread``, clipped to the Likert scale.
+
+    Args:
+        mean: the means, shape ``(n,)``.
+        spread: the half-widths (an sd, a CI's half-width), shape ``(n,)``; NaN gives NaN.
+        scale: the scale's lowest and highest points.
+
+    Returns:
+        ``(low, high)``, each shape ``(n,)`` and within ``scale``.
+    """
+    mean = np.asarray(mean, dtype=float)
+    spread = np.asarray(spread, dtype=float)
+    return np.clip(mean - spread, *scale), np.clip(mean + spread, *scale)
+
+
+def beta_bound(estimate: BetaEstimate) -> str:
+    """Where a grid-search estimate lies: ``upper``/``lower`` bound, ``unidentified`` or ``""``.
+
+    Args:
+        estimate: the result of :func:`~richpref.learning.estimate_beta_c` or
+            :func:`~richpref.learning.estimate_beta_f`.
+
+    Returns:
+        ``unidentified`` when the log-likelihood is the same over the whole grid, ``upper``
+        or ``lower`` when the maximiser is the grid's largest or smallest value (the MLE is
+        then at least or at most that value), else ``""``.
+    """
+    curve = np.asarray(estimate.log_likelihood)
+    if np.all(curve == curve[0]):
+        return UNIDENTIFIED
+    if estimate.beta >= np.max(estimate.grid):
+        return UPPER
+    if estimate.beta <= np.min(estimate.grid):
+        return LOWER
+    return ""
+
+
+def format_beta(value: float, at_bound: str = "") -> str:
+    """A beta for the report: ``≥ 100`` / ``≤ 0.01`` at a grid bound, ``n/a`` when NaN."""
+    if at_bound == UNIDENTIFIED or pd.isna(value):
+        return "n/a"
+    if at_bound == UPPER:
+        return f"≥ {value:g}"
+    if at_bound == LOWER:
+        return f"≤ {value:g}"
+    return f"{value:.2f}"
+
+
+def _median_beta(values: pd.Series, at_bound: pd.Series) -> str:
+    """The median, as a bound when half or more of the estimates are at one bound."""
+    known = values[at_bound != UNIDENTIFIED].dropna()
+    bounds = at_bound[at_bound != UNIDENTIFIED]
+    if known.empty:
+        return "n/a"
+    median = float(known.median())
+    # Values at the upper bound are truly >= it, so the true median is >= this one (exact
+    # while fewer than half are censored, since the middle values are then interior).
+    upper, lower = (
+        (bounds == UPPER).sum() * 2 >= len(known),
+        (bounds == LOWER).sum() * 2 >= len(known),
+    )
+    if upper and lower:  # half at each bound: the median could be anything between
+        return "n/a"
+    if upper:
+        return f"≥ {median:.2f}"
+    if lower:
+        return f"≤ {median:.2f}"
+    return f"{median:.2f}"
 
 
 def likert_anova(validation: pd.DataFrame) -> pd.DataFrame:
@@ -140,8 +286,12 @@ def validation_choices(validation: pd.DataFrame) -> tuple[pd.DataFrame, dict]:
 
 
 def post_summary(post: pd.DataFrame) -> pd.DataFrame:
-    """Mean, standard deviation and count of each Table 2 item."""
-    return pd.DataFrame(
+    """Mean, standard deviation and count of each Table 2 item, and the figure's error bar.
+
+    ``bar_low`` and ``bar_high`` are mean +- sd clipped to the Likert scale
+    (:func:`likert_error_bars`); NaN with fewer than two answers.
+    """
+    table = pd.DataFrame(
         [
             {
                 "item": f"Q{k}",
@@ -153,6 +303,8 @@ def post_summary(post: pd.DataFrame) -> pd.DataFrame:
             for k, text in enumerate(POST_ITEMS, start=1)
         ]
     )
+    table["bar_low"], table["bar_high"] = likert_error_bars(table["mean"], table["sd"])
+    return table
 
 
 def beta_estimates(
@@ -166,7 +318,10 @@ def beta_estimates(
         config: the study's config (the blocks' models, for the reference weights).
 
     Returns:
-        One row per participant with at least one answer in each block.
+        One row per participant with at least one answer in each block (columns
+        :data:`BETA_COLUMNS`). ``<estimate>_at_bound`` is :func:`beta_bound`'s verdict: at
+        ``upper`` or ``lower`` the value is the grid's edge, a bound on the MLE rather than
+        the MLE; an ``unidentified`` estimate is NaN.
     """
     answered = training.dropna(subset=["choice"])
     rows = []
@@ -198,65 +353,85 @@ def beta_estimates(
             log_belief = log_belief + log_lik.sum(axis=0)  # eq. 2 with a uniform prior
         reference = domain.hypotheses[int(np.argmax(log_belief))]
         comparison, rich = parsed["comparison"], parsed["rich"]
-        beta_c_comparison = estimate_beta_c(
-            domain.delta_phi[[a.query_index for a in comparison]],
-            np.array([a.choice for a in comparison]),
-            reference,
-        ).beta
+        estimates = {
+            "beta_c_comparison": estimate_beta_c(
+                domain.delta_phi[[a.query_index for a in comparison]],
+                np.array([a.choice for a in comparison]),
+                reference,
+            )
+        }
         rich_delta = domain.delta_phi[[a.query_index for a in rich]]
         rich_choices = np.array([a.choice for a in rich])
-        beta_c_rich = estimate_beta_c(rich_delta, rich_choices, reference).beta
+        estimates["beta_c_rich"] = estimate_beta_c(rich_delta, rich_choices, reference)
         features = np.array([NO_FEATURE if a.feature is None else a.feature for a in rich])
-        beta_f = estimate_beta_f(
+        estimates["beta_f"] = estimate_beta_f(
             rich_delta,
             rich_choices,
             features,
             reference,
-            beta_c_rich,
+            estimates["beta_c_rich"].beta,
             feature_score=config.rich_model.feature_score,
-        ).beta
+        )
+        bounds = {name: beta_bound(estimate) for name, estimate in estimates.items()}
         rows.append(
-            {
-                "participant": code,
-                "beta_c_comparison": beta_c_comparison,
-                "beta_c_rich": beta_c_rich,
-                "beta_f": beta_f,
+            {"participant": code}
+            | {
+                name: np.nan if bounds[name] == UNIDENTIFIED else estimate.beta
+                for name, estimate in estimates.items()
+            }
+            | {f"{name}_at_bound": bound for name, bound in bounds.items()}
+            | {
                 "comparison_answers": len(comparison),
                 "rich_answers": len(rich),
                 "skips": int((features == NO_FEATURE).sum()),
             }
         )
-    return pd.DataFrame(
-        rows,
-        columns=[
-            "participant",
-            "beta_c_comparison",
-            "beta_c_rich",
-            "beta_f",
-            "comparison_answers",
-            "rich_answers",
-            "skips",
-        ],
-    )
+    return pd.DataFrame(rows, columns=list(BETA_COLUMNS))
 
 
 def analyze_tables(
-    tables: dict[str, pd.DataFrame], domain: DrivingDomain | None, config: StudyConfig
+    tables: dict[str, pd.DataFrame],
+    domain: DrivingDomain | None,
+    config: StudyConfig,
+    *,
+    include_simulated: bool = False,
 ) -> StudyAnalysis:
     """The whole analysis from the tables of :func:`~richpref.study.service.export_tables`.
 
-    The beta estimates need ``domain``; without it they are empty.
+    Only the participants :func:`select_participants` keeps are analysed: finished ones,
+    and simulated ones only with ``include_simulated``.
+
+    Args:
+        tables: the export (``participants``, ``training``, ``validation``, ``post``).
+        domain: the study's driving domain; without it the beta estimates are empty.
+        config: the study's config.
+        include_simulated: also analyse (finished) simulated participants.
+
+    Returns:
+        The analysis, with the sample and its counts.
     """
-    choices, summary = validation_choices(tables["validation"])
+    sample, counts = select_participants(
+        tables["participants"], include_simulated=include_simulated
+    )
+    kept = set(sample.loc[sample["analysed"], "participant"])
+    kept_tables = {
+        name: tables[name][tables[name]["participant"].isin(kept)]
+        for name in ("training", "validation", "post")
+    }
+    choices, summary = validation_choices(kept_tables["validation"])
     betas = (
-        beta_estimates(tables["training"], domain, config) if domain is not None else pd.DataFrame()
+        beta_estimates(kept_tables["training"], domain, config)
+        if domain is not None
+        else pd.DataFrame(columns=list(BETA_COLUMNS))
     )
     return StudyAnalysis(
-        likert_anova(tables["validation"]),
+        likert_anova(kept_tables["validation"]),
         choices,
         summary,
-        post_summary(tables["post"]),
+        post_summary(kept_tables["post"]),
         betas,
+        sample,
+        counts,
     )
 
 
@@ -279,23 +454,67 @@ def figure(analysis: StudyAnalysis) -> Figure:
     axes[1].set_xticks(np.arange(len(choices)), choices["participant"], rotation=90, fontsize=6)
     axes[1].set_title("Share of validation choices for rich", fontsize=9)
     post = analysis.post
-    axes[2].bar(np.arange(len(post)), post["mean"], yerr=post["sd"], color="#2ca02c", capsize=3)
+    low, high = likert_error_bars(post["mean"], post["sd"])
+    mean = post["mean"].to_numpy(dtype=float)
+    yerr = np.nan_to_num(np.vstack([mean - low, high - mean]))  # no bar without an sd
+    axes[2].bar(np.arange(len(post)), mean, yerr=yerr, color="#2ca02c", capsize=3)
     axes[2].set_xticks(np.arange(len(post)), post["item"])
-    axes[2].set_ylim(1, 7)
+    axes[2].set_ylim(*LIKERT_RANGE)
+    axes[2].set_ylabel(f"mean ± sd, clipped to {LIKERT_RANGE[0]} to {LIKERT_RANGE[1]}", fontsize=8)
     axes[2].set_title("Post-study items (Table 2)", fontsize=9)
     betas = analysis.betas
     if not betas.empty:
-        columns = ["beta_c_comparison", "beta_c_rich", "beta_f"]
-        axes[3].boxplot([betas[c] for c in columns], tick_labels=["βc comp.", "βc rich", "βf"])
+        values = [betas[c].dropna().astype(float) for c in BETA_ESTIMATES]
+        axes[3].boxplot(values, tick_labels=["βc comp.", "βc rich", "βf"])
+        for bound in (float(DEFAULT_GRID[0]), float(DEFAULT_GRID[-1])):
+            axes[3].axhline(bound, color="grey", lw=1, ls=":")
         axes[3].set_yscale("log")
+        axes[3].set_ylabel("β (dotted: the grid's bounds)", fontsize=8)
     axes[3].set_title("β MLE per participant (eq. 11-12)", fontsize=9)
     fig.tight_layout()
     return fig
 
 
+def _people(n: int) -> str:
+    return f"{n} participant{'' if n == 1 else 's'}"
+
+
+def sample_lines(counts: dict) -> list[str]:
+    """The report's opening: who was analysed and who was excluded, and why."""
+    if not counts:
+        return []
+    simulated, included = counts["simulated"], counts["include_simulated"]
+    lines = [
+        "## Participants",
+        "",
+        f"{_people(counts['participants'])} in the database:",
+        "",
+        f"- **{_people(counts['analysed'])} analysed**: finished, "
+        + (f"{simulated} of them simulated." if included else "none of them simulated."),
+        f"- {_people(counts['unfinished'])} unfinished (no completion time): excluded.",
+        f"- {_people(simulated)} simulated (finished): "
+        + (
+            "included (`--include-simulated`)."
+            if included
+            else "excluded (`--include-simulated` includes them)."
+        ),
+        "",
+    ]
+    if included and simulated:
+        lines += [
+            "**Simulated and real participants are pooled below**; simulated ratings are a "
+            "stand-in, not a model of people.",
+            "",
+        ]
+    return lines
+
+
 def to_markdown(analysis: StudyAnalysis) -> str:
-    """The analysis as a Markdown report."""
-    lines = ["# User study analysis", ""]
+    """The analysis as a Markdown report: the sample's counts first, then each table."""
+    lines = ["# User study analysis", "", *sample_lines(analysis.counts)]
+    if analysis.counts and not analysis.counts["analysed"]:
+        lines.append("No participant is left to analyse, so there are no results yet.")
+        return "\n".join([*lines, ""])
     lines += [
         "## Validation ratings (Table 1): repeated-measures ANOVA, method within subjects",
         "",
@@ -339,22 +558,41 @@ def to_markdown(analysis: StudyAnalysis) -> str:
             "Reference weights: the MAP of all of a participant's answers. Paper's pilot: "
             "β_c = 1.6 (comparison), 5.65 (rich), β_f = 2.5.",
             "",
-            "| | median | mean |",
-            "|---|---|---|",
+            f"The grid search runs from {DEFAULT_GRID[0]:g} to {DEFAULT_GRID[-1]:g}: an estimate "
+            "on its edge is a bound (≥ or ≤), not a value, and a median is a bound when half "
+            "the estimates or more are at one edge. No means: bounded values would bias them.",
+            "",
+            "| | median | at upper bound | at lower bound | unidentified |",
+            "|---|---|---|---|---|",
         ]
-        for column in ("beta_c_comparison", "beta_c_rich", "beta_f"):
-            lines.append(f"| {column} | {b[column].median():.2f} | {b[column].mean():.2f} |")
+        for column in BETA_ESTIMATES:
+            flag = b[f"{column}_at_bound"]
+            lines.append(
+                f"| {column} | {_median_beta(b[column], flag)} | {(flag == UPPER).sum()} | "
+                f"{(flag == LOWER).sum()} | {(flag == UNIDENTIFIED).sum()} |"
+            )
         lines.append(f"\nSkipped feature answers: {b['skips'].sum()} of {b['rich_answers'].sum()}.")
+        lines += [
+            "",
+            "| participant | β_c comparison | β_c rich | β_f | skips |",
+            "|---|---|---|---|---|",
+        ]
+        for r in b.to_dict("records"):
+            values = " | ".join(format_beta(r[c], r[f"{c}_at_bound"]) for c in BETA_ESTIMATES)
+            lines.append(f"| {r['participant']} | {values} | {r['skips']} |")
     lines += ["", "![study](study.png)", ""]
     return "\n".join(lines)
 
 
 def write(analysis: StudyAnalysis, out: str | Path) -> list[Path]:
-    """Writes the tables (CSV), ``study_report.md`` and the figure (PNG, PDF) to ``out``."""
+    """Writes the tables (CSV), ``study_report.md`` and the figure (PNG, PDF) to ``out``.
+
+    ``sample.csv`` says who was analysed and why anyone was excluded.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    for name in ("likert", "choices", "post", "betas"):
+    for name in ("sample", "likert", "choices", "post", "betas"):
         path = out / f"{name}.csv"
         getattr(analysis, name).to_csv(path, index=False)
         written.append(path)

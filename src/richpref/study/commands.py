@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import json
+import os
 import secrets
+import sys
+import time
 from pathlib import Path
 
 import typer
@@ -33,22 +37,58 @@ def _open(db: str):
         _fail(f"cannot open the database {db!r}: {type(error).__name__}: {error}")
 
 
-def _domain(scale: str, domain_file: Path | None, artifacts: Path):
+class _Stages:
+    """Prints each start-up stage with the time since start, also when stdout is no terminal.
+
+    A lab starts the server under systemd or nohup: every line is written and flushed as the
+    stage begins, so the log says what the server is doing while it loads.
+    """
+
+    def __init__(self, prefix: str = "") -> None:
+        self.start = time.monotonic()
+        self.prefix = prefix
+        self._last = None
+
+    def __call__(self, stage: str) -> None:
+        elapsed = time.monotonic() - self.start
+        console.print(f"[{elapsed:7.1f} s] {self.prefix}{stage}", highlight=False, soft_wrap=True)
+        sys.stdout.flush()
+
+    def build(self, stage: str, done: int, total: int) -> None:
+        """An artifact build's progress callback: a line per stage and per quarter of it."""
+        quarter = (stage, 4 * done // max(total, 1))
+        if quarter != self._last:
+            self._last = quarter
+            self(f"building the driving artifact: {stage} {done}/{total}")
+
+
+def _domain_config(scale: str, domain_file: Path | None):
     from richpref.driving.artifact import ArtifactError, read_config
-    from richpref.experiments.presets import SCALES
-    from richpref.experiments.simulate import load_domain
+    from richpref.experiments.presets import SCALES, domain_config
 
     if scale not in SCALES:
         raise typer.BadParameter(f"choose one of {SCALES}.", param_hint="--scale")
-    config = None
-    if domain_file is not None:
-        try:
-            config = read_config(domain_file)
-        except ArtifactError as error:
-            raise typer.BadParameter(str(error), param_hint="--domain") from None
-    with console.status("loading (or building) the driving artifact…"):
-        domain, _ = load_domain(scale, artifacts, config=config)
+    if domain_file is None:
+        return domain_config(scale)
+    try:
+        return read_config(domain_file)
+    except ArtifactError as error:
+        raise typer.BadParameter(str(error), param_hint="--domain") from None
+
+
+def _load_domain(config, artifacts: Path, stages: _Stages):
+    from richpref.driving import artifact
+
+    stages(f"loading (or building) the driving artifact under {artifacts}")
+    domain, directory, _ = artifact.load_or_build(config, artifacts, stages.build)
+    stages(f"driving artifact {directory}: {domain.delta_phi.shape[0]} pool queries")
     return domain
+
+
+SERVER_ENV = "RICHPREF_STUDY_SERVER"
+"""The environment variable through which ``serve --workers N`` hands its settings to workers."""
+OBJECTIVES = ("volume_removal", "information_gain")
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
 @study_app.command()
@@ -61,24 +101,78 @@ def serve(
     artifacts: Path = typer.Option(Path("artifacts"), "--artifacts", help="Artifact folder."),
     queries: int = typer.Option(20, "--queries-per-block", min=1),
     validation: int = typer.Option(10, "--validation-items", min=1),
+    objective: str = typer.Option(
+        "volume_removal",
+        "--objective",
+        help="How the next query is chosen: volume_removal (the paper's) or information_gain.",
+    ),
+    min_separation: float = typer.Option(
+        0.09,
+        "--min-separation",
+        min=0.0,
+        help="Show only queries whose two cars get at least this far apart (world units; "
+        "0.09 = one car length).",
+    ),
     seed: int = typer.Option(0, "--seed"),
+    completion_code: str | None = typer.Option(
+        None, "--completion-code", help="Online studies: the code shown on the last page."
+    ),
+    completion_url: str | None = typer.Option(
+        None, "--completion-url", help="Online studies: where the last page redirects."
+    ),
+    allowed_host: list[str] = typer.Option(
+        [],
+        "--allowed-host",
+        help="Another Host name the server answers to (repeatable), e.g. the name a reverse "
+        "proxy forwards; the bound host and the loopback names are always allowed.",
+    ),
+    workers: int = typer.Option(
+        1, "--workers", min=1, help="Server processes (all state is in the database)."
+    ),
     simulate: int = typer.Option(
         0, "--simulate", min=0, help="First fill the study with N simulated participants."
     ),
     run_server: bool = typer.Option(True, "--serve/--no-serve", help="Serve after --simulate."),
 ) -> None:
     """Starts the study server (creating and migrating the database if needed)."""
-    from richpref.study.config import StudyConfig
-    from richpref.study.service import Study, StudyMismatchError
+    from richpref.driving import artifact
+    from richpref.study.config import Completion, StudyConfig
+    from richpref.study.service import StudyMismatchError
 
+    if objective not in OBJECTIVES:
+        raise typer.BadParameter(f"choose one of {OBJECTIVES}.", param_hint="--objective")
+    stages = _Stages()
+    stages(f"opening the database {db}")
     engine, sessions = _open(db)
-    domain = _domain(scale, domain_file, artifacts)
+    domain_config = _domain_config(scale, domain_file)
+    domain = _load_domain(domain_config, artifacts, stages)
     try:
-        config = StudyConfig(queries_per_block=queries, validation_items=validation, seed=seed)
-        with console.status("building the selection tables…"):
-            study = Study(domain, sessions, config)
+        config = StudyConfig(
+            queries_per_block=queries,
+            validation_items=validation,
+            acquisition=objective,
+            min_separation=min_separation,
+            seed=seed,
+        )
+        completion = Completion(completion_code, completion_url)
+    except ValueError as error:
+        _fail(error)
+    settings = {
+        "db": db,
+        "artifacts": str(artifacts),
+        "domain_config": artifact.config_to_dict(domain_config),
+        "study_config": config.to_json(),
+        "completion": completion.to_dict(),
+        "allowed_hosts": sorted({*LOOPBACK, host, *allowed_host}),
+    }
+    try:
+        study = _make_study(domain, sessions, settings, stages)
     except (StudyMismatchError, ValueError) as error:
         _fail(error)
+    stages(
+        f"{len(study.queries)} of {domain.delta_phi.shape[0]} pool queries pass the "
+        f"perceptibility criterion (min_separation={config.min_separation})"
+    )
     if not study.has_admin_password():
         password = secrets.token_urlsafe(12)
         study.set_admin_password(password)
@@ -91,13 +185,55 @@ def serve(
         return
     import uvicorn
 
+    if host not in LOOPBACK:
+        console.print(f"[yellow]warning:[/yellow] serving on {host}, beyond this machine.")
+    stages(f"serving the study at http://{host}:{port}/  (admin: http://{host}:{port}/admin)")
+    if workers == 1:
+        from richpref.study.web import create_app
+
+        app = create_app(study, allowed_hosts=settings["allowed_hosts"])
+        uvicorn.run(app, host=host, port=port, log_level="info")
+    else:
+        del study  # each worker builds its own; this process only checked the settings
+        os.environ[SERVER_ENV] = json.dumps(settings)
+        uvicorn.run(
+            "richpref.study.commands:worker_app",
+            factory=True,
+            host=host,
+            port=port,
+            workers=workers,
+            log_level="info",
+        )
+    engine.dispose()
+
+
+def _make_study(domain, sessions, settings: dict, stages: _Stages):
+    from richpref.study.config import Completion, StudyConfig
+    from richpref.study.service import Study
+
+    return Study(
+        domain,
+        sessions,
+        StudyConfig.from_json(settings["study_config"]),
+        completion=Completion(**settings["completion"]),
+        progress=stages,
+    )
+
+
+def worker_app():
+    """The app of one ``serve --workers N`` process, from the settings its parent handed over."""
+    from richpref.driving import artifact
+    from richpref.study.db import open_database
     from richpref.study.web import create_app
 
-    if host not in ("127.0.0.1", "localhost", "::1"):
-        console.print(f"[yellow]warning:[/yellow] serving on {host}, beyond this machine.")
-    console.print(f"study at http://{host}:{port}/  (admin: http://{host}:{port}/admin)")
-    uvicorn.run(create_app(study), host=host, port=port, log_level="info")
-    engine.dispose()
+    settings = json.loads(os.environ[SERVER_ENV])
+    stages = _Stages(prefix=f"worker {os.getpid()}: ")
+    _, sessions = open_database(settings["db"])
+    config = artifact.config_from_dict(settings["domain_config"])
+    domain = _load_domain(config, Path(settings["artifacts"]), stages)
+    study = _make_study(domain, sessions, settings, stages)
+    stages("ready")
+    return create_app(study, allowed_hosts=settings["allowed_hosts"])
 
 
 def _simulate(study, count: int, seed: int) -> None:
@@ -137,7 +273,11 @@ def export(
     out: Path = typer.Option(Path("study-export"), "--out", help="Output folder."),
     fmt: str = typer.Option("csv", "--format", help="csv or parquet."),
 ) -> None:
-    """Exports every table of answers (no tokens) as CSV or Parquet files."""
+    """Exports every table of answers (no tokens) as CSV or Parquet files.
+
+    CSV cells that a spreadsheet would run as formulas get a leading ``'``; Parquet is exact.
+    """
+    from richpref.study.security import neutralise_formulas
     from richpref.study.service import export_tables
 
     if fmt not in ("csv", "parquet"):
@@ -146,7 +286,10 @@ def export(
     out.mkdir(parents=True, exist_ok=True)
     for name, table in export_tables(sessions).items():
         path = out / f"{name}.{fmt}"
-        table.to_csv(path, index=False) if fmt == "csv" else table.to_parquet(path, index=False)
+        if fmt == "csv":
+            neutralise_formulas(table).to_csv(path, index=False)
+        else:
+            table.to_parquet(path, index=False)
         console.print(f"{path}: {len(table)} rows")
 
 
@@ -155,8 +298,17 @@ def analyze(
     db: str = typer.Option("study.db", "--db", help=DB_HELP),
     out: Path = typer.Option(Path("study-analysis"), "--out", help="Output folder."),
     artifacts: Path = typer.Option(Path("artifacts"), "--artifacts", help="Artifact folder."),
+    include_simulated: bool = typer.Option(
+        False,
+        "--include-simulated",
+        help="Also analyse simulated participants (excluded by default, never pooled silently).",
+    ),
 ) -> None:
-    """The paper's analysis: Likert ANOVAs, validation choices, post-study means, beta MLE."""
+    """The paper's analysis: Likert ANOVAs, validation choices, post-study means, beta MLE.
+
+    Finished participants only; simulated ones only with --include-simulated. The report
+    opens with how many were analysed and excluded.
+    """
     from richpref.driving import artifact
     from richpref.study import analysis
     from richpref.study.config import StudyConfig
@@ -172,7 +324,9 @@ def analyze(
         config = StudyConfig.from_json(session.get(Setting, "study_config").value)
     with console.status("loading the driving artifact…"):
         domain, _, _ = artifact.load_or_build(domain_config, artifacts)
-    result = analysis.analyze_tables(export_tables(sessions), domain, config)
+    result = analysis.analyze_tables(
+        export_tables(sessions), domain, config, include_simulated=include_simulated
+    )
     for path in analysis.write(result, out):
         console.print(str(path))
     console.print(analysis.to_markdown(result))

@@ -11,6 +11,8 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 
+from richpref.driving.perceptibility import PerceptibilityCriterion
+from richpref.driving.world import CAR_LENGTH
 from richpref.learning import ACQUISITIONS, ObservationModel
 
 BLOCKS = ("comparison", "rich")
@@ -62,7 +64,13 @@ class StudyConfig:
             (the paper's pilot: beta_c = 1.6).
         rich_model: the model in the rich block (pilot: beta_c = 5.65, beta_f = 2.5). An
             "I don't know" updates with the comparison only.
-        acquisition: how the next query is chosen in both blocks (volume removal, eq. 7).
+        acquisition: how the next query is chosen in both blocks: ``"volume_removal"``
+            (eq. 7, the paper's) or ``"information_gain"`` (which stays informative whatever
+            the normalisation of the feature differences; see the README).
+        min_separation: the study shows only pool queries whose two user cars are at some
+            time at least this far apart (world units; default one car length); see
+            :mod:`richpref.driving.perceptibility`.
+        min_travel: ... and in which each user car travels at least this far (default 0).
         seed: the study's seed; each participant's sides, order and validation situations
             come from it and the participant's number.
     """
@@ -76,6 +84,8 @@ class StudyConfig:
         default_factory=lambda: ObservationModel("rich", beta_c=5.65, beta_f=2.5)
     )
     acquisition: str = "volume_removal"
+    min_separation: float = CAR_LENGTH
+    min_travel: float = 0.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -87,10 +97,15 @@ class StudyConfig:
             raise ValueError("comparison_model must ask comparison-only queries.")
         if self.rich_model.query != "rich":
             raise ValueError("rich_model must ask rich queries.")
+        self.criterion()  # validates min_separation and min_travel
         if self.acquisition not in ACQUISITIONS:
             raise ValueError(
                 f"acquisition must be one of {sorted(ACQUISITIONS)}, got {self.acquisition!r}."
             )
+
+    def criterion(self) -> PerceptibilityCriterion:
+        """Which pool queries the study may show."""
+        return PerceptibilityCriterion(self.min_separation, self.min_travel)
 
     def model(self, block: str) -> ObservationModel:
         """The learner's model in ``block``."""
@@ -124,3 +139,41 @@ class StudyConfig:
             return cls(**data)
         except (json.JSONDecodeError, KeyError, TypeError) as error:
             raise ValueError(f"not a study config: {error}") from None
+
+
+@dataclass(frozen=True)
+class Completion:
+    """How a finished participant is sent back to a recruitment platform (online studies).
+
+    Not part of :class:`StudyConfig`: it changes no answer, so a server may be restarted with
+    another completion code.
+
+    Attributes:
+        code: a completion code shown on the last page (e.g. Prolific's), or None.
+        url: a URL the last page links to and redirects to after a few seconds (e.g.
+            ``https://app.prolific.com/submissions/complete?cc=CODE``), or None.
+    """
+
+    code: str | None = None
+    url: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.code is not None and not (
+            isinstance(self.code, str) and 0 < len(self.code) <= 64 and self.code.isprintable()
+        ):
+            raise ValueError(
+                f"the completion code must be 1-64 printable characters: {self.code!r}."
+            )
+        if self.url is not None and not (
+            isinstance(self.url, str)
+            and self.url.startswith(("https://", "http://"))
+            and len(self.url) <= 2000
+            and not any(c.isspace() for c in self.url)
+        ):
+            raise ValueError(
+                f"the completion URL must be an http(s):// URL without spaces, got {self.url!r}."
+            )
+
+    def to_dict(self) -> dict:
+        """``{"code": ..., "url": ...}``, as the participant's last page gets it."""
+        return {"code": self.code, "url": self.url}

@@ -13,12 +13,14 @@ from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Engine, create_engine, event, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import ArgumentError
 from sqlalchemy.orm import Session, sessionmaker
 
 MIGRATIONS = Path(__file__).parent / "migrations"
+MIGRATION_LOCK = 0x72696368
+"""The PostgreSQL advisory lock key that serialises migrations ("rich")."""
 
 
 class DatabaseError(ValueError):
@@ -95,6 +97,10 @@ def migrate(engine: Engine, revision: str = "head") -> None:
             f"(which knows up to {head_revision()!r}); upgrade richpref."
         )
     with engine.begin() as connection:
+        if connection.dialect.name == "postgresql":
+            # Server processes starting together on one database migrate one at a time (the
+            # lock is held until this transaction, which holds the whole migration, ends).
+            connection.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": MIGRATION_LOCK})
         config.attributes["connection"] = connection
         command.upgrade(config, revision)
 

@@ -1,9 +1,10 @@
 """The study's database schema (SQLAlchemy 2 declarative; migrations in ``migrations/``).
 
-Nothing personal is stored: a participant is a random code, a hash of their access token,
-their block order and seed, timestamps, and their answers. Choices are stored in the pool's
-terms (0 = trajectory A, 1 = B) together with which side A was shown on, so the answer a
-person clicked can always be recovered.
+Nothing personal is stored: a participant is a random code, hashes of their access tokens,
+their block order and seed, timestamps, their answers and, for online studies, the
+pseudonymous ids a recruitment platform passed (such as Prolific's ``PROLIFIC_PID``).
+Choices are stored in the pool's terms (0 = trajectory A, 1 = B) together with which side A
+was shown on, so the answer a person clicked can always be recovered.
 """
 
 from __future__ import annotations
@@ -42,13 +43,21 @@ class Setting(Base):
 
 
 class Participant(Base):
-    """One participant."""
+    """One participant.
+
+    ``external_id`` is a recruitment platform's pseudonymous participant id (unique: the same
+    id returning resumes); ``external_study`` and ``external_session`` are the platform's
+    study and session ids, stored as given.
+    """
 
     __tablename__ = "participants"
+    __table_args__ = (UniqueConstraint("external_id", name="uq_participants_external_id"),)
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     code: Mapped[str] = mapped_column(String(16), unique=True)
-    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    external_id: Mapped[str | None] = mapped_column(String(128))
+    external_study: Mapped[str | None] = mapped_column(String(128))
+    external_session: Mapped[str | None] = mapped_column(String(128))
     block_order: Mapped[str] = mapped_column(String(32))
     seed: Mapped[int] = mapped_column(BigInteger)
     simulated: Mapped[bool] = mapped_column(Boolean, default=False)
@@ -56,6 +65,9 @@ class Participant(Base):
     updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     completed_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
 
+    tokens: Mapped[list[ParticipantToken]] = relationship(
+        back_populates="participant", cascade="all, delete-orphan", passive_deletes=True
+    )
     queries: Mapped[list[TrainingQuery]] = relationship(
         back_populates="participant", cascade="all, delete-orphan", passive_deletes=True
     )
@@ -70,6 +82,23 @@ class Participant(Base):
     def blocks(self) -> tuple[str, ...]:
         """The training blocks in this participant's order."""
         return tuple(self.block_order.split(","))
+
+
+class ParticipantToken(Base):
+    """An access token of a participant, as its SHA-256.
+
+    A participant who resumes from another browser gets another token; each keeps working.
+    """
+
+    __tablename__ = "participant_tokens"
+
+    token_hash: Mapped[str] = mapped_column(String(64), primary_key=True)
+    participant_id: Mapped[int] = mapped_column(
+        ForeignKey("participants.id", ondelete="CASCADE"), index=True
+    )
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+    participant: Mapped[Participant] = relationship(back_populates="tokens")
 
 
 class TrainingQuery(Base):

@@ -21,12 +21,12 @@ from __future__ import annotations
 import hashlib
 import hmac
 import json
+import re
 import secrets
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 from sqlalchemy import select, update
@@ -34,7 +34,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from richpref.driving import artifact
-from richpref.driving.dynamics import rollout
+from richpref.driving.perceptibility import DomainPaths, perceptible_queries
 from richpref.driving.pool import DrivingDomain
 from richpref.driving.world import FEATURE_NAMES
 from richpref.learning import NO_FEATURE, Learner, PoolScorer
@@ -45,10 +45,12 @@ from richpref.study.config import (
     MAX_COMMENT,
     POST_ITEMS,
     VALIDATION_ITEMS,
+    Completion,
     StudyConfig,
 )
 from richpref.study.models import (
     Participant,
+    ParticipantToken,
     PostAnswer,
     Setting,
     TrainingQuery,
@@ -119,57 +121,6 @@ def verify_password(password: str, stored: str) -> bool:
     return hmac.compare_digest(candidate.hex(), digest)
 
 
-def _rollouts(starts: np.ndarray, controls: np.ndarray, world) -> np.ndarray:
-    """States from ``starts`` ``(N, 4)`` under ``controls`` ``(N, T, 2)``, start included.
-
-    Returns:
-        ``(N, T + 1, 4)``.
-    """
-    batch = jax.jit(jax.vmap(rollout, in_axes=(0, 0, None)), static_argnums=2)
-    states = np.asarray(
-        batch(jnp.asarray(starts, jnp.float32), jnp.asarray(controls, jnp.float32), world)
-    )
-    return np.concatenate([starts[:, None, :], states], axis=1)
-
-
-@dataclass(frozen=True)
-class Paths:
-    """Every trajectory the study can show, as states with the start first.
-
-    Attributes:
-        train: ``(E, K, T + 1, 4)``: each plausible reward's optimum in each training env.
-        train_other: ``(E, T + 1, 4)``: the other car in each training environment.
-        test: ``(H, S, T + 1, 4)``: each hypothesis's optimum in each test situation.
-        test_other: ``(S, T + 1, 4)``: the other car in each test situation.
-    """
-
-    train: np.ndarray
-    train_other: np.ndarray
-    test: np.ndarray
-    test_other: np.ndarray
-
-    @classmethod
-    def of(cls, domain: DrivingDomain) -> Paths:
-        """Rolls out every stored control sequence of ``domain``."""
-        world = domain.config.world
-        num_env, num_k, horizon, _ = domain.train_controls.shape
-        starts = np.repeat(domain.train.starts, num_k, axis=0)
-        train = _rollouts(starts, domain.train_controls.reshape(-1, horizon, 2), world)
-        num_h, num_s = domain.test_controls.shape[:2]
-        starts = np.tile(domain.test.starts, (num_h, 1))
-        test = _rollouts(starts, domain.test_controls.reshape(-1, horizon, 2), world)
-
-        def other(envs):
-            return np.concatenate([envs.other_start[:, None], envs.other_states], axis=1)
-
-        return cls(
-            train.reshape(num_env, num_k, horizon + 1, 4),
-            other(domain.train),
-            test.reshape(num_h, num_s, horizon + 1, 4),
-            other(domain.test),
-        )
-
-
 def _states(array: np.ndarray) -> list[list[float]]:
     return np.round(np.asarray(array, dtype=np.float64), 6).tolist()
 
@@ -194,32 +145,44 @@ class Study:
         domain: DrivingDomain,
         sessions: sessionmaker[Session],
         config: StudyConfig | None = None,
+        *,
+        completion: Completion | None = None,
+        progress: Callable[[str], None] | None = None,
     ) -> None:
         self.domain = domain
         self.config = config or StudyConfig()
+        self.completion = completion or Completion()
         self._sessions = sessions
-        num_queries = domain.delta_phi.shape[0]
-        if self.config.queries_per_block > num_queries:
-            raise ValueError(
-                f"queries_per_block={self.config.queries_per_block} exceeds the pool's "
-                f"{num_queries} queries."
-            )
+        report = progress or (lambda stage: None)
         if self.config.validation_items > domain.test_features.shape[1]:
             raise ValueError(
                 f"validation_items={self.config.validation_items} exceeds the domain's "
                 f"{domain.test_features.shape[1]} test situations."
             )
+        report("rolling out every drive of the domain")
+        self.paths = DomainPaths.of(domain)
+        report("choosing the queries people can tell apart")
+        self.queries = perceptible_queries(domain, self.config.criterion(), self.paths)
+        """The pool queries the study shows (:mod:`~richpref.driving.perceptibility`), ``(Q,)``."""
+        if self.config.queries_per_block > len(self.queries):
+            raise ValueError(
+                f"queries_per_block={self.config.queries_per_block} exceeds the "
+                f"{len(self.queries)} queries of the pool ({domain.delta_phi.shape[0]}) whose "
+                f"drives pass the perceptibility criterion (min_separation="
+                f"{self.config.min_separation}, min_travel={self.config.min_travel}); ask fewer "
+                "queries, lower the criterion, or build a larger domain."
+            )
+        self._position = {int(q): k for k, q in enumerate(self.queries)}
         self._check_settings()
-        self.scorers = {
-            block: PoolScorer(
+        self.scorers = {}
+        for block in BLOCKS:
+            report(f"building the selection tables of the {block} block")
+            self.scorers[block] = PoolScorer(
                 domain.hypotheses,
-                domain.delta_phi,
+                domain.delta_phi[self.queries],
                 self.config.model(block),
                 self.config.acquisition,
             )
-            for block in BLOCKS
-        }
-        self.paths = Paths.of(domain)
 
     # ----------------------------------------------------------------- settings and admin
     def _check_settings(self) -> None:
@@ -228,17 +191,10 @@ class Study:
             "domain": artifact.config_hash(self.domain.config),
             "domain_config": json.dumps(artifact.config_to_dict(self.domain.config)),
         }
-        with self._sessions.begin() as session:
-            for key, value in wanted.items():
-                stored = session.get(Setting, key)
-                if stored is None:
-                    session.add(Setting(key=key, value=value))
-                elif stored.value != value:
-                    raise StudyMismatchError(
-                        f"this database holds a study with another {key.replace('_', ' ')} "
-                        f"({stored.value[:300]}); start it with the same settings, or use "
-                        "another database (--db) for a new study."
-                    )
+        try:
+            _claim_settings(self._sessions, wanted)
+        except IntegrityError:  # another server process stored them at the same moment
+            _claim_settings(self._sessions, wanted)
 
     def set_admin_password(self, password: str) -> None:
         """Stores the hash of the admin password (replacing any earlier one)."""
@@ -264,35 +220,105 @@ class Study:
         return np.random.default_rng(np.random.SeedSequence([participant.seed, *keys]))
 
     def create_participant(self, *, simulated: bool = False) -> tuple[str, str]:
+        """Registers a new participant (after consent): ``(token, code)``; see :meth:`register`."""
+        registration = self.register(simulated=simulated)
+        return registration.token, registration.code
+
+    def register(
+        self,
+        *,
+        simulated: bool = False,
+        external_id: str | None = None,
+        external_study: str | None = None,
+        external_session: str | None = None,
+    ) -> Registration:
         """Registers a participant (after consent) and shows them their first query.
 
+        Args:
+            simulated: marks a simulated participant (excluded from analyses by default).
+            external_id: a recruitment platform's participant id (e.g. ``PROLIFIC_PID``). When
+                a participant with this id exists, they are resumed (:meth:`resume`) instead.
+            external_study: the platform's study id, stored as given.
+            external_session: the platform's session id, stored as given.
+
         Returns:
-            ``(token, code)``: the secret token the participant's browser keeps, and the
-            pseudonymous code the researcher sees.
+            The secret token the participant's browser keeps, the pseudonymous code the
+            researcher sees, and whether an existing participant was resumed.
+
+        Raises:
+            InvalidAnswerError: for an external id that is not 1-128 letters, digits, ``_``,
+                ``-`` or ``.``.
         """
+        ids = {
+            "external_id": external_id,
+            "external_study": external_study,
+            "external_session": external_session,
+        }
+        for name, value in ids.items():
+            check_external_id(name, value)
+        if external_id is not None:
+            try:
+                return self.resume(external_id)
+            except UnknownParticipantError:
+                pass
+        token = secrets.token_urlsafe(32)
+        try:
+            with self._sessions.begin() as session:
+                participant = Participant(
+                    code=secrets.token_hex(4).upper(),
+                    block_order="",
+                    seed=0,
+                    simulated=simulated,
+                    **ids,
+                )
+                session.add(participant)
+                session.flush()
+                session.add(
+                    ParticipantToken(token_hash=hash_token(token), participant_id=participant.id)
+                )
+                participant.block_order = ",".join(self._order(participant.id))
+                state = np.random.SeedSequence([self.config.seed, participant.id]).generate_state(1)
+                participant.seed = int(state[0])
+                session.add(self._new_query(participant, participant.blocks[0], 0, []))
+                code = participant.code
+        except IntegrityError:
+            if external_id is None:
+                raise
+            return self.resume(external_id)  # the same id registered concurrently
+        return Registration(token, code, resumed=False)
+
+    def resume(self, external_id: str) -> Registration:
+        """A new token for the participant with a recruitment platform's ``external_id``.
+
+        Earlier tokens keep working (the participant may have another tab open).
+
+        Raises:
+            UnknownParticipantError: when no participant has this external id.
+            InvalidAnswerError: for a malformed id.
+        """
+        check_external_id("external_id", external_id)
+        if external_id is None:
+            raise InvalidAnswerError("external_id is required.")
         token = secrets.token_urlsafe(32)
         with self._sessions.begin() as session:
-            participant = Participant(
-                code=secrets.token_hex(4).upper(),
-                token_hash=hash_token(token),
-                block_order="",
-                seed=0,
-                simulated=simulated,
+            participant = session.scalar(
+                select(Participant).where(Participant.external_id == external_id)
             )
-            session.add(participant)
-            session.flush()
-            participant.block_order = ",".join(self._order(participant.id))
-            state = np.random.SeedSequence([self.config.seed, participant.id]).generate_state(1)
-            participant.seed = int(state[0])
-            session.add(self._new_query(participant, participant.blocks[0], 0, []))
+            if participant is None:
+                raise UnknownParticipantError("no participant has this external id.")
+            session.add(
+                ParticipantToken(token_hash=hash_token(token), participant_id=participant.id)
+            )
             code = participant.code
-        return token, code
+        return Registration(token, code, resumed=True)
 
     def _participant(self, session: Session, token: str) -> Participant:
         if not isinstance(token, str) or not token:
             raise UnknownParticipantError("no participant token given.")
         participant = session.scalar(
-            select(Participant).where(Participant.token_hash == hash_token(token))
+            select(Participant)
+            .join(ParticipantToken)
+            .where(ParticipantToken.token_hash == hash_token(token))
         )
         if participant is None:
             raise UnknownParticipantError(
@@ -304,28 +330,35 @@ class Study:
     def learner(self, block: str, answers: Sequence) -> Learner:
         """A learner of ``block`` that has observed ``answers`` (in order).
 
+        The learner's pool is the study's query set (:attr:`queries`): its query ``k`` is
+        pool query ``queries[k]``.
+
         Args:
             block: ``"comparison"`` or ``"rich"``.
-            answers: objects with ``query_index``, ``choice`` (0 = A) and ``feature``
-                (an index, or ``None`` / -1 for none), such as :class:`TrainingQuery` rows.
+            answers: objects with ``query_index`` (a pool index), ``choice`` (0 = A) and
+                ``feature`` (an index, or ``None`` / -1 for none), such as
+                :class:`TrainingQuery` rows.
         """
         learner = Learner(
-            self.domain.hypotheses,
-            self.domain.delta_phi,
+            None,
+            None,
             self.config.model(block),
             self.config.acquisition,
             scorer=self.scorers[block],
         )
         for row in answers:
             feature = None if row.feature in (None, NO_FEATURE) else row.feature
-            learner.observe(row.choice, feature, query=row.query_index)
+            learner.observe(row.choice, feature, query=self._position[int(row.query_index)])
         return learner
+
+    def next_query(self, block: str, answers: Sequence) -> int:
+        """The pool index of the query ``block``'s learner asks after ``answers``."""
+        return int(self.queries[self.learner(block, answers).select()])
 
     def _new_query(
         self, participant: Participant, block: str, position: int, answers: Sequence
     ) -> TrainingQuery:
-        learner = self.learner(block, answers)
-        query = int(learner.select())
+        query = self.next_query(block, answers)
         side = self._rng(participant, BLOCKS.index(block), position).random() < 0.5
         return TrainingQuery(
             participant_id=participant.id,
@@ -370,7 +403,11 @@ class Study:
             return self._state(session, self._participant(session, token))
 
     def _state(self, session: Session, participant: Participant) -> dict:
-        base = {"code": participant.code, "blocks": list(participant.blocks)}
+        base = {
+            "code": participant.code,
+            "blocks": list(participant.blocks),
+            "online": participant.external_id is not None,
+        }
         pending = session.scalar(
             select(TrainingQuery)
             .where(TrainingQuery.participant_id == participant.id)
@@ -400,7 +437,7 @@ class Study:
             }
         if participant.completed_at is None:
             return base | {"phase": "post", "items": list(POST_ITEMS)}
-        return base | {"phase": "done"}
+        return base | {"phase": "done", "completion": self.completion.to_dict()}
 
     def _query_payload(self, row: TrainingQuery) -> dict:
         domain = self.domain
@@ -693,6 +730,26 @@ class Answer:
     feature: int | None
 
 
+class Registration(NamedTuple):
+    """A registered (or resumed) participant: the browser's token and the researcher's code."""
+
+    token: str
+    code: str
+    resumed: bool
+
+
+EXTERNAL_ID = re.compile(r"[A-Za-z0-9_.-]{1,128}")
+"""What a recruitment platform's id may look like (Prolific's are 24 hex digits)."""
+
+
+def check_external_id(name: str, value: str | None) -> None:
+    """Raises :class:`InvalidAnswerError` unless ``value`` is None or an :data:`EXTERNAL_ID`."""
+    if value is not None and not (isinstance(value, str) and EXTERNAL_ID.fullmatch(value)):
+        raise InvalidAnswerError(
+            f"{name} must be 1-128 letters, digits, '_', '-' or '.', got {str(value)[:40]!r}."
+        )
+
+
 class _Concurrent(Exception):
     """Another request answered the same item between our read and our write."""
 
@@ -717,6 +774,22 @@ def _describe(state: dict) -> str:
     return {"post": "the post-study questionnaire", "done": "nothing: the study is complete"}[
         state["phase"]
     ]
+
+
+def _claim_settings(sessions: sessionmaker[Session], wanted: dict[str, str]) -> None:
+    """Stores ``wanted`` settings that are missing; refuses when a stored one differs."""
+    with sessions.begin() as session:
+        for key, value in wanted.items():
+            stored = session.get(Setting, key)
+            if stored is None:
+                session.add(Setting(key=key, value=value))
+                session.flush()
+            elif stored.value != value:
+                raise StudyMismatchError(
+                    f"this database holds a study with another {key.replace('_', ' ')} "
+                    f"({stored.value[:300]}); start it with the same settings, or use "
+                    "another database (--db) for a new study."
+                )
 
 
 def stored_domain_config(sessions: sessionmaker[Session]):
@@ -791,6 +864,9 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
                 {
                     "participant": p.code,
                     "number": p.id,
+                    "external_id": p.external_id,
+                    "external_study": p.external_study,
+                    "external_session": p.external_session,
                     "block_order": p.block_order,
                     "simulated": p.simulated,
                     "created_at": p.created_at,
@@ -802,6 +878,9 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
             columns=[
                 "participant",
                 "number",
+                "external_id",
+                "external_study",
+                "external_session",
                 "block_order",
                 "simulated",
                 "created_at",

@@ -1,0 +1,167 @@
+"""What a person can see: the drives of a domain as paths, and which queries look different.
+
+The learner sees a query as its feature difference, normalised per query to unit norm by
+default; a person sees two physical drives. Two drives can differ strongly in scaled
+feature units (say, in the heading feature) while the two cars never get more than a few
+centimetres of road apart, and a person watching them side by side then has to guess. The
+study therefore shows only queries whose drives pass a criterion in world units:
+
+* **separation**: the largest distance between the two user cars at the same time step,
+  ``max_t |p_A(t) - p_B(t)|``, must be at least ``min_separation``;
+* **travel**: each drive's path length ``sum_t |p(t + 1) - p(t)|`` must be at least
+  ``min_travel`` (0 by default: a car that brakes to a stop is a legitimate drive to show).
+
+The default ``min_separation`` is one car length (:data:`CAR_LENGTH`, 0.09): cars closer
+than that overlap at every moment when drawn at the same place, and a person comparing two
+panels sees one drive twice. ``docs/perceptibility.md`` gives the measurement behind it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+import numpy as np
+
+from richpref.driving.pool import DrivingDomain, rollout_batch
+from richpref.driving.world import CAR_LENGTH, World
+
+
+def _with_start(starts: np.ndarray, controls: np.ndarray, world: World) -> np.ndarray:
+    """States from ``starts`` ``(N, 4)`` under ``controls`` ``(N, T, 2)``, start included.
+
+    Returns:
+        ``(N, T + 1, 4)``.
+    """
+    states = np.asarray(
+        rollout_batch(jnp.asarray(starts, jnp.float32), jnp.asarray(controls, jnp.float32), world)
+    )
+    return np.concatenate([np.asarray(starts, np.float32)[:, None, :], states], axis=1)
+
+
+@dataclass(frozen=True)
+class DomainPaths:
+    """Every trajectory of a domain that a person can be shown, as states with the start first.
+
+    Attributes:
+        train: ``(E, K, T + 1, 4)``: each plausible reward's optimum in each training env.
+        train_other: ``(E, T + 1, 4)``: the other car in each training environment.
+        test: ``(H, S, T + 1, 4)``: each hypothesis's optimum in each test situation.
+        test_other: ``(S, T + 1, 4)``: the other car in each test situation.
+    """
+
+    train: np.ndarray
+    train_other: np.ndarray
+    test: np.ndarray
+    test_other: np.ndarray
+
+    @classmethod
+    def of(cls, domain: DrivingDomain) -> DomainPaths:
+        """Rolls out every stored control sequence of ``domain``."""
+        world = domain.config.world
+        num_env, num_k, horizon, _ = domain.train_controls.shape
+        starts = np.repeat(domain.train.starts, num_k, axis=0)
+        train = _with_start(starts, domain.train_controls.reshape(-1, horizon, 2), world)
+        num_h, num_s = domain.test_controls.shape[:2]
+        starts = np.tile(domain.test.starts, (num_h, 1))
+        test = _with_start(starts, domain.test_controls.reshape(-1, horizon, 2), world)
+
+        def other(envs):
+            return np.concatenate([envs.other_start[:, None], envs.other_states], axis=1)
+
+        return cls(
+            train.reshape(num_env, num_k, horizon + 1, 4),
+            other(domain.train),
+            test.reshape(num_h, num_s, horizon + 1, 4),
+            other(domain.test),
+        )
+
+    def query(self, domain: DrivingDomain, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The states of trajectories A and B of ``queries`` ``(Q,)``, each ``(Q, T + 1, 4)``."""
+        queries = np.asarray(queries)
+        env, pair = domain.query_env[queries], domain.query_pair[queries]
+        return self.train[env, pair[:, 0]], self.train[env, pair[:, 1]]
+
+
+@dataclass(frozen=True)
+class Visibility:
+    """How different the two drives of each query look, in world units.
+
+    Attributes:
+        separation: ``(Q,)``: the largest distance between the two user cars at one time.
+        travel_a: ``(Q,)``: the path length of drive A; ``travel_b`` likewise for B.
+    """
+
+    separation: np.ndarray
+    travel_a: np.ndarray
+    travel_b: np.ndarray
+
+
+def visibility(a: np.ndarray, b: np.ndarray) -> Visibility:
+    """Separation and travel of pairs of drives.
+
+    Args:
+        a: the states of drive A, ``(Q, T + 1, 4)`` (x and y first), start included.
+        b: the same for drive B, from the same start.
+
+    Returns:
+        The measures, each ``(Q,)``.
+    """
+    pa, pb = np.asarray(a, np.float64)[..., :2], np.asarray(b, np.float64)[..., :2]
+
+    def travel(p):
+        return np.linalg.norm(np.diff(p, axis=1), axis=-1).sum(axis=1)
+
+    separation = np.linalg.norm(pa - pb, axis=-1).max(axis=1)
+    return Visibility(separation, travel(pa), travel(pb))
+
+
+@dataclass(frozen=True)
+class PerceptibilityCriterion:
+    """When a person can tell a query's two drives apart (see the module docstring).
+
+    Attributes:
+        min_separation: the two user cars must at some time be at least this far apart
+            (world units; default one car length).
+        min_travel: each user car must travel at least this far (default 0).
+    """
+
+    min_separation: float = CAR_LENGTH
+    min_travel: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("min_separation", "min_travel"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise TypeError(f"{name} must be a number, got {value!r}.")
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}.")
+
+    def passes(self, measured: Visibility) -> np.ndarray:
+        """Boolean ``(Q,)``: which queries pass."""
+        return (
+            (measured.separation >= self.min_separation)
+            & (measured.travel_a >= self.min_travel)
+            & (measured.travel_b >= self.min_travel)
+        )
+
+
+def perceptible_queries(
+    domain: DrivingDomain,
+    criterion: PerceptibilityCriterion | None = None,
+    paths: DomainPaths | None = None,
+) -> np.ndarray:
+    """The indices of the pool queries whose drives pass ``criterion``, ascending.
+
+    Args:
+        domain: the built domain.
+        criterion: the criterion (default: :class:`PerceptibilityCriterion` ``()``).
+        paths: the domain's rollouts, when already computed.
+
+    Returns:
+        ``(Q,)`` int64 indices into ``domain.delta_phi``.
+    """
+    criterion = criterion or PerceptibilityCriterion()
+    paths = paths or DomainPaths.of(domain)
+    everything = np.arange(domain.delta_phi.shape[0])
+    return everything[criterion.passes(visibility(*paths.query(domain, everything)))]

@@ -1,0 +1,58 @@
+"""Brute-force perceptibility: plain-Python Euler rollouts and distances (no JAX, no numpy math).
+
+Independent of :mod:`richpref.driving.perceptibility` and :mod:`richpref.driving.dynamics`:
+the kinematics are rewritten here from the paper's equations.
+"""
+
+import itertools
+import math
+
+
+def rollout(start, controls, dt, friction):
+    """[x, y] at every step, start included, by explicit Euler."""
+    x, y, h, v = (float(s) for s in start)
+    points = [(x, y)]
+    for steer, accel in controls:
+        x, y, h, v = (
+            x + dt * v * math.cos(h),
+            y + dt * v * math.sin(h),
+            h + dt * v * float(steer),
+            v + dt * (float(accel) - friction * v),
+        )
+        points.append((x, y))
+    return points
+
+
+def query_measures(domain, query):
+    """(separation, travel of A, travel of B) of one pool query."""
+    world = domain.config.world
+    env = int(domain.query_env[query])
+    start = domain.train.starts[env].tolist()
+    a, b = (
+        rollout(start, domain.train_controls[env, k].tolist(), world.dt, world.friction)
+        for k in domain.query_pair[query].tolist()
+    )
+    separation = max(math.dist(p, q) for p, q in zip(a, b, strict=True))
+
+    def travel(points):
+        return sum(math.dist(p, q) for p, q in itertools.pairwise(points))
+
+    return separation, travel(a), travel(b)
+
+
+def perceptible(domain, min_separation, min_travel=0.0, margin=0.0):
+    """The pool queries passing the criterion, as a set; ``margin`` excludes borderline ones.
+
+    Returns:
+        ``(passing, borderline)``: queries that pass by more than ``margin`` and those within
+        ``margin`` of a threshold (float32 vs float64 rounding may decide those either way).
+    """
+    passing, borderline = set(), set()
+    for q in range(domain.delta_phi.shape[0]):
+        sep, ta, tb = query_measures(domain, q)
+        gaps = [sep - min_separation, ta - min_travel, tb - min_travel]
+        if min(abs(g) for g in gaps) <= margin:
+            borderline.add(q)
+        elif min(gaps) > 0:
+            passing.add(q)
+    return passing, borderline

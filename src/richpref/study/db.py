@@ -7,13 +7,15 @@ migrates the schema to the newest revision with Alembic before anything is read.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import Engine, create_engine, event, text
+from sqlalchemy import Connection, Engine, create_engine, event, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import ArgumentError
 from sqlalchemy.orm import Session, sessionmaker
@@ -96,7 +98,7 @@ def migrate(engine: Engine, revision: str = "head") -> None:
             f"the database's schema revision {current!r} is newer than this richpref "
             f"(which knows up to {head_revision()!r}); upgrade richpref."
         )
-    with engine.begin() as connection:
+    with _migrating(engine) as connection:
         if connection.dialect.name == "postgresql":
             # Server processes starting together on one database migrate one at a time (the
             # lock is held until this transaction, which holds the whole migration, ends).
@@ -108,9 +110,36 @@ def migrate(engine: Engine, revision: str = "head") -> None:
 def downgrade(engine: Engine, revision: str = "base") -> None:
     """Downgrades the schema to ``revision`` (default: empty; every table is dropped)."""
     config = _alembic_config()
-    with engine.begin() as connection:
+    with _migrating(engine) as connection:
         config.attributes["connection"] = connection
         command.downgrade(config, revision)
+
+
+@contextmanager
+def _migrating(engine: Engine) -> Iterator[Connection]:
+    """A connection in a transaction for a migration.
+
+    On SQLite, foreign keys are off while it runs: a batch migration rebuilds a table by
+    copying it and dropping the original, and with foreign keys on, dropping ``participants``
+    would cascade-delete every answer. They are checked once the migration is done.
+    """
+    with engine.connect() as connection:
+        sqlite = connection.dialect.name == "sqlite"
+        if sqlite:
+            connection.exec_driver_sql("PRAGMA foreign_keys=OFF")
+            connection.commit()
+        try:
+            with connection.begin():
+                yield connection
+            if sqlite:
+                broken = connection.exec_driver_sql("PRAGMA foreign_key_check").all()
+                connection.commit()
+                if broken:
+                    raise DatabaseError(f"the migration left broken foreign keys: {broken[:5]}")
+        finally:
+            if sqlite:
+                connection.exec_driver_sql("PRAGMA foreign_keys=ON")
+                connection.commit()
 
 
 def open_database(target: str) -> tuple[Engine, sessionmaker[Session]]:

@@ -1,0 +1,149 @@
+"""The study shows only queries a person can tell apart, checked from independent rollouts."""
+
+import math
+
+import numpy as np
+import pytest
+from tests.learning import reference
+from tests.study import perceptible_reference
+from tests.study.test_service import answer_training, feature_index
+
+from richpref.driving.perceptibility import (
+    DomainPaths,
+    PerceptibilityCriterion,
+    perceptible_queries,
+    visibility,
+)
+from richpref.driving.pool import build_domain
+from richpref.driving.world import CAR_LENGTH, FEATURE_NAMES
+from richpref.experiments.presets import QUICK_DOMAIN
+from richpref.study.config import StudyConfig
+from richpref.study.service import export_tables
+
+
+def test_rollouts_match_a_plain_python_euler_integration(study_domain):
+    paths = DomainPaths.of(study_domain)
+    world = study_domain.config.world
+    for query in range(study_domain.delta_phi.shape[0]):
+        a, b = paths.query(study_domain, np.array([query]))
+        env = int(study_domain.query_env[query])
+        for states, k in zip((a[0], b[0]), study_domain.query_pair[query], strict=True):
+            expected = perceptible_reference.rollout(
+                study_domain.train.starts[env], study_domain.train_controls[env, k],
+                world.dt, world.friction,
+            )  # fmt: skip
+            assert np.allclose(states[:, :2], expected, atol=1e-5)
+        sep, ta, tb = perceptible_reference.query_measures(study_domain, query)
+        measured = visibility(a, b)
+        assert measured.separation[0] == pytest.approx(sep, abs=1e-5)
+        assert (measured.travel_a[0], measured.travel_b[0]) == pytest.approx((ta, tb), abs=1e-5)
+
+
+@pytest.mark.parametrize(("min_separation", "min_travel"), [(CAR_LENGTH, 0.0), (0.045, 0.3)])
+def test_the_study_set_is_exactly_the_queries_passing_the_criterion(
+    make_study, study_domain, min_separation, min_travel
+):
+    config = StudyConfig(
+        queries_per_block=3,
+        validation_items=3,
+        min_separation=min_separation,
+        min_travel=min_travel,
+    )
+    study = make_study(config)
+    passing, borderline = perceptible_reference.perceptible(
+        study_domain, min_separation, min_travel, margin=1e-5
+    )
+    shown = set(study.queries.tolist())
+    assert passing <= shown <= passing | borderline
+    assert 0 < len(shown) < study_domain.delta_phi.shape[0]
+
+
+def test_every_served_query_passes_the_criterion(make_study, study_domain):
+    """Computed from the rollouts, not from the UI: each query any participant was shown."""
+    study = make_study(StudyConfig(queries_per_block=6, validation_items=3))
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        token, _ = study.create_participant()
+        answer_training(study, token, lambda s: (["left", "right"][rng.integers(2)], "speed"))
+    training = export_tables(study._sessions)["training"]
+    assert len(training) == 4 * 2 * 6
+    for query in training["query_index"]:
+        separation, _, _ = perceptible_reference.query_measures(study_domain, int(query))
+        assert separation >= CAR_LENGTH
+    # What the participant's page draws is these rollouts.
+    state = study.state(study.create_participant()[0])
+    q = int(export_tables(study._sessions)["training"]["query_index"].iloc[-1])
+    a, b = DomainPaths.of(study_domain).query(study_domain, np.array([q]))
+    drawn = {tuple(map(tuple, state["query"]["left"])), tuple(map(tuple, state["query"]["right"]))}
+    assert len(drawn) == 2
+    for path in drawn:
+        assert min(np.abs(np.array(path) - x[0]).max() for x in (a, b)) < 1e-5
+
+
+def test_information_gain_studies_ask_the_information_gain_argmax(make_study, study_domain):
+    study = make_study(
+        StudyConfig(queries_per_block=5, validation_items=3, acquisition="information_gain")
+    )
+    rng = np.random.default_rng(1)
+    for _ in range(2):
+        token, _ = study.create_participant()
+        answer_training(
+            study,
+            token,
+            lambda s: (
+                ["left", "right"][rng.integers(2)],
+                [*FEATURE_NAMES, "unknown"][rng.integers(8)],
+            ),
+        )
+    hyps = study_domain.hypotheses.tolist()
+    uniform = [1.0 / len(hyps)] * len(hyps)
+    visible = sorted(study.queries.tolist())
+    training = export_tables(study._sessions)["training"]
+    for (_, block), rows in training.groupby(["participant", "block"]):
+        model = study.config.model(block)
+        answers, asked = [], set()
+        for row in rows.sort_values("position").itertuples():
+            belief = [math.exp(v) for v in reference.log_posterior(model, hyps, uniform, answers)]
+            scores = {
+                q: reference.information_gain(
+                    model, hyps, belief, study_domain.delta_phi[q].tolist()
+                )
+                for q in visible
+                if q not in asked
+            }
+            assert scores[row.query_index] >= max(scores.values()) - 1e-9
+            dphi = study_domain.delta_phi[row.query_index].tolist()
+            answers.append((dphi, 0 if row.choice == "A" else 1, feature_index(row.feature)))
+            asked.add(row.query_index)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error"),
+    [
+        ({"min_separation": -0.1}, ValueError),
+        ({"min_separation": float("nan")}, ValueError),
+        ({"min_travel": float("inf")}, ValueError),
+        ({"min_separation": True}, TypeError),
+        ({"min_travel": "0.1"}, TypeError),
+    ],
+)
+def test_bad_criteria_are_refused(kwargs, error):
+    with pytest.raises(error, match=next(iter(kwargs))):
+        PerceptibilityCriterion(**kwargs)
+    with pytest.raises(error, match=next(iter(kwargs))):
+        StudyConfig(**kwargs)
+
+
+def test_too_strict_a_criterion_says_what_to_do(make_study):
+    with pytest.raises(ValueError, match=r"perceptibility criterion .* lower the criterion"):
+        make_study(StudyConfig(queries_per_block=3, validation_items=3, min_separation=10.0))
+
+
+@pytest.mark.slow
+def test_the_quick_domain_study_set_passes_the_criterion():
+    """The quick scale's domain (1239 queries): the set, from independent rollouts."""
+    domain = build_domain(QUICK_DOMAIN)
+    chosen = set(perceptible_queries(domain).tolist())
+    passing, borderline = perceptible_reference.perceptible(domain, CAR_LENGTH, margin=1e-5)
+    assert passing <= chosen <= passing | borderline
+    assert 0.5 < len(chosen) / domain.delta_phi.shape[0] < 0.9

@@ -1,5 +1,6 @@
 import json
 import os
+import secrets
 import signal
 import socket
 import subprocess
@@ -8,6 +9,7 @@ import time
 
 import httpx
 import pytest
+import sqlalchemy as sa
 from tests.driving.conftest import SMALL
 
 from richpref.driving import artifact
@@ -16,6 +18,7 @@ from richpref.study.config import StudyConfig
 from richpref.study.db import open_database
 from richpref.study.service import Study
 
+POSTGRES = os.environ.get("RICHPREF_TEST_POSTGRES_URL")
 STUDY_DOMAIN = SMALL  # the driving tests' small domain: 35 queries, 30 hypotheses
 SMALL_STUDY = StudyConfig(queries_per_block=3, validation_items=3)
 
@@ -51,6 +54,22 @@ def make_study(study_domain, tmp_path):
         engine.dispose()
 
 
+@pytest.fixture
+def postgres_url():
+    """A fresh PostgreSQL database (dropped afterwards) on RICHPREF_TEST_POSTGRES_URL's server."""
+    if not POSTGRES:
+        pytest.skip("set RICHPREF_TEST_POSTGRES_URL (.ci/run starts a PostgreSQL server)")
+    name = f"richpref_test_{secrets.token_hex(4)}"
+    admin = sa.create_engine(POSTGRES, isolation_level="AUTOCOMMIT")
+    with admin.connect() as connection:
+        connection.execute(sa.text(f"CREATE DATABASE {name}"))
+    url = sa.engine.make_url(POSTGRES).set(database=name).render_as_string(hide_password=False)
+    yield url
+    with admin.connect() as connection:
+        connection.execute(sa.text(f"DROP DATABASE {name} WITH (FORCE)"))
+    admin.dispose()
+
+
 def free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
@@ -60,8 +79,9 @@ def free_port() -> int:
 class Server:
     """`richpref study serve` in a subprocess, on a free loopback port."""
 
-    def __init__(self, db, artifacts, config_file, *extra):
+    def __init__(self, db, artifacts, config_file, *extra, log_dir=None):
         self.db, self.artifacts, self.config_file, self.extra = db, artifacts, config_file, extra
+        self.log_dir = log_dir or self.db.parent
         self.process = None
         self.port = free_port()
 
@@ -70,6 +90,10 @@ class Server:
         return f"http://127.0.0.1:{self.port}"
 
     def start(self, timeout: float = 120.0) -> "Server":
+        return self.launch().wait_ready(timeout)
+
+    def launch(self) -> "Server":
+        """Starts the process without waiting for it to serve."""
         args = [
             sys.executable,
             "-m",
@@ -91,8 +115,15 @@ class Server:
             *self.extra,
         ]
         env = dict(os.environ, JAX_PLATFORMS="cpu")
-        self.log = open(self.db.parent / f"server-{self.port}.log", "ab")
+        self.log = open(self.log_path, "ab")
         self.process = subprocess.Popen(args, stdout=self.log, stderr=subprocess.STDOUT, env=env)
+        return self
+
+    @property
+    def log_path(self):
+        return self.log_dir / f"server-{self.port}.log"
+
+    def wait_ready(self, timeout: float = 120.0) -> "Server":
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.process.poll() is not None:
@@ -108,7 +139,7 @@ class Server:
 
     def read_log(self) -> str:
         self.log.flush()
-        return (self.db.parent / f"server-{self.port}.log").read_text(errors="replace")[-3000:]
+        return self.log_path.read_text(errors="replace")[-3000:]
 
     def kill(self) -> None:
         """Kills the server without letting it shut down (as a crash would)."""

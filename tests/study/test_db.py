@@ -1,5 +1,3 @@
-import os
-import secrets
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
@@ -21,8 +19,6 @@ from richpref.study.db import (
 from richpref.study.models import Base
 from richpref.study.service import Study, export_tables
 from richpref.study.simulate import participant_for, run_participant
-
-POSTGRES = os.environ.get("RICHPREF_TEST_POSTGRES_URL")
 
 
 def _schema_matches(engine) -> list:
@@ -71,21 +67,6 @@ def test_cascading_deletes_are_on_for_sqlite(tmp_path):
         assert connection.execute(sa.text("PRAGMA foreign_keys")).scalar() == 1
         assert connection.execute(sa.text("PRAGMA journal_mode")).scalar() == "wal"
     engine.dispose()
-
-
-@pytest.fixture
-def postgres_url():
-    if not POSTGRES:
-        pytest.skip("set RICHPREF_TEST_POSTGRES_URL (.ci/run starts a PostgreSQL server)")
-    name = f"richpref_test_{secrets.token_hex(4)}"
-    admin = sa.create_engine(POSTGRES, isolation_level="AUTOCOMMIT")
-    with admin.connect() as connection:
-        connection.execute(sa.text(f"CREATE DATABASE {name}"))
-    url = sa.engine.make_url(POSTGRES).set(database=name).render_as_string(hide_password=False)
-    yield url
-    with admin.connect() as connection:
-        connection.execute(sa.text(f"DROP DATABASE {name} WITH (FORCE)"))
-    admin.dispose()
 
 
 def test_postgresql_serves_a_study(postgres_url, study_domain):

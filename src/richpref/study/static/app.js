@@ -1,38 +1,119 @@
 // The participant's page: talks to the JSON API, draws drives on canvases.
+// No inline handlers or eval anywhere (the page is served under a Content-Security-Policy).
 "use strict";
 
 const TOKEN_KEY = "richpref-study-token";
-const STEP_MS = 700;          // one time step of a drive (0.2 s of simulated time), slowed down
-const COLORS = { you: "#1f77b4", other: "#7f7f7f" };
+const OWNER_KEY = "richpref-study-token-owner"; // the external id the stored token belongs to
+const EXTERNAL_KEY = "richpref-study-external"; // sessionStorage: the recruitment platform's ids
+const ID_PATTERN = /^[A-Za-z0-9_.-]{1,128}$/;    // the server's rule for external ids
+const STEP_MS = 700;           // one time step of a drive (0.2 s of simulated time), slowed down
+const RETRY_MS = [800, 1600, 3200]; // back-off before each retry of a failed request
+const REDIRECT_S = 4;          // seconds on the done page before going back to the platform
+const COLORS = { you: "#1f77b4", other: "#4d4d4d", youTrail: "#aec7e8", otherTrail: "#c8c8c8" };
+const NEAR = 3;                // the other car is framed while within this many car lengths
+const MIN_ALONG = 4;           // the view shows at least this many car lengths along the road
+const MARGIN = 0.4;            // car lengths of room around the framed positions and fences
+
 let meta = null;
-let current = null;           // the state the server last sent
-let animation = { start: 0, paused: false, pausedAt: 0, frame: null };
+let current = null;            // the state the server last sent
+let external = null;           // {external_id, external_study, external_session} or null
+let view = null;               // how world coordinates map onto both canvases of a scene
+let animation = { start: 0, t: 0, playing: false, frame: null };
+let redirectTimer = null;
 
 const $ = (id) => document.getElementById(id);
+const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
 
-function showError(message) {
-  const box = $("error");
-  box.textContent = message;
+// ---------------------------------------------------------------- messages
+function setMessage(id, message) {
+  const box = $(id);
+  box.textContent = message || "";
   box.hidden = !message;
 }
 
+const showError = (message) => setMessage("error", message);
+const showNotice = (message) => setMessage("notice", message);
+
+function clearMessages() {
+  for (const id of ["error", "notice", "start-error", "query-error", "post-error"]) setMessage(id, "");
+}
+
+// ---------------------------------------------------------------- the server
 async function api(path, body) {
   const headers = { "Content-Type": "application/json" };
   const token = localStorage.getItem(TOKEN_KEY);
   if (token) headers["X-Participant-Token"] = token;
-  const response = await fetch(path, {
-    method: body === undefined ? "GET" : "POST",
-    headers,
-    body: body === undefined ? undefined : JSON.stringify(body),
-  });
+  let response;
+  try {
+    response = await fetch(path, {
+      method: body === undefined ? "GET" : "POST",
+      headers,
+      body: body === undefined ? undefined : JSON.stringify(body),
+    });
+  } catch (cause) {
+    const error = new Error("the study server could not be reached");
+    error.status = 0;          // a network failure
+    throw error;
+  }
   const data = await response.json().catch(() => ({}));
   if (!response.ok) {
-    const detail = typeof data.detail === "string" ? data.detail : JSON.stringify(data.detail);
-    const error = new Error(detail || response.statusText);
+    const detail = typeof data.detail === "string" ? data.detail
+      : Array.isArray(data.detail) ? data.detail.map((d) => d.msg || JSON.stringify(d)).join("; ")
+      : undefined;
+    const error = new Error(detail || response.statusText || `error ${response.status}`);
     error.status = response.status;
     throw error;
   }
   return data;
+}
+
+const retryable = (error) => error.status === 0 || error.status >= 500;
+
+// `api` that retries network failures and server errors with back-off; `onRetry(k)` is
+// called before the k-th retry. Resending is safe: the server answers a repeated answer with
+// the current state and stores nothing twice.
+async function apiRetrying(path, body, onRetry) {
+  for (let attempt = 0; ; attempt++) {
+    try {
+      return await api(path, body);
+    } catch (error) {
+      if (!retryable(error) || attempt >= RETRY_MS.length) throw error;
+      if (onRetry) onRetry(attempt + 1);
+      await sleep(RETRY_MS[attempt]);
+    }
+  }
+}
+
+function storeToken(token) {
+  localStorage.setItem(TOKEN_KEY, token);
+  localStorage.setItem(OWNER_KEY, external ? external.external_id : "");
+}
+
+function forgetToken() {
+  localStorage.removeItem(TOKEN_KEY);
+  localStorage.removeItem(OWNER_KEY);
+}
+
+// The recruitment platform's ids (Prolific: ?PROLIFIC_PID=...&STUDY_ID=...&SESSION_ID=...),
+// from the address or, after a reload without them, from this tab's session storage.
+function readExternal() {
+  const params = new URLSearchParams(location.search);
+  const valid = (value) => (value && ID_PATTERN.test(value) ? value : null);
+  const id = valid(params.get("PROLIFIC_PID")) || valid(params.get("participant_id"));
+  if (id) {
+    const ids = {
+      external_id: id,
+      external_study: valid(params.get("STUDY_ID")),
+      external_session: valid(params.get("SESSION_ID")),
+    };
+    sessionStorage.setItem(EXTERNAL_KEY, JSON.stringify(ids));
+    return ids;
+  }
+  try {
+    const stored = JSON.parse(sessionStorage.getItem(EXTERNAL_KEY));
+    if (stored && valid(stored.external_id)) return stored;
+  } catch (_) { /* nothing usable stored */ }
+  return null;
 }
 
 function show(section) {
@@ -40,63 +121,112 @@ function show(section) {
 }
 
 // ---------------------------------------------------------------- drawing
-function layout(canvas, paths) {
+// One view for both canvases of a scene (they are compared side by side): it frames the two
+// drives of the participant's car, and the other car where it is near them, keeps the
+// whole road across (fences included) and a few car lengths along it, and never distorts.
+function layout(scene, width, height) {
   const w = meta.world;
-  const xs = [w.fences[0] - 0.05, w.fences[1] + 0.05];
-  const ys = paths.flatMap((p) => p.map((s) => s[1]));
-  const lo = Math.min(...ys) - 0.15, hi = Math.max(...ys) + 0.15;
-  const scale = Math.min(canvas.width / (xs[1] - xs[0]), canvas.height / (hi - lo));
-  const cx = (xs[0] + xs[1]) / 2, cy = (lo + hi) / 2;
+  const L = w.car_length;
+  const mine = [scene.left, scene.right];
+  const near = scene.other.filter((s, t) =>
+    mine.some((p) => {
+      const q = p[Math.min(t, p.length - 1)];
+      return Math.hypot(q[0] - s[0], q[1] - s[1]) < NEAR * L;
+    }));
+  const points = [...scene.left, ...scene.right, ...near];
+  const pad = L / 2 + MARGIN * L;
+  let x0 = Math.min(...points.map((s) => s[0])) - pad, x1 = Math.max(...points.map((s) => s[0])) + pad;
+  let y0 = Math.min(...points.map((s) => s[1])) - pad, y1 = Math.max(...points.map((s) => s[1])) + pad;
+  x0 = Math.min(x0, Math.min(...w.fences) - MARGIN * L);
+  x1 = Math.max(x1, Math.max(...w.fences) + MARGIN * L);
+  if (y1 - y0 < MIN_ALONG * L) {
+    const middle = (y0 + y1) / 2;
+    [y0, y1] = [middle - (MIN_ALONG * L) / 2, middle + (MIN_ALONG * L) / 2];
+  }
+  const scale = Math.min(width / (x1 - x0), height / (y1 - y0));
+  const cx = (x0 + x1) / 2, cy = (y0 + y1) / 2;
   return {
-    scale,
-    px: (x) => canvas.width / 2 + (x - cx) * scale,
-    py: (y) => canvas.height / 2 - (y - cy) * scale,
+    scale, cx, cy, width, height,
+    px: (x) => width / 2 + (x - cx) * scale,
+    py: (y) => height / 2 - (y - cy) * scale,
   };
 }
 
-function drawRoad(ctx, canvas, view) {
+// Sizes the canvas's backing store to its displayed size times devicePixelRatio (crisp on
+// phones and high-density screens); returns the context, drawing in CSS pixels.
+function prepare(canvas) {
+  const dpr = window.devicePixelRatio || 1;
+  const width = canvas.clientWidth, height = canvas.clientHeight;
+  const W = Math.round(width * dpr), H = Math.round(height * dpr);
+  if (canvas.width !== W || canvas.height !== H) [canvas.width, canvas.height] = [W, H];
+  const ctx = canvas.getContext("2d");
+  ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+  return { ctx, width, height, dpr };
+}
+
+function drawRoad(ctx, v) {
   const w = meta.world;
   ctx.fillStyle = "#5d8a4a";
-  ctx.fillRect(0, 0, canvas.width, canvas.height);
-  const left = view.px(-w.road_half_width), right = view.px(w.road_half_width);
+  ctx.fillRect(0, 0, v.width, v.height);
+  const left = v.px(-w.road_half_width), right = v.px(w.road_half_width);
   ctx.fillStyle = "#9a9a9a";
-  ctx.fillRect(left, 0, right - left, canvas.height);
+  ctx.fillRect(left, 0, right - left, v.height);
   ctx.strokeStyle = "white";
   ctx.lineWidth = 2;
   for (let k = 0; k <= w.lane_centers.length; k++) {
-    const x = view.px(-w.road_half_width + k * w.lane_width);
+    const x = v.px(-w.road_half_width + k * w.lane_width);
     ctx.setLineDash(k === 0 || k === w.lane_centers.length ? [] : [12, 10]);
-    ctx.beginPath(); ctx.moveTo(x, 0); ctx.lineTo(x, canvas.height); ctx.stroke();
+    ctx.beginPath(); ctx.moveTo(x, 0); ctx.lineTo(x, v.height); ctx.stroke();
   }
   ctx.setLineDash([]);
   ctx.strokeStyle = "#8c564b";
   ctx.lineWidth = 4;
   for (const fence of w.fences) {
-    const x = view.px(fence);
-    ctx.beginPath(); ctx.moveTo(x, 0); ctx.lineTo(x, canvas.height); ctx.stroke();
+    const x = v.px(fence);
+    ctx.beginPath(); ctx.moveTo(x, 0); ctx.lineTo(x, v.height); ctx.stroke();
   }
 }
 
-function drawPath(ctx, view, path, color) {
+function carOutline(ctx, v, state) {
+  const w = meta.world;
+  ctx.save();
+  ctx.translate(v.px(state[0]), v.py(state[1]));
+  ctx.rotate(-state[2]);
+  const L = w.car_length * v.scale, W = w.car_width * v.scale;
+  ctx.strokeRect(-L / 2, -W / 2, L, W);
+  ctx.restore();
+}
+
+// The path (dashed line) and the trail: a faint outline of the car and a dot at every time
+// step, so that where two drives differ is visible without watching the animation.
+function drawPath(ctx, v, path, color, trail, width) {
   ctx.strokeStyle = color;
   ctx.globalAlpha = 0.7;
   ctx.lineWidth = 3;
   ctx.setLineDash([5, 4]);
   ctx.beginPath();
-  path.forEach((s, i) => (i ? ctx.lineTo(view.px(s[0]), view.py(s[1])) : ctx.moveTo(view.px(s[0]), view.py(s[1]))));
+  path.forEach((s, i) => (i ? ctx.lineTo(v.px(s[0]), v.py(s[1])) : ctx.moveTo(v.px(s[0]), v.py(s[1]))));
   ctx.stroke();
   ctx.setLineDash([]);
   ctx.globalAlpha = 1;
+  ctx.strokeStyle = trail;
+  ctx.lineWidth = width;
+  for (const s of path) carOutline(ctx, v, s);
+  ctx.fillStyle = trail;
+  for (const s of path) {
+    ctx.beginPath();
+    ctx.arc(v.px(s[0]), v.py(s[1]), width + 1.5, 0, 2 * Math.PI);
+    ctx.fill();
+  }
 }
 
-function drawCar(ctx, view, state, color, alpha = 1) {
+function drawCar(ctx, v, state, color) {
   const w = meta.world;
   ctx.save();
-  ctx.globalAlpha = alpha;
-  ctx.translate(view.px(state[0]), view.py(state[1]));
+  ctx.translate(v.px(state[0]), v.py(state[1]));
   ctx.rotate(-state[2]);
   ctx.fillStyle = color;
-  const L = w.car_length * view.scale, W = w.car_width * view.scale;
+  const L = w.car_length * v.scale, W = w.car_width * v.scale;
   ctx.fillRect(-L / 2, -W / 2, L, W);
   ctx.fillStyle = "rgba(255,255,255,0.8)";
   ctx.fillRect(L / 2 - L * 0.25, -W / 2 + 2, L * 0.18, W - 4);  // windscreen: the front
@@ -107,68 +237,96 @@ function at(path, t) {
   const k = Math.max(0, Math.min(Math.floor(t), path.length - 1));
   const next = Math.min(k + 1, path.length - 1);
   const f = Math.min(1, t - k);
-  return path[k].map((v, i) => v + (path[next][i] - v) * f);
+  return path[k].map((value, i) => value + (path[next][i] - value) * f);
 }
 
+const sceneOf = (state) => state && (state.query || state.item);
+const stepsOf = (scene) => scene.left.length - 1;
+
 function drawScene(t) {
-  const scene = current && (current.query || current.item);
-  if (!scene) return;
+  const scene = sceneOf(current);
+  if (!scene || $("query").hidden) return;
+  view = null;
   for (const side of ["left", "right"]) {
-    const canvas = $(`canvas-${side}`);
-    const ctx = canvas.getContext("2d");
-    const view = layout(canvas, [scene.left, scene.right, scene.other]);
-    drawRoad(ctx, canvas, view);
-    drawPath(ctx, view, scene.other, COLORS.other);
-    drawPath(ctx, view, scene[side], COLORS.you);
-    const last = scene[side].length - 1;
-    drawCar(ctx, view, scene[side][last], COLORS.you, 0.3);  // where this drive ends
-    drawCar(ctx, view, scene.other[last], COLORS.other, 0.3);
+    const { ctx, width, height } = prepare($(`canvas-${side}`));
+    if (!width || !height) return;
+    view = view || layout(scene, width, height);
+    drawRoad(ctx, view);
+    drawPath(ctx, view, scene.other, COLORS.other, COLORS.otherTrail, 1);
+    drawPath(ctx, view, scene[side], COLORS.you, COLORS.youTrail, 2);
     drawCar(ctx, view, at(scene.other, t), COLORS.other);
     drawCar(ctx, view, at(scene[side], t), COLORS.you);
   }
 }
 
-function tick(now) {
-  const scene = current && (current.query || current.item);
-  if (!scene) return;
-  const steps = scene.left.length - 1;
-  // A frame's timestamp may precede the performance.now() of the replay that scheduled it.
-  const t = Math.max(0, animation.paused ? animation.pausedAt : (now - animation.start) / STEP_MS);
-  drawScene(Math.min(t, steps));
-  if (!animation.paused && t < steps + 1.5) animation.frame = requestAnimationFrame(tick);
+// A read-only look at the current view (CSS pixels per world unit, the world point at the
+// canvas centre), for debugging and the end-to-end tests.
+window.richprefView = () =>
+  view && { scale: view.scale, cx: view.cx, cy: view.cy, width: view.width, height: view.height,
+            dpr: window.devicePixelRatio || 1 };
+
+function showTime(t) {
+  animation.t = t;
+  drawScene(t);
+  const slider = $("time");
+  slider.value = String(t);
+  $("time-label").textContent = `${(t * meta.world.dt).toFixed(1)} s`;
 }
 
-function replay() {
-  cancelAnimationFrame(animation.frame);
-  animation = { start: performance.now(), paused: false, pausedAt: 0, frame: null };
-  $("play").textContent = "Pause";
+function tick(now) {
+  const scene = sceneOf(current);
+  if (!scene || !animation.playing) return;
+  const steps = stepsOf(scene);
+  // A frame's timestamp may precede the performance.now() of the replay that scheduled it.
+  const t = Math.max(0, (now - animation.start) / STEP_MS);
+  if (t >= steps) {
+    showTime(steps);
+    stopPlaying();
+    return;
+  }
+  showTime(t);
   animation.frame = requestAnimationFrame(tick);
 }
 
+function playFrom(t) {
+  cancelAnimationFrame(animation.frame);
+  animation.start = performance.now() - t * STEP_MS;
+  animation.playing = true;
+  $("play").textContent = "Pause";
+  showTime(t);
+  animation.frame = requestAnimationFrame(tick);
+}
+
+function stopPlaying() {
+  cancelAnimationFrame(animation.frame);
+  animation.playing = false;
+  $("play").textContent = "Play";
+}
+
+const replay = () => playFrom(0);
+
 function togglePause() {
-  const now = performance.now();
-  if (animation.paused) {
-    animation.start = now - animation.pausedAt * STEP_MS;
-    animation.paused = false;
-    $("play").textContent = "Pause";
-    animation.frame = requestAnimationFrame(tick);
-  } else {
-    animation.pausedAt = (now - animation.start) / STEP_MS;
-    animation.paused = true;
-    $("play").textContent = "Play";
-    cancelAnimationFrame(animation.frame);
-  }
+  const scene = sceneOf(current);
+  if (animation.playing) stopPlaying();
+  else playFrom(scene && animation.t >= stepsOf(scene) ? 0 : animation.t);
+}
+
+function scrub() {
+  stopPlaying();
+  showTime(Number($("time").value));
 }
 
 // ---------------------------------------------------------------- forms
 function likertTable(prefix, items, caption) {
-  const head = Array.from({ length: meta.likert_points }, (_, i) => `<th>${i + 1}</th>`).join("");
+  const points = meta.likert_points;
+  const head = Array.from({ length: points }, (_, i) => `<th scope="col">${i + 1}</th>`).join("");
   const rows = items.map((text, q) => {
-    const cells = Array.from({ length: meta.likert_points }, (_, i) =>
+    const cells = Array.from({ length: points }, (_, i) =>
       `<td><input type="radio" name="${prefix}-${q}" value="${i + 1}" aria-label="${i + 1}"></td>`).join("");
-    return `<tr><td class="item">${text}</td>${cells}</tr>`;
+    return `<tr><td class="item" id="${prefix}-${q}-text">${text}</td>${cells}</tr>`;
   }).join("");
-  return `<table class="likert"><caption>${caption}</caption><thead><tr><th></th>${head}</tr></thead><tbody>${rows}</tbody></table>`;
+  return `<table class="likert">${caption ? `<caption>${caption}</caption>` : ""}` +
+    `<thead><tr><th class="item"></th>${head}</tr></thead><tbody>${rows}</tbody></table>`;
 }
 
 function picked(name) {
@@ -192,12 +350,49 @@ function queryComplete() {
   return true;
 }
 
+function safeUrl(url) {
+  if (!url) return null;
+  try {
+    const parsed = new URL(url, location.href);
+    return parsed.protocol === "https:" || parsed.protocol === "http:" ? parsed.href : null;
+  } catch (_) {
+    return null;
+  }
+}
+
+function renderDone(state) {
+  show("done");
+  $("progress").textContent = "done";
+  const completion = state.completion || {};
+  $("completion").hidden = !completion.code;
+  $("completion-code").textContent = completion.code || "";
+  const online = state.online === undefined ? external !== null : Boolean(state.online);
+  // Back to the platform only for who came from one (a lab's kiosk stays on this page).
+  const url = online ? safeUrl(completion.url) : null;
+  $("return").hidden = !url;
+  $("close-note").hidden = Boolean(url);
+  $("experimenter").hidden = online;
+  if (url) {
+    $("return-link").href = url;
+    let left = REDIRECT_S;
+    const count = () => {
+      $("redirect-note").textContent = `You will be taken back automatically in ${left} s.`;
+      if (left-- <= 0) location.assign(url);
+      else redirectTimer = setTimeout(count, 1000);
+    };
+    count();
+  }
+}
+
+// Shows `state`: every call is a new item, which opens at its top.
 function render(state) {
   current = state;
-  showError("");
+  clearTimeout(redirectTimer);
+  stopPlaying();
+  clearMessages();
   if (state.phase === "training" || state.phase === "validation") {
     show("query");
-    for (const input of document.querySelectorAll("#query input")) input.checked = false;
+    for (const input of document.querySelectorAll("#query input[type=radio]")) input.checked = false;
     const training = state.phase === "training";
     $("feature-set").hidden = !(training && state.block === "rich");
     $("ratings").hidden = training;
@@ -211,10 +406,13 @@ function render(state) {
       $("progress").textContent = "validation";
       $("choice-set").querySelector("legend").textContent = "Which of these two drives do you prefer?";
       const items = meta.validation_items;
+      const about = (side) => items.map((t) =>
+        t.replace("trajectory X", `the ${side} drive`).replace("Trajectory X", `The ${side} drive`));
       $("ratings").innerHTML =
-        likertTable("left", items.map((t) => t.replace("trajectory X", "the left drive").replace("Trajectory X", "The left drive")), "The left drive (1 = strongly disagree, 7 = strongly agree)") +
-        likertTable("right", items.map((t) => t.replace("trajectory X", "the right drive").replace("Trajectory X", "The right drive")), "The right drive");
+        likertTable("left", about("left"), "The left drive (1 = strongly disagree, 7 = strongly agree)") +
+        likertTable("right", about("right"), "The right drive (1 = strongly disagree, 7 = strongly agree)");
     }
+    $("time").max = String(stepsOf(sceneOf(state)));
     $("submit-query").disabled = true;
     replay();
   } else if (state.phase === "post") {
@@ -223,19 +421,42 @@ function render(state) {
     $("post-items").innerHTML = likertTable("post", state.items, "");
     $("submit-post").disabled = true;
   } else if (state.phase === "done") {
-    show("done");
-    $("progress").textContent = "done";
+    renderDone(state);
   }
+  window.scrollTo(0, 0);
+  const section = state.phase === "training" || state.phase === "validation" ? "query" : state.phase;
+  const heading = document.querySelector(`#${section} h2`);
+  if (heading) heading.focus({ preventScroll: true });   // for screen readers: the new item
 }
 
-async function submit(path, body, button) {
+// Sends an answer; errors show beside `button` (in the element `errorId`).
+async function submit(path, body, button, errorId) {
   button.disabled = true;
+  setMessage(errorId, "");
+  let next;
   try {
-    render(await api(path, body));
+    next = await apiRetrying(path, body, () =>
+      setMessage(errorId, "Your answer was not saved — retrying…"));
   } catch (error) {
-    showError(`Your answer was not saved: ${error.message}`);
-    if (error.status === 409) render(await api("/api/state"));
-    else button.disabled = false;
+    if (error.status === 409) {
+      await reloadState("This question was already answered in another tab or window; here is your current question.");
+      return;
+    }
+    const advice = retryable(error) ? " Please check your connection and press the button again." : "";
+    setMessage(errorId, `Your answer was not saved: ${error.message.replace(/\.$/, "")}.${advice}`);
+    button.disabled = false;
+    return;
+  }
+  render(next);
+}
+
+// Fetches and shows the current item, with `message` above it.
+async function reloadState(message) {
+  try {
+    render(await apiRetrying("/api/state"));
+    showNotice(message);
+  } catch (error) {
+    showError(`${message} It could not be loaded: ${error.message}. Please reload the page.`);
   }
 }
 
@@ -244,25 +465,72 @@ function submitQuery() {
   if (current.phase === "training") {
     const body = { block: current.block, position: current.position, choice: picked("choice") };
     if (current.block === "rich") body.feature = picked("feature");
-    submit("/api/answer", body, button);
+    submit("/api/answer", body, button, "query-error");
   } else {
     const n = meta.validation_items.length;
     submit("/api/validation", {
       position: current.position,
       choice: picked("choice"),
       ratings: { left: ratingsOf("left", n), right: ratingsOf("right", n) },
-    }, button);
+    }, button, "query-error");
   }
 }
 
+function submitPost() {
+  submit("/api/post", { ratings: ratingsOf("post", meta.post_items.length), comment: $("comment").value },
+    $("submit-post"), "post-error");
+}
+
 async function start() {
+  const button = $("start");
+  button.disabled = true;
+  setMessage("start-error", "");
+  const body = { consent: true };
+  if (external) Object.assign(body, external);   // the server links the platform's ids
   try {
-    const { token } = await api("/api/participants", { consent: true });
-    localStorage.setItem(TOKEN_KEY, token);
-    render(await api("/api/state"));
+    const { token } = await apiRetrying("/api/participants", body, () =>
+      setMessage("start-error", "Could not start yet — retrying…"));
+    storeToken(token);
+    render(await apiRetrying("/api/state"));
   } catch (error) {
-    showError(`Could not start: ${error.message}`);
+    setMessage("start-error", `Could not start: ${error.message}`);
+    button.disabled = !$("consent-box").checked;
   }
+}
+
+function showConsent() {
+  current = null;
+  view = null;
+  clearTimeout(redirectTimer);
+  stopPlaying();
+  clearMessages();
+  $("consent-box").checked = false;
+  $("start").disabled = true;
+  $("comment").value = "";
+  $("progress").textContent = "";
+  $("privacy-lab").hidden = external !== null;
+  $("privacy-online").hidden = external === null;
+  show("consent");
+  window.scrollTo(0, 0);
+}
+
+// The experimenter's button on the done page: this browser forgets the participant.
+function nextParticipant() {
+  forgetToken();
+  sessionStorage.removeItem(EXTERNAL_KEY);
+  external = null;
+  showConsent();
+}
+
+// `/?new=1` (or `/?new`): a kiosk's start page forgets the last participant.
+function kioskReset() {
+  const params = new URLSearchParams(location.search);
+  if (!params.has("new")) return;
+  forgetToken();
+  sessionStorage.removeItem(EXTERNAL_KEY);
+  params.delete("new");
+  const query = params.toString();
+  history.replaceState(null, "", location.pathname + (query ? `?${query}` : "") + location.hash);
 }
 
 async function init() {
@@ -277,21 +545,39 @@ async function init() {
   $("start").addEventListener("click", start);
   $("play").addEventListener("click", togglePause);
   $("replay").addEventListener("click", replay);
+  $("time").addEventListener("input", scrub);
   $("query").addEventListener("change", () => ($("submit-query").disabled = !queryComplete()));
   $("post").addEventListener("change", () => ($("submit-post").disabled = ratingsOf("post", meta.post_items.length) === null));
   $("submit-query").addEventListener("click", submitQuery);
-  $("submit-post").addEventListener("click", () =>
-    submit("/api/post", { ratings: ratingsOf("post", meta.post_items.length), comment: $("comment").value }, $("submit-post")));
+  $("submit-post").addEventListener("click", submitPost);
+  $("next-participant").addEventListener("click", nextParticipant);
+  window.addEventListener("resize", () => drawScene(animation.t));
+
+  kioskReset();
+  external = readExternal();
+  // A token made for another platform participant (or none) is not this participant's.
+  if (external && localStorage.getItem(OWNER_KEY) !== external.external_id) forgetToken();
   if (localStorage.getItem(TOKEN_KEY)) {
     try {
-      render(await api("/api/state"));
+      render(await apiRetrying("/api/state"));
       return;
     } catch (error) {
-      if (error.status !== 404) { showError(error.message); return; }
-      localStorage.removeItem(TOKEN_KEY);   // deleted or unknown: start afresh
+      if (error.status !== 404) { showError(`The study could not load: ${error.message}`); return; }
+      forgetToken();   // deleted or unknown: start afresh (or resume by the platform's id)
     }
   }
-  show("consent");
+  if (external) {
+    try {
+      const { token } = await apiRetrying("/api/resume", { external_id: external.external_id });
+      storeToken(token);
+      render(await apiRetrying("/api/state"));
+      return;
+    } catch (error) {
+      if (error.status !== 404) { showError(`The study could not load: ${error.message}`); return; }
+      forgetToken();   // not known yet: consent first (the ids go with it)
+    }
+  }
+  showConsent();
 }
 
 init().catch((error) => showError(`The study could not load: ${error.message}`));

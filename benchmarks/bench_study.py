@@ -5,9 +5,12 @@ Starts the real app under uvicorn on loopback with a fresh SQLite database, then
    block's answers are replayed into a learner, the next query is selected and stored);
 2. ``--participants`` simulated participants at once (default 20), each taking the whole study
    over HTTP: request latency (median, 95th percentile, max) and wall time.
-Start-up (artifact load, selection tables, rollouts) is timed separately.
+Start-up (artifact load, selection tables, rollouts) is timed separately. The study asks only
+the pool queries that pass the perceptibility criterion (``richpref.driving.perceptibility``);
+their number is reported.
 
-Usage: ``python benchmarks/bench_study.py [--artifacts DIR] [--participants 20]``.
+Usage: ``python benchmarks/bench_study.py [--artifacts DIR] [--participants 20]
+[--objective volume_removal|information_gain]``.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import numpy as np
 import uvicorn
 
 from richpref.experiments.simulate import load_domain
+from richpref.study.config import StudyConfig
 from richpref.study.db import open_database
 from richpref.study.service import Study
 from richpref.study.simulate import participant_for
@@ -75,13 +79,14 @@ def main() -> None:
     parser.add_argument("--artifacts", type=Path, default=Path("artifacts"))
     parser.add_argument("--participants", type=int, default=20)
     parser.add_argument("--port", type=int, default=8765)
+    parser.add_argument("--objective", default="volume_removal")
     args = parser.parse_args()
     start = time.perf_counter()
     domain, _ = load_domain("paper", args.artifacts)
     loaded = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         engine, sessions = open_database(f"{tmp}/bench.db")
-        study = Study(domain, sessions)
+        study = Study(domain, sessions, StudyConfig(acquisition=args.objective))
         study.scorers["rich"].scores(
             np.full((1, len(domain.hypotheses)), 1 / len(domain.hypotheses))
         )
@@ -115,7 +120,9 @@ def main() -> None:
         engine.dispose()
     report = {
         "hypotheses": int(domain.hypotheses.shape[0]),
-        "queries": int(domain.delta_phi.shape[0]),
+        "pool_queries": int(domain.delta_phi.shape[0]),
+        "study_queries": len(study.queries),
+        "objective": args.objective,
         "startup_s": {"artifact_load": round(loaded - start, 2), "study": round(ready - loaded, 2)},
         "one_participant_training_answers": summary(answers),
         f"{args.participants}_participants_all_requests": summary(together),

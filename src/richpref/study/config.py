@@ -150,8 +150,10 @@ class Completion:
 
     Attributes:
         code: a completion code shown on the last page (e.g. Prolific's), or None.
-        url: a URL the last page links to and redirects to after a few seconds (e.g.
-            ``https://app.prolific.com/submissions/complete?cc=CODE``), or None.
+        url: a URL the last page of a participant who came with a platform id links to and
+            redirects to after a few seconds (e.g.
+            ``https://app.prolific.com/submissions/complete?cc=CODE``), or None. Lab
+            participants (no platform id) are never redirected.
     """
 
     code: str | None = None

@@ -1,0 +1,120 @@
+"""How many pool queries a person can tell apart: the perceptibility criterion's pass rates.
+
+For the quick and the default (paper) driving domains, the share of pool queries whose two
+user cars get at least ``d`` apart at some time step, for several ``d`` around the default
+(one car length, 0.09), with the quantiles of the largest separation and of each drive's
+travel. The study shows only the queries passing the default. With ``--participants N``, N
+simulated participants also take the study on the last scale's domain with and without the
+filter, under volume removal and information gain, and the share of the asked queries below
+one car length is reported.
+
+Usage: ``python benchmarks/bench_perceptibility.py [--artifacts DIR] [--scales quick paper]
+[--participants 10]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from richpref.driving.perceptibility import (
+    DomainPaths,
+    PerceptibilityCriterion,
+    perceptible_queries,
+    visibility,
+)
+from richpref.driving.world import CAR_LENGTH, CAR_WIDTH
+from richpref.experiments.simulate import load_domain
+from richpref.study.config import StudyConfig
+from richpref.study.db import open_database
+from richpref.study.service import Study, export_tables
+from richpref.study.simulate import participant_for, run_participant
+
+THRESHOLDS = (0.01, CAR_WIDTH / 2, CAR_WIDTH, CAR_LENGTH, 1.5 * CAR_LENGTH, 2 * CAR_LENGTH)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--artifacts", type=Path, default=Path("artifacts"))
+    parser.add_argument("--scales", nargs="+", default=["quick", "paper"])
+    parser.add_argument("--participants", type=int, default=0)
+    args = parser.parse_args()
+    report = {}
+    for scale in args.scales:
+        domain, _ = load_domain(scale, args.artifacts)
+        start = time.perf_counter()
+        paths = DomainPaths.of(domain)
+        chosen = perceptible_queries(domain, PerceptibilityCriterion(), paths)
+        seconds = time.perf_counter() - start
+        everything = np.arange(domain.delta_phi.shape[0])
+        measured = visibility(*paths.query(domain, everything))
+        travel = np.minimum(measured.travel_a, measured.travel_b)
+        quantiles = (0.1, 0.25, 0.5, 0.75, 0.9)
+        report[scale] = {
+            "pool_queries": int(everything.size),
+            "study_queries": int(chosen.size),
+            "rollouts_and_criterion_s": round(seconds, 2),
+            "pass_share_by_min_separation": {
+                f"{d:.4f}": round(float((measured.separation >= d).mean()), 3) for d in THRESHOLDS
+            },
+            "separation_quantiles": dict(
+                zip(
+                    map(str, quantiles),
+                    np.quantile(measured.separation, quantiles).round(3).tolist(),
+                    strict=True,
+                )
+            ),
+            "shorter_travel_quantiles": dict(
+                zip(
+                    map(str, quantiles),
+                    np.quantile(travel, quantiles).round(3).tolist(),
+                    strict=True,
+                )
+            ),
+            "correlation_separation_vs_scaled_delta_norm": round(
+                float(np.corrcoef(measured.separation, domain.delta_norm)[0, 1]), 3
+            ),
+        }
+    if args.participants:
+        report["asked_without_and_with_the_filter"] = asked(
+            domain, measured.separation, args.participants
+        )
+    print(json.dumps(report, indent=2))
+
+
+def asked(domain, separation: np.ndarray, participants: int) -> dict:
+    """How imperceptible the queries are that simulated participants are asked."""
+    results = {}
+    for objective in ("volume_removal", "information_gain"):
+        for min_separation in (0.0, CAR_LENGTH):
+            with tempfile.TemporaryDirectory() as tmp:
+                engine, sessions = open_database(f"{tmp}/bench.db")
+                config = StudyConfig(acquisition=objective, min_separation=min_separation)
+                study = Study(domain, sessions, config)
+                for k in range(participants):
+                    run_participant(study, participant_for(domain, k))
+                training = export_tables(sessions)["training"]
+                engine.dispose()
+            below = separation[training["query_index"].to_numpy()] < CAR_LENGTH
+            results[f"{objective}, min_separation={min_separation}"] = {
+                "asked": int(below.size),
+                "share_below_one_car_length": round(float(below.mean()), 3),
+                "by_block": training.assign(below=below)
+                .groupby("block")["below"]
+                .mean()
+                .round(3)
+                .to_dict(),
+                "median_separation": round(
+                    float(np.median(separation[training["query_index"].to_numpy()])), 3
+                ),
+            }
+    return results
+
+
+if __name__ == "__main__":
+    main()

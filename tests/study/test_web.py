@@ -1,4 +1,5 @@
 import io
+import re
 
 import httpx
 import pandas as pd
@@ -20,7 +21,7 @@ def study(make_study):
 
 @pytest.fixture
 def client(study):
-    with TestClient(create_app(study)) as test_client:
+    with TestClient(create_app(study), base_url="http://127.0.0.1") as test_client:
         yield test_client
 
 
@@ -163,19 +164,20 @@ def test_admin_exports_and_deletes(client, study):
     assert "token_hash" not in participants.columns
     code = participants["participant"].iloc[0]
     url = f"/admin/participants/{code}/delete"
-    assert client.post(url, data={"confirm": "wrong"}, auth=auth).status_code == 422
-    assert (
-        client.post(url, data={"confirm": code}, auth=auth, follow_redirects=False).status_code
-        == 303
-    )
-    assert client.post(url, data={"confirm": code}, auth=auth).status_code == 404
+    page = client.get("/admin", auth=auth).text
+    csrf = re.search(r'name="csrf_token" value="([^"]+)"', page).group(1)
+    form = {"auth": auth, "headers": {"Origin": "http://127.0.0.1"}}
+    data = {"confirm": code, "csrf_token": csrf}
+    assert client.post(url, data=data | {"confirm": "wrong"}, **form).status_code == 422
+    assert client.post(url, data=data, follow_redirects=False, **form).status_code == 303
+    assert client.post(url, data=data, **form).status_code == 404
     assert study.participants()["participant"].tolist() == [participants["participant"].iloc[1]]
     assert client.get("/api/state", headers=keep).status_code == 200
 
 
 def test_admin_without_a_password_says_how_to_set_one(make_study, tmp_path):
     study = make_study(db=tmp_path / "nopass.db")
-    with TestClient(create_app(study)) as client:
+    with TestClient(create_app(study), base_url="http://127.0.0.1") as client:
         response = client.get("/admin", auth=("admin", "x"))
     assert response.status_code == 503 and "richpref study admin" in response.json()["detail"]
 

@@ -79,10 +79,27 @@ def test_two_server_processes_share_one_postgresql_database(
         with ThreadPoolExecutor(10) as pool:
             tokens = list(pool.map(one, range(10)))
         assert len(set(tokens)) == 10
+        _check_nothing_lost_or_duplicated(postgres_url, study_domain, 10)
+        # The admin page of one server issues a CSRF token the other accepts (a shared key).
+        logs = "".join(server.log_path.read_text() for server in servers)
+        password = re.search(r"^admin password \(shown once.*?\): (\S+)$", logs, re.M).group(1)
+        auth = ("admin", password)
+        page = httpx.get(f"{servers[0].url}/admin", auth=auth).text
+        csrf = re.search(r'name="csrf_token" value="([^"]+)"', page).group(1)
+        code = re.search(r'action="/admin/participants/([0-9A-F]+)/delete"', page).group(1)
+        deleted = httpx.post(
+            f"{servers[1].url}/admin/participants/{code}/delete",
+            data={"csrf_token": csrf, "confirm": code},
+            headers={"Origin": servers[1].url},
+            auth=auth,
+        )
+        assert deleted.status_code in (200, 303), deleted.text
     finally:
         for server in servers:
             server.stop()
-    _check_nothing_lost_or_duplicated(postgres_url, study_domain, 10)
+    engine, sessions = open_database(postgres_url)
+    assert code not in set(export_tables(sessions)["participants"]["participant"])
+    engine.dispose()
 
 
 def test_serve_with_two_workers_on_postgresql(

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import secrets
 import sys
 import time
 from pathlib import Path
@@ -173,11 +172,12 @@ def serve(
         f"{len(study.queries)} of {domain.delta_phi.shape[0]} pool queries pass the "
         f"perceptibility criterion (min_separation={config.min_separation})"
     )
-    if not study.has_admin_password():
-        password = secrets.token_urlsafe(12)
-        study.set_admin_password(password)
+    password = study.make_admin_password()
+    if password is not None:
         console.print(
-            f"admin password (shown once; change it with `richpref study admin`): {password}"
+            f"admin password (shown once; change it with `richpref study admin`): {password}",
+            soft_wrap=True,  # one line in a log file too
+            highlight=False,
         )
     if simulate:
         _simulate(study, simulate, seed)

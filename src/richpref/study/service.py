@@ -196,9 +196,44 @@ class Study:
         except IntegrityError:  # another server process stored them at the same moment
             _claim_settings(self._sessions, wanted)
 
+    def shared_secret(self, name: str) -> bytes:
+        """A random 32-byte secret stored in the database under ``name``, made on first use.
+
+        Every server process on the database gets the same one (e.g. the admin pages' CSRF
+        key, so that a token one worker issued is valid on another).
+        """
+        key = f"secret_{name}"
+        for _ in range(2):
+            with self._sessions() as session:
+                stored = session.get(Setting, key)
+            if stored is not None:
+                return bytes.fromhex(stored.value)
+            try:
+                with self._sessions.begin() as session:
+                    session.add(Setting(key=key, value=secrets.token_hex(32)))
+            except IntegrityError:
+                pass  # another process made it at the same moment: read theirs
+        with self._sessions() as session:
+            return bytes.fromhex(session.get(Setting, key).value)
+
     def set_admin_password(self, password: str) -> None:
         """Stores the hash of the admin password (replacing any earlier one)."""
         set_admin_password(self._sessions, password)
+
+    def make_admin_password(self) -> str | None:
+        """Generates and stores an admin password unless one is set; returns it, or None.
+
+        Safe when several server processes start together: only one of them stores one.
+        """
+        password = secrets.token_urlsafe(12)
+        try:
+            with self._sessions.begin() as session:
+                if session.get(Setting, "admin_password") is not None:
+                    return None
+                session.add(Setting(key="admin_password", value=hash_password(password)))
+        except IntegrityError:
+            return None
+        return password
 
     def has_admin_password(self) -> bool:
         """Whether an admin password has been set."""

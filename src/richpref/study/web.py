@@ -8,6 +8,14 @@ token, 409 wrong or changed item, 422 invalid value) and ``{"detail": message}``
 
 The admin pages use HTTP Basic authentication (user ``admin``) against the scrypt hash
 stored in the database.
+
+Protections (:mod:`richpref.study.security`): only the Host names in ``allowed_hosts`` are
+served (400 otherwise; default the loopback names), request bodies are limited to 64 KiB
+(413), every response carries a strict Content-Security-Policy and the other security
+headers, failed admin logins are throttled per client address (429 with ``Retry-After``,
+before the password is checked), state-changing admin routes need a same-origin request and
+the admin page's CSRF token (403), 422 bodies never echo the input, and CSV exports defuse
+spreadsheet formulas. The OpenAPI schema declares every error body.
 """
 
 from __future__ import annotations
@@ -15,37 +23,66 @@ from __future__ import annotations
 import hmac
 import html
 import io
+import math
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Annotated, Literal
 
+import pandas as pd
 from fastapi import Depends, FastAPI, Form, Header, HTTPException, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
 from fastapi.security import HTTPBasic, HTTPBasicCredentials
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field
 
+from richpref.study.security import (
+    DEFAULT_ALLOWED_HOSTS,
+    CsrfGuard,
+    LoginThrottle,
+    SecurityMiddleware,
+    client_address,
+    error_responses,
+    neutralise_formulas,
+    same_origin,
+    validation_error_handler,
+)
 from richpref.study.service import Study, StudyError
 
 STATIC = Path(__file__).parent / "static"
 TABLES = ("participants", "training", "validation", "post")
 Rating = Annotated[int, Field(ge=1, le=7, strict=True)]
+Position = Annotated[int, Field(ge=0, le=10**6, strict=True)]
 
 
 class _Body(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+ExternalId = Annotated[str, Field(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9_.-]+$")]
+"""A recruitment platform's id (e.g. Prolific's ``PROLIFIC_PID``, ``STUDY_ID``, ``SESSION_ID``)."""
 
 
 class ConsentBody(_Body):
-    """Consent to take part (must be ``true``)."""
+    """Consent to take part (must be ``true``), with a recruitment platform's ids if any."""
 
     consent: Literal[True]
+    external_id: ExternalId | None = None
+    external_study: ExternalId | None = None
+    external_session: ExternalId | None = None
+
+
+class ResumeBody(_Body):
+    """A returning participant of an online study, by the platform's participant id."""
+
+    external_id: ExternalId
 
 
 class AnswerBody(_Body):
     """A training answer."""
 
     block: Literal["comparison", "rich"]
-    position: Annotated[int, Field(ge=0, strict=True)]
+    position: Position
     choice: Literal["left", "right"]
     feature: str | None = None
 
@@ -60,7 +97,7 @@ class RatingsBody(_Body):
 class ValidationBody(_Body):
     """A validation answer."""
 
-    position: Annotated[int, Field(ge=0, strict=True)]
+    position: Position
     choice: Literal["left", "right"]
     ratings: RatingsBody
 
@@ -79,24 +116,68 @@ _basic = HTTPBasic(realm="richpref study admin")
 def _require_admin(
     request: Request, credentials: Annotated[HTTPBasicCredentials, Depends(_basic)]
 ) -> None:
-    """Checks the admin's HTTP Basic credentials (user ``admin``) against the stored hash."""
+    """Checks the admin's HTTP Basic credentials (user ``admin``) against the stored hash.
+
+    A client address locked out by the app's :class:`LoginThrottle` gets 429 without its
+    password being checked.
+    """
     study: Study = request.app.state.study
+    throttle: LoginThrottle = request.app.state.login_throttle
+    client = client_address(request)
+    wait = throttle.retry_after(client)
+    if wait > 0:
+        raise HTTPException(
+            429,
+            "too many failed admin logins: try again later.",
+            headers={"Retry-After": str(math.ceil(wait))},
+        )
     if not study.has_admin_password():
         raise HTTPException(503, "no admin password is set: run `richpref study admin --db URL`.")
     user_ok = hmac.compare_digest(credentials.username.encode(), b"admin")
     if not (study.check_admin_password(credentials.password) and user_ok):
+        throttle.failure(client)
         raise HTTPException(
             401, "wrong admin user or password.", headers={"WWW-Authenticate": "Basic"}
         )
+    throttle.success(client)
 
 
 Admin = Annotated[None, Depends(_require_admin)]
 
 
-def create_app(study: Study) -> FastAPI:
-    """The web app serving ``study``."""
-    app = FastAPI(title="richpref study", docs_url=None, redoc_url=None)
+def _require_admin_post(
+    request: Request, _: Admin, csrf_token: Annotated[str, Form(max_length=100)] = ""
+) -> None:
+    """An admin's state-changing request: same-origin, with the admin page's CSRF token."""
+    if not same_origin(request.headers):
+        raise HTTPException(403, "cross-site request refused: use the admin page.")
+    if not request.app.state.csrf.valid(csrf_token):
+        raise HTTPException(403, "missing or expired CSRF token: reload the admin page.")
+
+
+AdminPost = Annotated[None, Depends(_require_admin_post)]
+"""For every state-changing admin route (admin credentials, then the CSRF checks)."""
+
+
+def create_app(study: Study, *, allowed_hosts: Iterable[str] | None = None) -> FastAPI:
+    """The web app serving ``study``.
+
+    Args:
+        study: the study to serve.
+        allowed_hosts: the Host header names served, any port (others get 400: no DNS
+            rebinding); default :data:`~richpref.study.security.DEFAULT_ALLOWED_HOSTS`, the
+            loopback names. When given, exactly these are served: a server reached by other
+            names lists them all (``::1`` or ``[::1]`` alike).
+    """
+    app = FastAPI(
+        title="richpref study", docs_url=None, redoc_url=None, responses=error_responses(400)
+    )
     app.state.study = study
+    app.state.login_throttle = LoginThrottle()
+    app.state.csrf = CsrfGuard(study.shared_secret("admin_csrf"))  # one key for all workers
+    hosts = DEFAULT_ALLOWED_HOSTS if allowed_hosts is None else tuple(allowed_hosts)
+    app.add_middleware(SecurityMiddleware, allowed_hosts=hosts)
+    app.add_exception_handler(RequestValidationError, validation_error_handler)
 
     @app.exception_handler(StudyError)
     def _study_error(_request: Request, error: StudyError) -> JSONResponse:
@@ -113,46 +194,82 @@ def create_app(study: Study) -> FastAPI:
         """The features in plain words, the questionnaire items and the road geometry."""
         return study.meta()
 
-    @app.post("/api/participants", status_code=201)
-    def register(body: ConsentBody) -> dict:
-        """Registers a participant who consented; returns their token."""
-        token, code = study.create_participant()
-        return {"token": token, "code": code}
+    @app.post(
+        "/api/participants",
+        status_code=201,
+        responses={200: {"description": "A known external id: the participant resumes."}}
+        | error_responses(413, 422),
+    )
+    def register(body: ConsentBody, response: Response) -> dict:
+        """Registers a participant who consented; returns their token.
 
-    @app.get("/api/state")
+        A known ``external_id`` resumes that participant (200, ``resumed: true``) instead of
+        registering a second one.
+        """
+        registration = study.register(
+            external_id=body.external_id,
+            external_study=body.external_study,
+            external_session=body.external_session,
+        )
+        if registration.resumed:
+            response.status_code = 200
+            return {"token": registration.token, "code": registration.code, "resumed": True}
+        return {"token": registration.token, "code": registration.code}
+
+    @app.post("/api/resume", responses=error_responses(404, 413, 422))
+    def resume(body: ResumeBody) -> dict:
+        """A new token for the participant with this external id (their older ones still work)."""
+        registration = study.resume(body.external_id)
+        return {"token": registration.token, "code": registration.code}
+
+    @app.get("/api/state", responses=error_responses(404, 422))
     def state(token: Token) -> dict:
         """The participant's current item."""
         return study.state(token)
 
-    @app.post("/api/answer")
+    @app.post("/api/answer", responses=error_responses(404, 409, 413, 422))
     def answer(body: AnswerBody, token: Token) -> dict:
         """A training answer; returns the next state."""
         return study.answer_query(token, body.block, body.position, body.choice, body.feature)
 
-    @app.post("/api/validation")
+    @app.post("/api/validation", responses=error_responses(404, 409, 413, 422))
     def validation(body: ValidationBody, token: Token) -> dict:
         """A validation answer; returns the next state."""
         return study.answer_validation(
             token, body.position, body.choice, body.ratings.left, body.ratings.right
         )
 
-    @app.post("/api/post")
+    @app.post("/api/post", responses=error_responses(404, 409, 413, 422))
     def post(body: PostBody, token: Token) -> dict:
         """The post-study questionnaire; returns the final state."""
         return study.answer_post(token, body.ratings, body.comment)
 
-    @app.get("/admin", response_class=HTMLResponse)
-    def admin_page(_: Admin) -> str:
-        return _admin_html(study)
+    @app.get(
+        "/admin",
+        response_class=Response,  # not HTMLResponse: the errors are JSON
+        responses={
+            200: {"content": {"text/html": {"schema": {"type": "string"}}}},
+            **error_responses(401, 429, 503),
+        },
+    )
+    def admin_page(_: Admin) -> HTMLResponse:
+        return HTMLResponse(_admin_html(study, app.state.csrf.token()))
 
-    @app.get("/admin/export/{table}.{fmt}")
+    @app.get(
+        "/admin/export/{table}.{fmt}",
+        response_class=Response,
+        responses={
+            200: {"content": {"text/csv": {}, "application/vnd.apache.parquet": {}}},
+            **error_responses(401, 404, 422, 429, 503),
+        },
+    )
     def export(table: str, fmt: str, _: Admin) -> Response:
         if table not in TABLES or fmt not in ("csv", "parquet"):
             raise HTTPException(404, f"export one of {TABLES} as .csv or .parquet.")
         frame = study.tables()[table]
         if fmt == "csv":
             return Response(
-                frame.to_csv(index=False),
+                neutralise_formulas(frame).to_csv(index=False),
                 media_type="text/csv",
                 headers={"Content-Disposition": f'attachment; filename="{table}.csv"'},
             )
@@ -164,8 +281,15 @@ def create_app(study: Study) -> FastAPI:
             headers={"Content-Disposition": f'attachment; filename="{table}.parquet"'},
         )
 
-    @app.post("/admin/participants/{code}/delete")
-    def delete(code: str, _: Admin, confirm: Annotated[str, Form()] = "") -> Response:
+    @app.post(
+        "/admin/participants/{code}/delete",
+        response_class=RedirectResponse,
+        status_code=303,
+        responses=error_responses(401, 403, 404, 413, 422, 429, 503),
+    )
+    def delete(
+        code: str, _: AdminPost, confirm: Annotated[str, Form(max_length=100)] = ""
+    ) -> Response:
         if confirm != code:
             raise HTTPException(422, "type the participant's code to confirm the deletion.")
         study.delete_participant(code)
@@ -174,29 +298,58 @@ def create_app(study: Study) -> FastAPI:
     return app
 
 
-def _admin_html(study: Study) -> str:
+MISSING = "\N{EN DASH}"
+"""What the admin page shows for a missing value (an unfinished participant's timestamps)."""
+
+
+def _cell(value: object) -> str:
+    """An admin table cell: HTML-escaped, :data:`MISSING` if missing, timestamps to the second."""
+    if value is None or (not isinstance(value, str | list | dict) and pd.isna(value)):
+        return MISSING
+    if isinstance(value, pd.Timestamp):
+        value = value.strftime("%Y-%m-%d %H:%M:%S")
+    return html.escape(str(value)) if str(value) != "" else MISSING
+
+
+def _admin_html(study: Study, csrf_token: str) -> str:
+    """The admin page: every participant (comments, simulated ones marked), exports, delete.
+
+    Each delete form carries ``csrf_token`` and asks for the participant's code to be typed;
+    ``/static/admin.js`` (no inline script: the CSP forbids it) asks for a confirmation too.
+    """
     people = study.participants()
+    comments = study.tables()["post"].set_index("participant")["comment"].to_dict()
+    external = "external_id" in people.columns
+    simulated = int(people["simulated"].astype(bool).sum()) if len(people) else 0
     rows = []
     for _, p in people.iterrows():
         code = html.escape(str(p["participant"]))
-        rows.append(
-            "<tr>"
-            + "".join(
-                f"<td>{html.escape(str(v))}</td>"
-                for v in (
-                    p["participant"],
-                    p["block_order"],
-                    "yes" if p["simulated"] else "",
-                    p["training_answered"],
-                    p["validation_answered"],
-                    p["created_at"],
-                    p["updated_at"],
-                    p["completed_at"] if p["completed_at"] is not None else "",
+        badge = '<span class="badge">simulated</span>' if p["simulated"] else ""
+        cells = [
+            f"<td>{code} {badge}</td>",
+            *([f"<td>{_cell(p['external_id'])}</td>"] if external else []),
+            *(
+                f"<td>{_cell(p[c])}</td>"
+                for c in (
+                    "block_order",
+                    "training_answered",
+                    "validation_answered",
+                    "created_at",
+                    "updated_at",
+                    "completed_at",
                 )
-            )
-            + f'<td><form method="post" action="/admin/participants/{code}/delete" '
-            f"onsubmit=\"return confirm('Delete {code} and all their answers?')\">"
-            f'<input type="hidden" name="confirm" value="{code}">'
+            ),
+            f'<td class="comment">{_cell(comments.get(p["participant"]))}</td>',
+        ]
+        row_class = ' class="simulated"' if p["simulated"] else ""
+        rows.append(
+            f"<tr{row_class}>"
+            + "".join(cells)
+            + f'<td><form class="delete" method="post" action="/admin/participants/{code}/delete"'
+            f' data-code="{code}">'
+            f'<input type="hidden" name="{CsrfGuard.FIELD}" value="{html.escape(csrf_token)}">'
+            f'<input type="text" name="confirm" required autocomplete="off" size="10"'
+            f' placeholder="type {code}" aria-label="type {code} to confirm">'
             '<button type="submit">delete</button></form></td></tr>'
         )
     per_block = study.config.queries_per_block
@@ -205,16 +358,27 @@ def _admin_html(study: Study) -> str:
         "Parquet</a>"
         for t in TABLES
     )
-    head = (
-        "<th>code</th><th>order</th><th>simulated</th>"
-        f"<th>training answers (of {2 * per_block})</th>"
-        f"<th>validation answers (of {study.config.validation_items})</th>"
-        "<th>started</th><th>last answer</th><th>completed</th><th></th>"
+    head = "".join(
+        f"<th>{name}</th>"
+        for name in (
+            "code",
+            *(["external id"] if external else []),
+            "order",
+            f"training answers (of {2 * per_block})",
+            f"validation answers (of {study.config.validation_items})",
+            "started",
+            "last answer",
+            "completed",
+            "comment",
+            "delete (type the code)",
+        )
     )
     return (
         '<!doctype html><html><head><meta charset="utf-8"><title>richpref study: admin</title>'
-        '<link rel="stylesheet" href="/static/style.css"></head><body class="admin">'
-        f"<h1>Study participants ({len(people)})</h1><p>Export: {exports}</p>"
+        '<link rel="stylesheet" href="/static/style.css">'
+        '<script src="/static/admin.js" defer></script></head><body class="admin">'
+        f"<h1>Study participants ({len(people)}: {len(people) - simulated} real, "
+        f"{simulated} simulated)</h1><p>Export: {exports}</p>"
         f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
         "</body></html>"
     )

@@ -149,22 +149,8 @@ def test_the_report_and_figure_are_written(make_study, study_domain, tmp_path):
 
 
 def _take(study, participant, *, simulated=False, until=None):
-    """Like ``run_participant``, as a real (or simulated) participant, stopping at ``until``."""
-    token, code = study.create_participant(simulated=simulated)
-    calls = {
-        "/api/answer": lambda b: study.answer_query(
-            token, b["block"], b["position"], b["choice"], b.get("feature")
-        ),
-        "/api/validation": lambda b: study.answer_validation(
-            token, b["position"], b["choice"], b["ratings"]["left"], b["ratings"]["right"]
-        ),
-        "/api/post": lambda b: study.answer_post(token, b["ratings"], b["comment"]),
-    }
-    state = study.state(token)
-    while state["phase"] != until and (request := participant.respond(state)) is not None:
-        path, body = request
-        state = calls[path](body)
-    return code
+    """A real (or simulated) participant, stopping at phase ``until``."""
+    return run_participant(study, participant, simulated=simulated, until=until)
 
 
 def test_simulated_participants_are_excluded_unless_asked_for(make_study, study_domain, tmp_path):

@@ -1,12 +1,10 @@
 """The study shows only queries a person can tell apart, checked from independent rollouts."""
 
-import math
-
 import numpy as np
 import pytest
 from tests.learning import reference
 from tests.study import perceptible_reference
-from tests.study.test_service import answer_training, feature_index
+from tests.study.test_service import answer_training, assert_each_shown_query_maximises
 
 from richpref.driving.perceptibility import (
     DomainPaths,
@@ -15,7 +13,7 @@ from richpref.driving.perceptibility import (
     visibility,
 )
 from richpref.driving.pool import build_domain
-from richpref.driving.world import CAR_LENGTH, FEATURE_NAMES
+from richpref.driving.world import CAR_LENGTH
 from richpref.experiments.presets import QUICK_DOMAIN
 from richpref.study.config import StudyConfig
 from richpref.study.service import export_tables
@@ -84,37 +82,9 @@ def test_information_gain_studies_ask_the_information_gain_argmax(make_study, st
     study = make_study(
         StudyConfig(queries_per_block=5, validation_items=3, acquisition="information_gain")
     )
-    rng = np.random.default_rng(1)
-    for _ in range(2):
-        token, _ = study.create_participant()
-        answer_training(
-            study,
-            token,
-            lambda s: (
-                ["left", "right"][rng.integers(2)],
-                [*FEATURE_NAMES, "unknown"][rng.integers(8)],
-            ),
-        )
-    hyps = study_domain.hypotheses.tolist()
-    uniform = [1.0 / len(hyps)] * len(hyps)
-    visible = sorted(study.queries.tolist())
-    training = export_tables(study._sessions)["training"]
-    for (_, block), rows in training.groupby(["participant", "block"]):
-        model = study.config.model(block)
-        answers, asked = [], set()
-        for row in rows.sort_values("position").itertuples():
-            belief = [math.exp(v) for v in reference.log_posterior(model, hyps, uniform, answers)]
-            scores = {
-                q: reference.information_gain(
-                    model, hyps, belief, study_domain.delta_phi[q].tolist()
-                )
-                for q in visible
-                if q not in asked
-            }
-            assert scores[row.query_index] >= max(scores.values()) - 1e-9
-            dphi = study_domain.delta_phi[row.query_index].tolist()
-            answers.append((dphi, 0 if row.choice == "A" else 1, feature_index(row.feature)))
-            asked.add(row.query_index)
+    assert_each_shown_query_maximises(
+        study, study_domain, reference.information_gain, participants=2, seed=1
+    )
 
 
 @pytest.mark.parametrize(

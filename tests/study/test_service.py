@@ -68,14 +68,15 @@ def test_blocks_are_counterbalanced(make_study):
     assert orders == [["comparison", "rich"], ["rich", "comparison"]] * 2
 
 
-def test_every_query_is_the_volume_removal_choice_of_the_block_belief(make_study, study_domain):
-    """Brute force: each shown query maximises eq. 7 under the belief from earlier answers,
-    among the pool queries whose drives a person can tell apart (computed independently)."""
-    study = make_study(StudyConfig(queries_per_block=8, validation_items=3))
-    visible, borderline = perceptible_reference.perceptible(study_domain, CAR_LENGTH, margin=1e-5)
-    assert not borderline and 8 < len(visible) < len(study_domain.delta_phi)
-    rng = np.random.default_rng(3)
-    for _ in range(3):
+def assert_each_shown_query_maximises(study, domain, objective, *, participants, seed):
+    """Brute force: random participants answer; each shown query maximises ``objective``
+    (a function of the tests' reference: model, hypotheses, belief, delta_phi) under the
+    belief from the block's earlier answers, among the pool queries whose drives a person can
+    tell apart (computed independently of the study)."""
+    visible, borderline = perceptible_reference.perceptible(domain, CAR_LENGTH, margin=1e-5)
+    assert not borderline and study.config.queries_per_block < len(visible) < len(domain.delta_phi)
+    rng = np.random.default_rng(seed)
+    for _ in range(participants):
         token, _ = study.create_participant()
         answer_training(
             study,
@@ -85,7 +86,7 @@ def test_every_query_is_the_volume_removal_choice_of_the_block_belief(make_study
                 [*FEATURE_NAMES, "unknown"][rng.integers(8)],
             ),
         )
-    hyps = study_domain.hypotheses.tolist()
+    hyps = domain.hypotheses.tolist()
     uniform = [1.0 / len(hyps)] * len(hyps)
     training = export_tables(study._sessions)["training"]
     for (_, block), rows in training.groupby(["participant", "block"]):
@@ -94,17 +95,24 @@ def test_every_query_is_the_volume_removal_choice_of_the_block_belief(make_study
         for row in rows.sort_values("position").itertuples():
             belief = [math.exp(v) for v in reference.log_posterior(model, hyps, uniform, answers)]
             scores = {
-                q: reference.volume_removal(model, hyps, belief, study_domain.delta_phi[q].tolist())
+                q: objective(model, hyps, belief, domain.delta_phi[q].tolist())
                 for q in visible
                 if q not in asked
             }
             assert row.query_index not in asked
             assert scores[row.query_index] >= max(scores.values()) - 1e-9
             choice = 0 if row.choice == "A" else 1
-            dphi = study_domain.delta_phi[row.query_index].tolist()
+            dphi = domain.delta_phi[row.query_index].tolist()
             # A skip ("unknown") updates with the comparison only (feature -1).
             answers.append((dphi, choice, feature_index(row.feature)))
             asked.add(row.query_index)
+
+
+def test_every_query_is_the_volume_removal_choice_of_the_block_belief(make_study, study_domain):
+    study = make_study(StudyConfig(queries_per_block=8, validation_items=3))
+    assert_each_shown_query_maximises(
+        study, study_domain, reference.volume_removal, participants=3, seed=3
+    )
 
 
 def test_sides_are_randomised_and_clicks_map_to_the_right_trajectory(make_study, study_domain):

@@ -11,6 +11,8 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
+from richpref.driving.world import CAR_LENGTH
+
 study_app = typer.Typer(
     help="The user study web app: serve it, set the admin password, export and analyze.",
     no_args_is_help=True,
@@ -87,7 +89,6 @@ def _load_domain(config, artifacts: Path, stages: _Stages):
 SERVER_ENV = "RICHPREF_STUDY_SERVER"
 """The environment variable through which ``serve --workers N`` hands its settings to workers."""
 OBJECTIVES = ("volume_removal", "information_gain")
-LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
 @study_app.command()
@@ -106,7 +107,7 @@ def serve(
         help="How the next query is chosen: volume_removal (the paper's) or information_gain.",
     ),
     min_separation: float = typer.Option(
-        0.09,
+        CAR_LENGTH,
         "--min-separation",
         min=0.0,
         help="Show only queries whose two cars get at least this far apart (world units; "
@@ -136,6 +137,7 @@ def serve(
     """Starts the study server (creating and migrating the database if needed)."""
     from richpref.driving import artifact
     from richpref.study.config import Completion, StudyConfig
+    from richpref.study.security import DEFAULT_ALLOWED_HOSTS as LOOPBACK
     from richpref.study.service import StudyMismatchError
 
     if objective not in OBJECTIVES:

@@ -111,13 +111,22 @@ def participant_for(domain: DrivingDomain, number: int, seed: int = 0) -> Simula
     return SimulatedParticipant(np.asarray(truth), rng, FEATURE_NAMES)
 
 
-def run_participant(study, participant: SimulatedParticipant) -> str:
+def run_participant(
+    study, participant: SimulatedParticipant, *, simulated: bool = True, until: str | None = None
+) -> str:
     """Takes the whole study in-process (the same service calls the HTTP API makes).
+
+    Args:
+        study: the :class:`~richpref.study.service.Study`.
+        participant: who answers.
+        simulated: flag the participant as simulated in the database (tests pass False to
+            stand in for a real person).
+        until: stop on reaching this phase (e.g. ``"post"``) instead of finishing.
 
     Returns:
         The participant's code.
     """
-    token, code = study.create_participant(simulated=True)
+    token, code = study.create_participant(simulated=simulated)
     calls: dict[str, Callable] = {
         "/api/answer": lambda b: study.answer_query(
             token, b["block"], b["position"], b["choice"], b.get("feature")
@@ -128,7 +137,7 @@ def run_participant(study, participant: SimulatedParticipant) -> str:
         "/api/post": lambda b: study.answer_post(token, b["ratings"], b["comment"]),
     }
     state = study.state(token)
-    while (request := participant.respond(state)) is not None:
+    while state["phase"] != until and (request := participant.respond(state)) is not None:
         path, body = request
         state = calls[path](body)
     return code

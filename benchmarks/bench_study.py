@@ -10,12 +10,13 @@ the pool queries that pass the perceptibility criterion (``richpref.driving.perc
 their number is reported.
 
 Usage: ``python benchmarks/bench_study.py [--artifacts DIR] [--participants 20]
-[--objective volume_removal|information_gain]``.
+[--objective volume_removal|information_gain] [--min-separation D]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import tempfile
 import threading
@@ -80,13 +81,19 @@ def main() -> None:
     parser.add_argument("--participants", type=int, default=20)
     parser.add_argument("--port", type=int, default=8765)
     parser.add_argument("--objective", default="volume_removal")
+    parser.add_argument(
+        "--min-separation", type=float, default=None, help="default: the study's (one car length)"
+    )
     args = parser.parse_args()
     start = time.perf_counter()
     domain, _ = load_domain("paper", args.artifacts)
     loaded = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         engine, sessions = open_database(f"{tmp}/bench.db")
-        study = Study(domain, sessions, StudyConfig(acquisition=args.objective))
+        config = StudyConfig(acquisition=args.objective)
+        if args.min_separation is not None:
+            config = dataclasses.replace(config, min_separation=args.min_separation)
+        study = Study(domain, sessions, config)
         study.scorers["rich"].scores(
             np.full((1, len(domain.hypotheses)), 1 / len(domain.hypotheses))
         )
@@ -123,6 +130,7 @@ def main() -> None:
         "pool_queries": int(domain.delta_phi.shape[0]),
         "study_queries": len(study.queries),
         "objective": args.objective,
+        "min_separation": study.config.min_separation,
         "startup_s": {"artifact_load": round(loaded - start, 2), "study": round(ready - loaded, 2)},
         "one_participant_training_answers": summary(answers),
         f"{args.participants}_participants_all_requests": summary(together),

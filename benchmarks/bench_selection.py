@@ -96,7 +96,7 @@ def case_single(repeats: int) -> dict:
         choice, feature = users[0].answer(delta_phi[query])
         learner.observe(choice, feature)
     later_step = _median_time(learner.select, repeats)
-    observe = _median_time(lambda: learner.observe(0, 3, query=5), repeats)
+    observe = _median_time(lambda: learner.observe(0, 3, query_index=5), repeats)
 
     probs = learner.probabilities
     sample = np.arange(0, delta_phi.shape[0], delta_phi.shape[0] // 300)

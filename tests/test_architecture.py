@@ -1,54 +1,123 @@
-"""Imports flow one way: learning <- domains <- experiments <- study / cli; no I/O in the core."""
+"""Imports flow one way: paper <- learning <- driving <- experiments <- study / cli.
+
+Every import is resolved to the richpref module it reaches, whatever its form (``import
+richpref.x``, ``from richpref import x``, ``from . import y``, ``from ..x import y``, inside a
+function or an ``if TYPE_CHECKING:`` block alike), and the layer of that module must be one
+the importing layer may use (:data:`LAYERS`). ``paths`` (the output-path checks) sits at the
+bottom beside ``paper``, for every layer but the learning core, which does no I/O.
+"""
 
 import ast
 import pathlib
+import textwrap
 
 import pytest
 
 PACKAGE = pathlib.Path(__file__).resolve().parents[1] / "src" / "richpref"
 LAYERS = {
-    "learning": set(),
-    "toy": {"learning"},
-    "driving": {"learning"},
-    "experiments": {"learning", "toy", "driving"},
-    "study": {"learning", "toy", "driving", "experiments"},
-    "cli": {"learning", "toy", "driving", "experiments", "study"},
+    "__init__": set(),  # richpref/__init__.py runs before every module: it imports none
+    "paper": set(),  # the paper's constants, for every layer
+    "paths": set(),  # checks of output paths: I/O, so not for the learning core
+    "learning": {"paper"},
+    "toy": {"paper", "learning"},
+    "driving": {"paper", "paths", "learning"},
+    "experiments": {"paper", "paths", "learning", "toy", "driving"},
+    "study": {"paper", "paths", "learning", "toy", "driving", "experiments"},
+    "cli": {"paper", "paths", "learning", "toy", "driving", "experiments", "study"},
 }
+"""Each layer (a subpackage or top-level module of richpref) and the layers it may import."""
 IO_MODULES = {"os", "io", "pathlib", "json", "pickle", "logging", "sys", "shutil", "subprocess"}
 
 
-def _imports(path: pathlib.Path) -> set[str]:
-    names = set()
-    for node in ast.walk(ast.parse(path.read_text())):
+def module_name(path: pathlib.Path) -> tuple[str, bool]:
+    """The dotted name of the module at ``path``, and whether it is a package's ``__init__``."""
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    if parts[-1] == "__init__":
+        return ".".join(parts[:-1]), True
+    return ".".join(parts), False
+
+
+def resolve_imports(tree: ast.AST, module: str, *, is_package: bool = False) -> list[tuple]:
+    """Every import in ``tree`` as ``(line, absolute module name)``.
+
+    Relative imports are resolved against ``module`` (its own name when ``is_package``, for
+    an ``__init__.py``; else its parent package). ``from richpref import x`` reaches
+    ``richpref.x``; ``from pkg.mod import name`` reaches ``pkg.mod`` (a name inside a module
+    is in that module's layer). A relative import above the top-level package reaches
+    ``None``.
+    """
+    package = module if is_package else module.rpartition(".")[0]
+    found = []
+    for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            names.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            names.add(node.module)
-    return names
+            found.extend((node.lineno, alias.name) for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module
+            if node.level:
+                parents = package.split(".") if package else []
+                if node.level - 1 >= len(parents):
+                    found.append((node.lineno, None))
+                    continue
+                parents = parents[: len(parents) - node.level + 1]
+                base = ".".join([*parents, base] if base else parents)
+            if "." in base:
+                found.append((node.lineno, base))
+            else:  # a top-level package: each imported name may be one of its modules
+                found.extend((node.lineno, f"{base}.{alias.name}") for alias in node.names)
+    return found
+
+
+def layer_of(name: str) -> str | None:
+    """The richpref layer a module name is in, or None when it is outside richpref."""
+    parts = name.split(".")
+    if parts[0] != "richpref":
+        return None
+    return parts[1] if len(parts) > 1 else "__init__"
+
+
+def violations(source: str, module: str, *, is_package: bool = False) -> list[str]:
+    """What is wrong with the imports of ``source``, the code of module ``module``."""
+    layer = layer_of(module)
+    found = []
+    for line, name in resolve_imports(ast.parse(source), module, is_package=is_package):
+        where = f"{module}, line {line}"
+        if name is None:
+            found.append(f"{where}: a relative import beyond the richpref package")
+            continue
+        target = layer_of(name)
+        if target is None or target == layer or target.startswith("__"):
+            continue  # outside richpref, in the same layer, or richpref itself (__version__)
+        if target not in LAYERS:
+            found.append(f"{where}: {name} is in no layer of LAYERS")
+        elif target not in LAYERS[layer]:
+            found.append(f"{where}: {layer} must not import {name}")
+    return found
 
 
 def _layer(path: pathlib.Path) -> str:
     return path.relative_to(PACKAGE).parts[0].removesuffix(".py")
 
 
-MODULES = sorted(p for p in PACKAGE.rglob("*.py") if _layer(p) in LAYERS)
+MODULES = sorted(PACKAGE.rglob("*.py"))
+
+
+def test_every_module_is_in_a_layer():
+    assert {_layer(p) for p in MODULES} <= set(LAYERS)
 
 
 @pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PACKAGE)))
 def test_imports_flow_one_way(path):
-    layer = _layer(path)
-    for name in _imports(path):
-        parts = name.split(".")
-        if parts[0] != "richpref" or len(parts) < 2 or parts[1] == layer:
-            continue
-        if parts[1] in LAYERS:
-            assert parts[1] in LAYERS[layer], f"{path.name}: {layer} must not import {name}"
+    module, is_package = module_name(path)
+    assert violations(path.read_text(), module, is_package=is_package) == []
 
 
 def test_learning_core_does_no_io():
     for path in (PACKAGE / "learning").rglob("*.py"):
         tree = ast.parse(path.read_text())
-        tops = {name.split(".")[0] for name in _imports(path)}
+        module, is_package = module_name(path)
+        tops = {
+            name.split(".")[0] for _, name in resolve_imports(tree, module, is_package=is_package)
+        }
         assert not tops & IO_MODULES, f"{path.name} imports {tops & IO_MODULES}"
         calls = [
             n
@@ -56,3 +125,67 @@ def test_learning_core_does_no_io():
             if isinstance(n, ast.Call) and getattr(n.func, "id", None) in {"print", "open"}
         ]
         assert not calls, f"{path.name} calls print/open"
+
+
+# ---------------------------------------------------------------- the checker itself
+@pytest.mark.parametrize(
+    ("source", "module", "is_package"),
+    [
+        ("import richpref.study", "richpref.learning.belief", False),
+        ("import richpref.driving.world as world", "richpref.learning.belief", False),
+        ("import numpy, richpref.experiments", "richpref.driving.pool", False),
+        ("from richpref.study.service import Study", "richpref.experiments.runner", False),
+        ("from richpref import driving", "richpref.learning.belief", False),
+        ("from richpref import paper, study", "richpref.driving.pool", False),
+        ("from ..driving import world", "richpref.learning.belief", False),
+        ("from ..driving.world import CAR_LENGTH", "richpref.learning.belief", False),
+        ("from .. import experiments", "richpref.driving.pool", False),
+        ("from ..cli import app", "richpref.study.web", False),
+        ("from ..driving import world", "richpref.learning", True),
+        ("from .. import study", "richpref.experiments", True),
+        ("from . import learning", "richpref.paper", False),
+        ("from richpref import learning", "richpref.paper", False),
+        ("import richpref.study", "richpref", True),
+        ("def f():\n    from richpref import study", "richpref.driving.pool", False),
+        ("if TYPE_CHECKING:\n    from ..study import Study", "richpref.driving.pool", False),
+        ("from richpref import elsewhere", "richpref.study.web", False),
+        ("from ... import driving", "richpref.learning.belief", False),
+    ],
+)
+def test_the_checker_reports_each_form_of_a_violating_import(source, module, is_package):
+    found = violations(textwrap.dedent(source), module, is_package=is_package)
+    assert len(found) == 1, found
+    assert found[0].startswith(f"{module}, line {source.count(chr(10)) + 1}:")
+
+
+@pytest.mark.parametrize(
+    ("source", "module", "is_package"),
+    [
+        ("import numpy\nfrom os import path", "richpref.learning.belief", False),
+        ("from . import acquisition\nfrom .belief import Belief", "richpref.learning.x", False),
+        ("from . import acquisition", "richpref.learning", True),
+        ("from .. import paper\nfrom richpref import paper", "richpref.learning.belief", False),
+        ("import richpref.learning.belief", "richpref.learning.acquisition", False),
+        ("from ..learning import Learner", "richpref.driving.pool", False),
+        ("from richpref import __version__", "richpref.cli", False),
+        ("from richpref import driving, learning", "richpref.experiments.runner", False),
+        ("from ..experiments.users import SimulatedUser", "richpref.study.simulate", False),
+        ("from richpref.study.commands import study_app", "richpref.cli", False),
+    ],
+)
+def test_the_checker_allows_imports_down_the_layers(source, module, is_package):
+    assert violations(source, module, is_package=is_package) == []
+
+
+def test_relative_imports_resolve_against_the_package():
+    def names(source, module, is_package=False):
+        tree = ast.parse(source)
+        return [name for _, name in resolve_imports(tree, module, is_package=is_package)]
+
+    assert names("from ..x import y", "richpref.study.web") == ["richpref.x"]
+    assert names("from . import y, z", "richpref.study.web") == ["richpref.study"]
+    assert names("from . import y", "richpref.study", True) == ["richpref.study"]
+    assert names("from .. import driving", "richpref.study.web") == ["richpref.driving"]
+    assert names("from .. import driving", "richpref.study", True) == ["richpref.driving"]
+    assert names("from . import study", "richpref.paper") == ["richpref.study"]
+    assert names("from richpref import a, b", "richpref.cli") == ["richpref.a", "richpref.b"]

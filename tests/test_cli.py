@@ -24,3 +24,12 @@ def test_demo_rejects_bad_option():
     result = runner.invoke(app, ["demo", "--queries", "0"])
     assert result.exit_code != 0
     assert "queries" in result.output.lower()
+
+
+def test_an_out_folder_under_a_file_is_one_line(tmp_path):
+    (tmp_path / "file").write_text("")
+    for command in (["simulate", "oracle"], ["reproduce"]):
+        result = runner.invoke(app, [*command, "--out", str(tmp_path / "file" / "runs")])
+        assert result.exit_code == 1 and not isinstance(result.exception, Exception)
+        (line,) = [line for line in result.output.splitlines() if line.startswith("error:")]
+        assert "--out" in line and "is a file" in line

@@ -30,7 +30,9 @@ MEASURE_TITLES = {
 
 def _fail(error: object) -> None:
     """Prints an error on one unwrapped line and exits with status 1."""
-    console.print(f"[red]error:[/red] {error}", soft_wrap=True, highlight=False)
+    from rich.markup import escape
+
+    console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True, highlight=False)
     raise typer.Exit(code=1)
 
 
@@ -103,7 +105,17 @@ def _load_config(path: Path | None, option: str = "--config"):
     try:
         return read_config(path)
     except ArtifactError as error:
-        raise typer.BadParameter(str(error), param_hint=option) from None
+        _fail(f"{option} {error}")
+
+
+def _check_out(path: Path, option: str = "--out", *, folder: bool = False) -> None:
+    """Fails on one line when ``path`` (a file, or a folder to make) cannot be written."""
+    from richpref.paths import OutputPathError, check_file_folder, check_output_folder
+
+    try:
+        (check_output_folder if folder else check_file_folder)(path)
+    except OutputPathError as error:
+        _fail(f"{option}: {error}")
 
 
 @pool_app.command("build")
@@ -117,6 +129,7 @@ def pool_build(
     from richpref.driving.artifact import artifact_dir, load_or_build
 
     domain_config = _load_config(config)
+    _check_out(out, folder=True)
     target = artifact_dir(domain_config, out)
     if target.exists():
         console.print(f"up to date: {target}")
@@ -145,16 +158,32 @@ def pool_build(
 def pool_info(
     path: Path = typer.Argument(..., help="An artifact directory (see `richpref pool build`)."),
 ) -> None:
-    """Summarises an artifact: sizes, config, versions, scales."""
+    """Summarises an artifact: sizes, seed, feature scales and the versions it was built with."""
     _print_info(path)
 
 
+def _installed_versions() -> dict[str, str]:
+    import platform
+
+    import jax
+
+    return {
+        "richpref": __version__,
+        "numpy": np.__version__,
+        "jax": jax.__version__,
+        "python": platform.python_version(),
+    }
+
+
 def _print_info(path: Path) -> None:
-    from richpref.driving.artifact import ArtifactError, load
+    from rich.markup import escape
+
+    from richpref.driving.artifact import ArtifactError, load, read_manifest
     from richpref.driving.world import FEATURE_NAMES
 
     try:
         domain = load(path)
+        manifest = read_manifest(path)
     except ArtifactError as error:
         _fail(error)
     table = Table(title=f"driving artifact {path}")
@@ -174,7 +203,12 @@ def _print_info(path: Path) -> None:
     for name, value in rows.items():
         table.add_row(name, str(value))
     for name, scale in zip(FEATURE_NAMES, domain.scale, strict=True):
-        table.add_row(f"scale[{name}]", f"{scale:.4g}")
+        table.add_row(escape(f"scale of {name}"), f"{scale:.4g}")
+    installed = _installed_versions()
+    for name, version in sorted(manifest.get("versions", {}).items()):
+        now = installed.get(name)
+        note = f" (installed: {now})" if now is not None and now != version else ""
+        table.add_row(escape(f"built with {name}"), escape(f"{version}{note}"))
     console.print(table)
 
 
@@ -190,6 +224,7 @@ def render(
 
     if out.suffix.lower() not in (".png", ".gif"):
         raise typer.BadParameter("the output must end in .png or .gif.", param_hint="--out")
+    _check_out(out)
     try:
         domain = load(artifact)
     except ArtifactError as error:
@@ -200,7 +235,10 @@ def render(
             f"{domain.delta_phi.shape[0] - 1}).",
             param_hint="--query",
         )
-    (render_gif if out.suffix.lower() == ".gif" else render_png)(domain, query, out)
+    try:
+        (render_gif if out.suffix.lower() == ".gif" else render_png)(domain, query, out)
+    except OSError as error:
+        _fail(f"cannot write {out}: {error.strerror or error}")
     console.print(f"wrote {out}")
 
 
@@ -299,6 +337,7 @@ def simulate(
     _check_choice(scale, SCALES, "--scale")
     executor = "dask" if scheduler else _check_choice(executor, EXECUTORS, "--executor")
     config = _load_config(domain, "--domain") if domain else None
+    _check_out(out, folder=True)
     _simulate_one(
         preset, scale, out, executor, workers, scheduler, runs_per_task, config, artifacts
     )
@@ -352,6 +391,7 @@ def reproduce(
     executor = "dask" if scheduler else _check_choice(executor, EXECUTORS, "--executor")
     start = time.perf_counter()
     config = _load_config(domain, "--domain") if domain else None
+    _check_out(out, folder=True)
     for preset in PRESETS:
         _simulate_one(preset, scale, out, executor, workers, scheduler, 100, config, artifacts)
     analyze(out)

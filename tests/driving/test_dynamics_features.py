@@ -128,6 +128,7 @@ def test_features_sum_over_horizon():
     )
 
 
+@pytest.mark.slow
 def test_gradients_match_finite_differences():
     with jax.enable_x64(True):
         rng = np.random.default_rng(1)

@@ -73,6 +73,7 @@ def test_respects_bounds_and_reports_consistent_features(problems, solution):
     np.testing.assert_allclose(solution.reward, again, rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_beats_best_of_1000_random_control_sequences(problems, solution):
     theta, starts, others = problems
     rng = np.random.default_rng(99)

@@ -60,6 +60,7 @@ def test_test_situations_keep_the_other_car_and_vary_the_start():
     assert len({tuple(s) for s in test.starts[4:8]}) == 4
 
 
+@pytest.mark.slow
 def test_grid_hypotheses_follow_the_constraints():
     all_points = grid_hypotheses(None)
     assert all_points.shape == (4 * 6 * 4 * 2 * 8 * 8 * 2, 7)
@@ -126,12 +127,14 @@ def test_best_known_picks_the_best_trajectory():
     np.testing.assert_array_equal(best_known(thetas, features[::-1]), [[0], [1]])
 
 
+@pytest.mark.slow
 def test_domain_build_is_deterministic(domain):
     again = build_domain(SMALL)
     np.testing.assert_array_equal(again.delta_phi, domain.delta_phi)
     np.testing.assert_array_equal(again.test_features, domain.test_features)
 
 
+@pytest.mark.slow
 def test_other_normalisations():
     domain = build_domain(dataclasses.replace(SMALL, delta_normalization="max"))
     norms = np.linalg.norm(domain.delta_phi, axis=1)

@@ -1,6 +1,7 @@
 import json
 
 import pandas as pd
+import pytest
 from typer.testing import CliRunner
 
 from richpref.cli import app
@@ -19,6 +20,7 @@ TINY_JSON = {
 }
 
 
+@pytest.mark.slow
 def test_reproduce_quick_on_a_tiny_domain(tmp_path):
     domain = tmp_path / "tiny.json"
     domain.write_text(json.dumps(TINY_JSON))

@@ -20,8 +20,8 @@ distributed = pytest.importorskip("distributed")
 
 
 @pytest.fixture(scope="module")
-def tasks(tiny_artifact, noisy_preset):
-    domain, directory = tiny_artifact
+def tasks(small_artifact, noisy_preset):
+    domain, directory = small_artifact
     return make_tasks(noisy_preset, TINY_SCALE, domain, directory, runs_per_task=2)
 
 
@@ -40,6 +40,7 @@ def reference(tmp_path_factory, tasks):
     return store.read()
 
 
+@pytest.mark.slow
 def test_dask_results_equal_in_process(tmp_path, tasks, cluster, reference):
     store = ResultStore(tmp_path)
     summary = run_tasks(tasks, store, executor="dask", scheduler=cluster.scheduler_address)
@@ -47,6 +48,7 @@ def test_dask_results_equal_in_process(tmp_path, tasks, cluster, reference):
     pd.testing.assert_frame_equal(store.read(), reference)
 
 
+@pytest.mark.slow
 def test_own_local_cluster(tmp_path, tasks, reference):
     store = ResultStore(tmp_path)
     run_tasks(tasks[:2], store, executor="dask", workers=2)
@@ -56,6 +58,7 @@ def test_own_local_cluster(tmp_path, tasks, reference):
     pd.testing.assert_frame_equal(got, expected.reset_index(drop=True))
 
 
+@pytest.mark.slow
 def test_a_task_failing_once_is_retried(tmp_path, tasks, cluster, reference):
     markers = tmp_path / "markers"
     markers.mkdir()
@@ -66,6 +69,7 @@ def test_a_task_failing_once_is_retried(tmp_path, tasks, cluster, reference):
     pd.testing.assert_frame_equal(store.read(), reference)  # ...and all were redone
 
 
+@pytest.mark.slow
 def test_a_killed_worker_loses_no_results(tmp_path, tasks, reference):
     store = ResultStore(tmp_path)
     with distributed.LocalCluster(

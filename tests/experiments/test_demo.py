@@ -3,9 +3,10 @@ import math
 import numpy as np
 import pytest
 
-from richpref.experiments.demo import MEASURES, Condition, run_condition, run_demo
+from richpref.experiments.demo import MEASURES, demo_conditions, run_demo
 from richpref.experiments.users import answer_batch, make_users
 from richpref.learning import NO_FEATURE, ObservationModel
+from richpref.paper import NOISY_BETA_F, PILOT_BETA_C_RICH
 from richpref.toy import make_toy_domain
 
 
@@ -40,19 +41,24 @@ def test_users_are_seeded_and_independent(domain):
 
 
 def test_oracle_rich_learns_truth_faster_than_comparison(domain):
-    inf = math.inf
-    rich = ObservationModel("rich", beta_c=inf, beta_f=inf)
-    comparison = ObservationModel("comparison", beta_c=inf)
-    out_r = run_condition(Condition("r", rich, rich), domain, num_queries=6, num_runs=10, seed=0)
-    out_c = run_condition(
-        Condition("c", comparison, comparison), domain, num_queries=6, num_runs=10, seed=0
-    )
-    for out in (out_r, out_c):
+    results = run_demo(num_queries=6, num_runs=10, domain=domain)
+    for out in (results["oracle rich"], results["oracle comparison"]):
         assert set(out) == set(MEASURES)
         assert out["p_truth"].shape == (7, 10)
         assert np.all(out["p_truth"] > 0)  # an oracle never eliminates its ground truth
         assert np.all(out["regret"] >= 0)
-    assert out_r["p_truth"][-1].mean() > out_c["p_truth"][-1].mean()
+    rich, comparison = results["oracle rich"]["p_truth"], results["oracle comparison"]["p_truth"]
+    assert rich[-1].mean() > comparison[-1].mean()
+
+
+def test_demo_conditions_are_the_presets_arms():
+    names = ["oracle comparison", "oracle rich", "noisy comparison", "noisy rich"]
+    conditions = dict(zip(names, demo_conditions(), strict=True))
+    assert [c.name for c in conditions.values()] == names
+    noisy = ObservationModel("rich", beta_c=PILOT_BETA_C_RICH, beta_f=NOISY_BETA_F)
+    assert conditions["noisy rich"].user == conditions["noisy rich"].learner == noisy
+    oracle = conditions["oracle comparison"]
+    assert oracle.user == oracle.learner == ObservationModel("comparison", beta_c=math.inf)
 
 
 def test_run_demo_reports_every_condition(domain):

@@ -7,8 +7,8 @@ from richpref.experiments.runner import execute, make_tasks
 from richpref.learning import Learner, metrics
 
 
-def test_replayed_maps_give_the_stored_regret(tiny_artifact, noisy_preset):
-    domain, directory = tiny_artifact
+def test_replayed_maps_give_the_stored_regret(small_artifact, noisy_preset):
+    domain, directory = small_artifact
     tasks = make_tasks(noisy_preset, TINY_SCALE, domain, directory, runs_per_task=4)
     table = pd.concat([execute(t).measures for t in tasks])
     for arm in noisy_preset.arms:
@@ -35,8 +35,8 @@ def test_replayed_maps_give_the_stored_regret(tiny_artifact, noisy_preset):
     assert "| (pool) |" in diagnostics.profile_markdown(profile)
 
 
-def test_replay_matches_a_learner_fed_the_same_answers(tiny_artifact, noisy_preset):
-    domain, directory = tiny_artifact
+def test_replay_matches_a_learner_fed_the_same_answers(small_artifact, noisy_preset):
+    domain, directory = small_artifact
     arm = noisy_preset.arms[1]
     task = next(t for t in make_tasks(noisy_preset, TINY_SCALE, domain, directory) if t.arm == arm)
     table = execute(task).measures
@@ -45,6 +45,6 @@ def test_replay_matches_a_learner_fed_the_same_answers(tiny_artifact, noisy_pres
         learner = Learner(domain.hypotheses, domain.delta_phi, arm.learner)
         for row in run.sort_values("step").itertuples():
             feature = None if row.feature < 0 else row.feature
-            learner.observe(row.choice, feature, query=row.query)
+            learner.observe(row.choice, feature, query_index=row.query)
         expected = int(np.argmax(learner.probabilities))
         assert maps.set_index(["truth", "seed"]).loc[(truth, seed), "map"] == expected

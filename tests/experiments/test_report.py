@@ -13,8 +13,8 @@ from .conftest import TINY_SCALE
 
 
 @pytest.fixture(scope="module")
-def analyzed(tmp_path_factory, tiny_artifact):
-    domain, directory = tiny_artifact
+def analyzed(tmp_path_factory, small_artifact):
+    domain, directory = small_artifact
     out = tmp_path_factory.mktemp("runs")
     store = ResultStore(out)
     for preset in PRESETS.values():
@@ -23,6 +23,7 @@ def analyzed(tmp_path_factory, tiny_artifact):
     return out, analyze(out)
 
 
+@pytest.mark.slow
 def test_analysis_writes_everything(analyzed):
     out, analysis = analyzed
     report = analysis.report.read_text()

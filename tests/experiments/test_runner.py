@@ -13,8 +13,8 @@ from .conftest import TINY_SCALE
 
 
 @pytest.fixture(scope="module")
-def tasks(tiny_artifact, noisy_preset):
-    domain, directory = tiny_artifact
+def tasks(small_artifact, noisy_preset):
+    domain, directory = small_artifact
     return make_tasks(noisy_preset, TINY_SCALE, domain, directory, runs_per_task=3)
 
 
@@ -29,8 +29,8 @@ def test_tasks_cover_every_run_once(tasks):
     assert len({t.key for t in tasks}) == len(tasks)
 
 
-def test_execute_gives_a_tidy_table(tasks, tiny_artifact):
-    domain, _ = tiny_artifact
+def test_execute_gives_a_tidy_table(tasks, small_artifact):
+    domain, _ = small_artifact
     result = execute(tasks[0])
     table = result.measures
     assert len(table) == len(tasks[0].truths) * (TINY_SCALE.num_queries + 1)
@@ -48,8 +48,8 @@ def test_execute_gives_a_tidy_table(tasks, tiny_artifact):
     assert beliefs["dot_truth"].max() == pytest.approx(1.0)
 
 
-def test_a_run_does_not_depend_on_its_batch(tiny_artifact, noisy_preset):
-    domain, directory = tiny_artifact
+def test_a_run_does_not_depend_on_its_batch(small_artifact, noisy_preset):
+    domain, directory = small_artifact
     big = make_tasks(noisy_preset, TINY_SCALE, domain, directory, runs_per_task=4)[1]
     small = make_tasks(noisy_preset, TINY_SCALE, domain, directory, runs_per_task=1)[4:8]
     together = execute(big).measures.drop(columns=["run", "task"])
@@ -59,6 +59,7 @@ def test_a_run_does_not_depend_on_its_batch(tiny_artifact, noisy_preset):
     pd.testing.assert_frame_equal(together, apart, check_exact=False, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_inline_and_process_executors_agree_and_resume(tmp_path, tasks):
     inline = ResultStore(tmp_path / "inline")
     summary = run_tasks(tasks, inline, executor="inline")
@@ -114,6 +115,7 @@ def test_presets_are_complete():
         get_preset("noisy").scale("huge")
 
 
+@pytest.mark.slow
 def test_a_failing_task_does_not_discard_the_others(tmp_path, tasks):
     import functools
 
@@ -130,10 +132,10 @@ def test_a_failing_task_does_not_discard_the_others(tmp_path, tasks):
     assert summary.computed == 1
 
 
-def test_analysis_reads_only_the_latest_tasks_of_a_preset(tmp_path, tiny_artifact, noisy_preset):
+def test_analysis_reads_only_the_latest_tasks_of_a_preset(tmp_path, small_artifact, noisy_preset):
     from richpref.experiments.report import _current
 
-    domain, directory = tiny_artifact
+    domain, directory = small_artifact
     store = ResultStore(tmp_path)
     old = make_tasks(noisy_preset, TINY_SCALE, domain, directory, runs_per_task=4)
     new = make_tasks(noisy_preset, TINY_SCALE, domain, directory, runs_per_task=2)
@@ -147,10 +149,10 @@ def test_analysis_reads_only_the_latest_tasks_of_a_preset(tmp_path, tiny_artifac
     assert not current.duplicated(["arm", "truth", "seed", "step"]).any()
 
 
-def test_too_many_queries_for_the_pool_is_a_clear_error(tiny_artifact, noisy_preset):
+def test_too_many_queries_for_the_pool_is_a_clear_error(small_artifact, noisy_preset):
     import dataclasses
 
-    domain, directory = tiny_artifact
+    domain, directory = small_artifact
     scale = dataclasses.replace(TINY_SCALE, num_queries=domain.delta_phi.shape[0] + 1)
     with pytest.raises(ValueError, match="pool has only"):
         make_tasks(noisy_preset, scale, domain, directory)

@@ -11,10 +11,10 @@ from hypothesis import strategies as st
 
 from richpref.learning import (
     ACQUISITIONS,
-    RANDOM,
     InformationGain,
     ObservationModel,
     PoolScorer,
+    RandomSelection,
     SkipAwareVolumeRemoval,
     VolumeRemoval,
     get_acquisition,
@@ -249,15 +249,33 @@ def test_get_acquisition():
     assert isinstance(get_acquisition("volume_removal"), VolumeRemoval)
     assert isinstance(get_acquisition("skip_volume_removal"), SkipAwareVolumeRemoval)
     assert isinstance(get_acquisition("information_gain"), InformationGain)
+    assert isinstance(get_acquisition("random"), RandomSelection)
     instance = InformationGain()
     assert get_acquisition(instance) is instance
-    assert RANDOM == "random"
+    assert list(ACQUISITIONS) == [
+        "volume_removal",
+        "skip_volume_removal",
+        "information_gain",
+        "random",
+    ]
+    assert all(ACQUISITIONS[name].name == name for name in ACQUISITIONS)
 
 
 @pytest.mark.parametrize("name", ["volume", "VolumeRemoval", "", None])
 def test_unknown_acquisition(name):
-    with pytest.raises(ValueError, match="unknown acquisition"):
+    known = "volume_removal, skip_volume_removal, information_gain, random"
+    with pytest.raises(ValueError, match=f"unknown acquisition .*choose one of: {known}"):
         get_acquisition(name)
+
+
+def test_random_selection_needs_no_moments_and_scores_every_query_alike(problem, any_model):
+    random = get_acquisition("random")
+    assert not random.uses_scores
+    assert all(ACQUISITIONS[name].uses_scores for name in ACQUISITIONS if name != "random")
+    assert random.num_moments(any_model, problem.num_features) == 0
+    direct, pooled = _both_ways("random", any_model, problem, problem.belief)
+    np.testing.assert_array_equal(direct, np.zeros(len(problem.delta_phi)))
+    np.testing.assert_array_equal(pooled, direct)
 
 
 @pytest.mark.parametrize(

@@ -190,3 +190,75 @@ def test_summaries_against_loops():
         ess = 1.0 / sum(w * w for w in p)
         assert belief.effective_sample_size(log_b)[r] == pytest.approx(ess, rel=1e-12)
     assert belief.map_index(np.log(np.array([0.4, 0.2, 0.4]))) == 0  # the first of ties
+
+
+# ---------------------------------------------------------------- replay
+
+
+def test_replay_eq2_matches_loops(problem, any_model):
+    answers = _answers(any_model, problem, truth=1, n=9, seed=6)
+    q, c, f = (np.array([a[k] for a in answers]) for k in range(3))
+    log_b = belief.replay(any_model, problem.hypotheses, problem.delta_phi, q, c, f)
+    assert log_b.shape == (len(problem.hypotheses),)
+    ref_answers = [(problem.delta_phi[i].tolist(), int(ci), int(fi)) for i, ci, fi in answers]
+    uniform = [1.0 / len(problem.hypotheses)] * len(problem.hypotheses)
+    expected = ref.posterior(any_model, problem.hyp_lists(), uniform, ref_answers)
+    np.testing.assert_allclose(np.exp(log_b), expected, rtol=0, atol=TOL)
+    # with a prior: the same as updating answer by answer from it
+    log_prior = belief.from_probabilities(problem.belief)
+    with_prior = belief.replay(any_model, problem.hypotheses, problem.delta_phi, q, c, f, log_prior)
+    np.testing.assert_array_equal(
+        with_prior, _update_all(any_model, problem, problem.belief, answers)
+    )
+
+
+def test_replay_in_pieces_equals_replay_at_once(problem):
+    model = ObservationModel("rich", beta_c=2.0, beta_f=1.0, feature_score="signed")
+    q, c, f = (np.array(x) for x in zip(*_answers(model, problem, 0, 8, seed=2), strict=True))
+    args = (model, problem.hypotheses, problem.delta_phi)
+    whole = belief.replay(*args, q, c, f)
+    first = belief.replay(*args, q[:3], c[:3], f[:3])
+    np.testing.assert_array_equal(belief.replay(*args, q[3:], c[3:], f[3:], first), whole)
+    np.testing.assert_array_equal(
+        belief.replay(*args, q[:0], c[:0], f[:0]), belief.uniform(len(problem.hypotheses))
+    )
+
+
+def test_batched_replay_is_separate_replays_bit_for_bit():
+    p = make_problem(21, 30, 4, 25)
+    model = ObservationModel("rich", beta_c=3.0, beta_f=2.0, epsilon=0.05)
+    rng = np.random.default_rng(4)
+    num_runs, steps = 7, 12
+    queries = rng.integers(0, 25, (num_runs, steps))
+    choices = rng.integers(0, 2, (num_runs, steps))
+    features = rng.integers(-1, 4, (num_runs, steps))
+    batch = belief.replay(model, p.hypotheses, p.delta_phi, queries, choices, features)
+    assert batch.shape == (num_runs, 30)
+    for r in range(num_runs):
+        alone = belief.replay(model, p.hypotheses, p.delta_phi, queries[r], choices[r], features[r])
+        np.testing.assert_array_equal(batch[r], alone)
+        pair = belief.replay(
+            model,
+            p.hypotheses,
+            p.delta_phi,
+            queries[r : r + 2],
+            choices[r : r + 2],
+            features[r : r + 2],
+        )
+        np.testing.assert_array_equal(pair[0], alone)
+
+
+def test_replay_raises_for_impossible_and_malformed_answers():
+    hypotheses = np.array([[1.0, 0.0], [0.6, 0.8]])
+    pool = np.array([[1.0, 0.1]])  # every hypothesis prefers A
+    oracle = ObservationModel("comparison", beta_c=math.inf)
+    with pytest.raises(ImpossibleObservationError, match="zero probability in run \\(0,\\)"):
+        belief.replay(oracle, hypotheses, pool, [0], [1], [NO_FEATURE])
+    with pytest.raises(ValueError, match="comparison-only queries; feature must be None"):
+        belief.replay(oracle, hypotheses, pool, [0], [0], [1])
+    with pytest.raises(ValueError, match=r"queries must lie in \[0, 1\)"):
+        belief.replay(oracle, hypotheses, pool, [1], [0], [NO_FEATURE])
+    with pytest.raises(ValueError, match=r"choice must have shape \(2,\)"):
+        belief.replay(oracle, hypotheses, pool, [0, 0], [0], [NO_FEATURE, NO_FEATURE])
+    with pytest.raises(ValueError, match="queries must be"):
+        belief.replay(oracle, hypotheses, pool, 0, 0, NO_FEATURE)

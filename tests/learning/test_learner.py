@@ -188,7 +188,7 @@ def test_observe_with_explicit_query_and_prior_matches_loops():
     learner = Learner(p.hypotheses, p.delta_phi, model, "random", prior=p.belief * 3.0)
     answers = [(4, 0, 2), (1, 1, None), (4, 1, 0), (0, 0, NO_FEATURE)]
     for q, c, f in answers:
-        learner.observe(c, f, query=q)
+        learner.observe(c, f, query_index=q)
     ref_answers = [
         (p.delta_phi[q].tolist(), c, NO_FEATURE if f is None else f) for q, c, f in answers
     ]
@@ -296,10 +296,10 @@ def test_impossible_observation_for_an_oracle_learner():
     learner = Learner(hypotheses, pool, ObservationModel("comparison", beta_c=math.inf))
     before = learner.log_belief.copy()
     with pytest.raises(ImpossibleObservationError, match="zero probability"):
-        learner.observe(1, query=0)
+        learner.observe(1, query_index=0)
     np.testing.assert_array_equal(learner.log_belief, before)  # left unchanged
     assert not learner.asked.any() and learner.num_observed == 0
-    learner.observe(0, query=0)  # the consistent answer is fine
+    learner.observe(0, query_index=0)  # the consistent answer is fine
     assert learner.num_observed == 1
 
 
@@ -327,36 +327,45 @@ def test_observe_without_select(rich_learner):
         rich_learner.observe(0, 1)  # each select() is answered once
 
 
+CHOICE_ERROR = r"choice must be 0 \(A\) or 1 \(B\)"
+FEATURE_ERROR = r"feature must be a feature index in \[0, 4\) or None \(no feature\)"
+
+
 @pytest.mark.parametrize(
-    "choice, feature, message",
+    "choice, feature, error, message",
     [
-        (2, 1, r"choice must lie in \[0, 2\)"),
-        (-1, 1, r"choice must lie in \[0, 2\)"),
-        (0.5, 1, "choice must hold integers"),
-        (np.nan, 1, "choice must hold integers"),
-        (np.inf, 1, "choice must hold integers"),
-        ([0, 1], 1, "choice must have shape"),
-        (0, 4, r"feature must be an index in \[0, 4\)"),
-        (0, -2, r"feature must be an index in \[0, 4\)"),
-        (0, 1.5, r"feature must be an index in \[0, 4\)"),
-        (0, np.nan, r"feature must be an index in \[0, 4\)"),
-        (0, "speed", "feature must be feature indices or None"),
-        (0, [1, 2], "feature must have shape"),
+        (2, 1, ValueError, CHOICE_ERROR + "; got 2"),
+        (-1, 1, ValueError, CHOICE_ERROR + "; got -1"),
+        (0.5, 1, ValueError, CHOICE_ERROR + "; got 0.5"),
+        (np.nan, 1, ValueError, CHOICE_ERROR + "; got nan"),
+        (np.inf, 1, ValueError, CHOICE_ERROR + "; got inf"),
+        ("A", 1, TypeError, CHOICE_ERROR + r", got 'A' \(answers are indices, not names\)"),
+        (None, 1, TypeError, CHOICE_ERROR + ", got None"),
+        ([0, 1], 1, ValueError, "choice must have shape"),
+        (0, 4, ValueError, FEATURE_ERROR + "; got 4"),
+        (0, -2, ValueError, FEATURE_ERROR + "; got -2"),
+        (0, 1.5, ValueError, FEATURE_ERROR + "; got 1.5"),
+        (0, np.nan, ValueError, FEATURE_ERROR + "; got nan"),
+        (0, "speed", TypeError, FEATURE_ERROR + r", got 'speed' \(answers are indices, not names"),
+        (0, [1, 2], ValueError, "feature must have shape"),
     ],
 )
-def test_observe_rejects_bad_answers(rich_learner, choice, feature, message):
+def test_observe_rejects_bad_answers(rich_learner, choice, feature, error, message):
     rich_learner.select()
     before = rich_learner.log_belief.copy()
-    with pytest.raises(ValueError, match=message):
+    with pytest.raises(error, match=message):
         rich_learner.observe(choice, feature)
     np.testing.assert_array_equal(rich_learner.log_belief, before)
+    assert rich_learner.num_observed == 0 and not rich_learner.asked.any()
 
 
 def test_observe_rejects_bad_query(rich_learner):
-    with pytest.raises(ValueError, match=r"query must lie in \[0, 8\)"):
-        rich_learner.observe(0, 1, query=8)
-    with pytest.raises(ValueError, match="query must hold integers"):
-        rich_learner.observe(0, 1, query=1.5)
+    with pytest.raises(ValueError, match=r"query_index must lie in \[0, 8\)"):
+        rich_learner.observe(0, 1, query_index=8)
+    with pytest.raises(ValueError, match="query_index must hold integers"):
+        rich_learner.observe(0, 1, query_index=1.5)
+    with pytest.raises(TypeError, match="unexpected keyword argument 'query'"):
+        rich_learner.observe(0, 1, query=1)  # the pool index is query_index (query: its kind)
 
 
 def test_feature_answer_to_a_comparison_learner():
@@ -425,8 +434,12 @@ def test_constructor_rejects_bad_input():
         ({"beta_f": -0.5}, r"beta_f must be in \[0, inf\]"),
         ({"beta_c": math.nan}, r"beta_c must be in \[0, inf\]"),
         ({"beta_f": "high"}, "beta_f must be a number"),
-        ({"query": "feature"}, "query must be 'comparison' or 'rich'"),
-        ({"feature_score": "abs"}, "feature_score must be one of"),
+        ({"query": "feature"}, "query must be one of 'comparison', 'rich'; got 'feature'"),
+        ({"query": None}, "query must be one of 'comparison', 'rich'; got None"),
+        (
+            {"feature_score": "abs"},
+            "feature_score must be one of 'magnitude', 'paper', 'signed'; got 'abs'",
+        ),
         ({"epsilon": 1.5}, r"epsilon must be in \[0, 1\]"),
         ({"epsilon": -0.1}, r"epsilon must be in \[0, 1\]"),
     ],

@@ -64,7 +64,11 @@ def test_all_measures_without_regret(case):
     assert set(got) == {"p_truth", "close_mass", "map_alignment"}
     expected = ref.measures(beliefs[0].tolist(), hypotheses.tolist(), 4)
     for key, value in expected.items():
-        assert float(got[key]) == pytest.approx(value, abs=1e-12)
+        assert type(got[key]) is float  # plain floats for one belief: they print as numbers
+        assert got[key] == pytest.approx(value, abs=1e-12)
+    assert repr(got["p_truth"]) == repr(float(beliefs[0][4]))
+    batch = all_measures(beliefs, hypotheses, np.full(len(beliefs), 4))
+    assert all(isinstance(v, np.ndarray) and v.shape == (len(beliefs),) for v in batch.values())
 
 
 def test_single_truth_for_a_batch_of_beliefs(case):

@@ -1,4 +1,9 @@
-"""Observation models, eqs. 3, 4, 5 and 8, against brute-force loops; sampling; properties."""
+"""Observation models, eqs. 3, 4, 5 and 8, against brute-force loops; sampling; properties.
+
+Everything is checked through the one kernel, :func:`answer_table`, and the three things derived
+from it: selection moments (:func:`answer_probabilities`), update factors
+(:func:`observation_log_likelihood`) and simulated answers (:func:`sample_answer`).
+"""
 
 from __future__ import annotations
 
@@ -14,22 +19,38 @@ from richpref.learning import (
     CHOICE_B,
     NO_FEATURE,
     ObservationModel,
-    answer_log_probabilities,
+    answer_table,
     comparison_log_probabilities,
     feature_log_probabilities,
     feature_scores,
     observation_log_likelihood,
     sample_answer,
-    skip_indicator,
-    skip_probabilities,
 )
+from richpref.learning.observation import answer_probabilities
 
 from . import reference as ref
-from .conftest import SIZES, SKIP_MODELS, make_problem
+from .conftest import ALL_MODELS, SIZES, SKIP_MODELS, make_problem
 
 TOL = 1e-9
 KINDS = ["magnitude", "paper", "signed"]
 BETAS = [0.0, 0.3, 1.0, 5.0, 50.0, math.inf]
+
+
+def answer_log_probabilities(model, hypotheses, delta_phi):
+    """Log P(c, f | theta, q) from the kernel, shape (H, Q, 2, F)."""
+    return answer_table(model, hypotheses[:, None, :], delta_phi[None, :, :]).log_answer
+
+
+def skip_probabilities(model, hypotheses, delta_phi):
+    """The kernel's skip mask as (H, Q, 2) zeros and ones."""
+    table = answer_table(model, hypotheses[:, None, :], delta_phi[None, :, :])
+    return np.broadcast_to(table.skip, table.log_choice.shape).astype(float)
+
+
+def full_feature_scores(hypotheses, delta_phi, kind):
+    """feature_scores on the (H, Q) grid with the choice axis broadcast: (H, Q, 2, d)."""
+    scores = feature_scores(hypotheses[:, None, :], delta_phi[None, :, :], kind)
+    return np.broadcast_to(scores, (*scores.shape[:2], 2, scores.shape[-1]))
 
 
 def test_choice_constants():
@@ -79,9 +100,11 @@ def test_comparison_sigmoid_values():
 
 def test_feature_scores_all_kinds(problem):
     for kind in KINDS:
-        scores = feature_scores(problem.hypotheses, problem.delta_phi, kind)
-        shape = (len(problem.hypotheses), len(problem.delta_phi), 2, problem.num_features)
-        assert scores.shape == shape
+        compact = feature_scores(problem.hypotheses[:, None], problem.delta_phi[None], kind)
+        num_c = 2 if kind == "signed" else 1  # only the signed score depends on the choice
+        shape = (len(problem.hypotheses), len(problem.delta_phi), num_c, problem.num_features)
+        assert compact.shape == shape
+        scores = full_feature_scores(problem.hypotheses, problem.delta_phi, kind)
         for h, theta in enumerate(problem.hyp_lists()):
             for q, dphi in enumerate(problem.delta_phi.tolist()):
                 for c in (0, 1):
@@ -92,12 +115,18 @@ def test_feature_scores_all_kinds(problem):
 def test_feature_score_definitions_by_hand():
     theta = np.array([[0.6, -0.8]])
     dphi = np.array([[0.5, 0.25]])
-    mag = feature_scores(theta, dphi, "magnitude")[0, 0]
-    paper = feature_scores(theta, dphi, "paper")[0, 0]
-    signed = feature_scores(theta, dphi, "signed")[0, 0]
+    mag = full_feature_scores(theta, dphi, "magnitude")[0, 0]
+    paper = full_feature_scores(theta, dphi, "paper")[0, 0]
+    signed = full_feature_scores(theta, dphi, "signed")[0, 0]
     np.testing.assert_allclose(mag, [[0.3, 0.2], [0.3, 0.2]])
     np.testing.assert_allclose(paper, [[0.3, -0.2], [0.3, -0.2]])
     np.testing.assert_allclose(signed, [[0.3, -0.2], [-0.3, 0.2]])  # s_A = +1, s_B = -1
+
+
+def test_feature_score_kind_is_validated():
+    message = "feature_score must be one of 'magnitude', 'paper', 'signed'; got 'abs'"
+    with pytest.raises(ValueError, match=message):
+        feature_scores(np.ones(2), np.ones(2), "abs")
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -105,7 +134,7 @@ def test_feature_score_definitions_by_hand():
 def test_feature_likelihood_eq4(problem, kind, beta_f):
     model = ObservationModel("rich", beta_c=1.0, beta_f=beta_f, feature_score=kind)
     logs = feature_log_probabilities(
-        feature_scores(problem.hypotheses, problem.delta_phi, kind), beta_f
+        full_feature_scores(problem.hypotheses, problem.delta_phi, kind), beta_f
     )
     probs = np.exp(logs)
     for h, theta in enumerate(problem.hyp_lists()):
@@ -124,11 +153,13 @@ def test_signed_feature_depends_on_choice():
     # trajectory's favouring feature wins, and the two choices pick opposite features.
     theta = np.array([[0.8, 0.6]])
     dphi = np.array([[1.0, -1.0]])  # feature 0 favours A (+0.8), feature 1 favours B (+0.6)
-    probs = np.exp(feature_log_probabilities(feature_scores(theta, dphi, "signed"), math.inf))
+    probs = np.exp(feature_log_probabilities(full_feature_scores(theta, dphi, "signed"), math.inf))
     np.testing.assert_array_equal(probs[0, 0, CHOICE_A], [1.0, 0.0])
     np.testing.assert_array_equal(probs[0, 0, CHOICE_B], [0.0, 1.0])
     # magnitude: 0.8 > 0.6 regardless of the choice
-    probs = np.exp(feature_log_probabilities(feature_scores(theta, dphi, "magnitude"), math.inf))
+    probs = np.exp(
+        feature_log_probabilities(full_feature_scores(theta, dphi, "magnitude"), math.inf)
+    )
     np.testing.assert_array_equal(probs[0, 0], [[1.0, 0.0], [1.0, 0.0]])
 
 
@@ -162,6 +193,33 @@ def test_rich_log_likelihood_eq5_in_log_space(problem):
                     assert logs[h, q, c, f] == pytest.approx(expected, abs=TOL)
 
 
+def test_selection_moments_are_the_kernels_probabilities(problem, any_model):
+    p, skip = answer_probabilities(any_model, problem.hypotheses, problem.delta_phi)
+    table = np.exp(answer_log_probabilities(any_model, problem.hypotheses, problem.delta_phi))
+    np.testing.assert_allclose(p, table, rtol=1e-13, atol=0)
+    assert (skip is None) == (any_model.epsilon is None)
+    for h, theta in enumerate(problem.hyp_lists()):
+        for q, dphi in enumerate(problem.delta_phi.tolist()):
+            for (c, f), expected in ref.answer_probs(any_model, theta, dphi).items():
+                assert p[h, q, c, max(f, 0)] == pytest.approx(expected, abs=TOL)
+            if skip is not None:
+                for c in (0, 1):
+                    assert skip[h, q, c] == float(ref.skips(any_model, theta, dphi, c))
+
+
+def test_kernel_broadcasts_over_leading_axes(problem):
+    model = ObservationModel("rich", beta_c=2.0, beta_f=1.5, feature_score="signed", epsilon=0.1)
+    grid = answer_table(model, problem.hypotheses[:, None], problem.delta_phi[None])
+    for h, theta in enumerate(problem.hypotheses):
+        row = answer_table(model, theta, problem.delta_phi)  # (Q, ...): one hypothesis
+        for got, expected in zip(row, grid, strict=True):
+            np.testing.assert_array_equal(got, expected[h])
+    single = answer_table(model, problem.hypotheses[0], problem.delta_phi[0])
+    assert single.log_choice.shape == (2,)
+    assert single.log_feature.shape == (2, problem.num_features)
+    assert single.skip.shape == (2,)
+
+
 # ---------------------------------------------------------------- eq. 8
 
 
@@ -189,17 +247,32 @@ def test_skip_fixtures_are_not_trivial():
 
 
 def test_skip_indicator_threshold_by_hand():
-    d = 4
-    near = np.log(np.array([0.25 + 0.05, 0.25 - 0.05, 0.25, 0.25]))
-    far = np.log(np.array([0.25 + 0.07, 0.25 - 0.07, 0.25, 0.25]))
-    assert skip_indicator(near, 0.06)
-    assert not skip_indicator(far, 0.06)
-    assert skip_indicator(np.full(d, -math.log(d)), 0.0)
+    # Two features, beta_f = 1, magnitude scores (0.6 x, 0): P(f = 0) = sigmoid(0.6 x), so
+    # x = logit(0.5 + delta) / 0.6 puts both probabilities delta away from 1/2.
+    model = ObservationModel("rich", beta_c=1.0, beta_f=1.0, epsilon=0.06)
+    theta = np.array([0.6, 0.8])
+
+    def skips(delta, model=model):
+        x = math.log((0.5 + delta) / (0.5 - delta)) / 0.6
+        return answer_table(model, theta, np.array([x, 0.0])).skip.tolist()
+
+    assert skips(0.05) == [True]
+    assert skips(0.07) == [False]
+    # every feature tied: uniform answers, a skip even with epsilon = 0
+    exact = ObservationModel("rich", beta_c=1.0, beta_f=1.0, epsilon=0.0)
+    assert answer_table(exact, np.full(4, 0.5), np.zeros(4)).skip.tolist() == [True]
+    assert skips(1e-3, exact) == [False]
 
 
-def test_skip_probabilities_need_epsilon(problem):
-    with pytest.raises(ValueError, match="epsilon"):
-        skip_probabilities(ObservationModel("rich"), problem.hypotheses, problem.delta_phi)
+def test_skip_is_none_without_epsilon(problem):
+    table = answer_table(ObservationModel("rich"), problem.hypotheses[:, None], problem.delta_phi)
+    assert table.skip is None
+    comparison = answer_table(
+        ObservationModel("comparison"), problem.hypotheses[:, None], problem.delta_phi
+    )
+    assert comparison.skip is None
+    assert comparison.log_feature.shape == (len(problem.hypotheses), len(problem.delta_phi), 1, 1)
+    assert np.all(comparison.log_feature == 0.0)
 
 
 # ---------------------------------------------------------------- beta = inf, exact ties
@@ -240,7 +313,7 @@ def test_oracle_feature_ties_split_evenly():
         np.testing.assert_array_equal(p[CHOICE_B], [0, 0, 0, 0])
         pf = np.exp(
             feature_log_probabilities(
-                feature_scores(np.array([theta]), np.array([dphi]), kind), math.inf
+                full_feature_scores(np.array([theta]), np.array([dphi]), kind), math.inf
             )
         )[0, 0]
         np.testing.assert_array_equal(pf[CHOICE_B], expected_b)
@@ -248,8 +321,8 @@ def test_oracle_feature_ties_split_evenly():
     theta = [-0.5, 0.5, 0.5, -0.5]
     dphi = [1.0, 1.0, -1.0, 0.3]
     scores = np.array([theta]), np.array([dphi])
-    p_paper = np.exp(feature_log_probabilities(feature_scores(*scores, "paper"), math.inf))
-    p_mag = np.exp(feature_log_probabilities(feature_scores(*scores, "magnitude"), math.inf))
+    p_paper = np.exp(feature_log_probabilities(full_feature_scores(*scores, "paper"), math.inf))
+    p_mag = np.exp(feature_log_probabilities(full_feature_scores(*scores, "magnitude"), math.inf))
     np.testing.assert_allclose(p_paper[0, 0, 0], [0, 0.5, 0.5, 0], atol=1e-15)
     np.testing.assert_allclose(p_mag[0, 0, 0], [1 / 3, 1 / 3, 1 / 3, 0], atol=1e-15)
     # both choice and feature tied: every answer with a maximal feature gets 1/2 * 1/2
@@ -318,6 +391,25 @@ def test_observation_log_likelihood_matches_loops(problem):
                 assert got[r, h] == pytest.approx(expected, abs=TOL)
 
 
+def test_update_factors_are_gathered_from_the_kernel(problem, any_model):
+    rng = np.random.default_rng(3)
+    n = 10
+    queries = rng.integers(0, len(problem.delta_phi), n)
+    choices = rng.integers(0, 2, n)
+    num_f = problem.num_features if any_model.is_rich else 0
+    features = rng.integers(-1, num_f, n) if any_model.is_rich else np.full(n, NO_FEATURE)
+    got = observation_log_likelihood(
+        any_model, problem.hypotheses, problem.delta_phi[queries], choices, features
+    )
+    table = answer_table(any_model, problem.hypotheses[:, None], problem.delta_phi[None])
+    for r in range(n):
+        if features[r] == NO_FEATURE:
+            expected = table.log_choice[:, queries[r], choices[r]]
+        else:
+            expected = table.log_answer[:, queries[r], choices[r], features[r]]
+        np.testing.assert_array_equal(got[r], expected)
+
+
 def test_skip_updates_with_comparison_only(problem):
     rich = ObservationModel("rich", beta_c=2.0, beta_f=3.0, epsilon=0.05)
     comparison = ObservationModel("comparison", beta_c=2.0)
@@ -332,11 +424,17 @@ def test_skip_updates_with_comparison_only(problem):
 # ---------------------------------------------------------------- sampling (simulated users)
 
 
-def _empirical(model, theta, dphi, n, seed):
+def _empirical(model, theta, dphi, n, seed, batched=False):
+    """Answer frequencies from n calls, or from one call for a batch of n users."""
     rng = np.random.default_rng(seed)
+    if batched:
+        choices, features = sample_answer(model, np.tile(theta, (n, 1)), np.array(dphi), rng)
+        assert choices.shape == features.shape == (n,)
+        answers = list(zip(choices.tolist(), features.tolist(), strict=True))
+    else:
+        answers = [sample_answer(model, np.array(theta), np.array(dphi), rng) for _ in range(n)]
     counts = {}
-    for _ in range(n):
-        answer = sample_answer(model, np.array(theta), np.array(dphi), rng)
+    for answer in answers:
         counts[answer] = counts.get(answer, 0) + 1
     return {a: k / n for a, k in counts.items()}
 
@@ -351,7 +449,8 @@ def _empirical(model, theta, dphi, n, seed):
     ],
     ids=["comparison", "rich", "signed", "skip"],
 )
-def test_sample_answer_follows_the_model(model):
+@pytest.mark.parametrize("batched", [False, True], ids=["calls", "batch"])
+def test_sample_answer_follows_the_model(model, batched):
     # Empirical frequencies within 5 standard errors of the brute-force probabilities.
     n = 3000
     theta = [0.6, -0.48, 0.64]
@@ -360,11 +459,43 @@ def test_sample_answer_follows_the_model(model):
             expected = ref.answer_probs(model, theta, dphi)
         else:
             expected = ref.answer_probs_with_skip(model, theta, dphi)
-        freq = _empirical(model, theta, dphi, n, seed=i)
+        freq = _empirical(model, theta, dphi, n, seed=i, batched=batched)
         assert set(freq) <= {a for a, p in expected.items() if p > 0}
         for a, p in expected.items():
             se = math.sqrt(p * (1 - p) / n)
             assert abs(freq.get(a, 0.0) - p) <= 5 * se + 1e-3, (a, p, freq.get(a))
+
+
+@pytest.mark.parametrize("name", ["comparison", "rich-signed", "rich-oracle-paper", "skip-signed"])
+def test_a_batch_of_one_draws_what_one_call_draws(name):
+    model = ALL_MODELS[name]
+    p = make_problem(12, 6, 3, 9)
+    for seed in range(5):
+        for theta, dphi in zip(p.hypotheses, p.delta_phi, strict=False):
+            single = sample_answer(model, theta, dphi, np.random.default_rng(seed))
+            assert all(type(x) is int for x in single)
+            batch = sample_answer(model, theta[None], dphi[None], np.random.default_rng(seed))
+            assert [x.tolist() for x in batch] == [[single[0]], [single[1]]]
+
+
+def test_batched_users_answer_their_own_queries():
+    # One call for num_runs users, each with its own theta and query: an oracle answers each
+    # with its own argmax, and the batch needs no Python loop.
+    p = make_problem(13, 40, 4, 40)
+    model = ObservationModel("rich", beta_c=math.inf, beta_f=math.inf, feature_score="signed")
+    choices, features = sample_answer(model, p.hypotheses, p.delta_phi, np.random.default_rng(0))
+    assert choices.shape == features.shape == (40,)
+    for r, (theta, dphi) in enumerate(zip(p.hyp_lists(), p.delta_phi.tolist(), strict=True)):
+        assert choices[r] == (0 if ref.dot(theta, dphi) > 0 else 1)
+        assert features[r] == ref.argmax_first(
+            ref.feature_scores(theta, dphi, "signed", choices[r])
+        )
+    # theta broadcast against a batch of queries, and a batch of skips
+    skip = ObservationModel("rich", beta_c=1.0, beta_f=0.5, epsilon=0.1)
+    theta = np.array([0.6, -0.48, 0.64])
+    small = np.array([[0.1, 0.05, -0.1]] * 5)  # every feature answer near uniform: skipped
+    choices, features = sample_answer(skip, theta, small, np.random.default_rng(1))
+    assert choices.shape == (5,) and features.tolist() == [NO_FEATURE] * 5
 
 
 def test_skip_fixture_for_sampling_skips_sometimes():
@@ -432,7 +563,7 @@ def test_answer_probabilities_sum_to_one(model, seed, num_f, scale, epsilon):
     if model.is_rich:
         feature = np.exp(
             feature_log_probabilities(
-                feature_scores(p.hypotheses, dphi, model.feature_score), model.beta_f
+                full_feature_scores(p.hypotheses, dphi, model.feature_score), model.beta_f
             )
         )
         np.testing.assert_allclose(feature.sum(axis=-1), 1.0, rtol=0, atol=1e-12)

@@ -10,7 +10,7 @@ import time
 import httpx
 import pytest
 import sqlalchemy as sa
-from tests.driving.conftest import SMALL
+from tests.conftest import SMALL
 
 from richpref.driving import artifact
 from richpref.driving.pool import build_domain

@@ -1,4 +1,6 @@
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pandas as pd
@@ -83,7 +85,7 @@ def test_beta_estimates_use_the_map_of_all_answers_as_reference(make_study, stud
     study = make_study()
     for k in range(3):
         run_participant(study, participant_for(study_domain, k))
-    training = export_tables(study._sessions)["training"]
+    training = export_tables(study.sessions)["training"]
     betas = analysis.beta_estimates(training, study_domain, study.config).set_index("participant")
     hyps = study_domain.hypotheses.tolist()
     uniform = [1.0 / len(hyps)] * len(hyps)
@@ -133,7 +135,7 @@ def test_the_report_and_figure_are_written(make_study, study_domain, tmp_path):
     for k in range(4):
         run_participant(study, participant_for(study_domain, k))
     result = analysis.analyze_tables(
-        export_tables(study._sessions), study_domain, study.config, include_simulated=True
+        export_tables(study.sessions), study_domain, study.config, include_simulated=True
     )
     written = analysis.write(result, tmp_path / "out")
     names = {p.name for p in written}
@@ -143,7 +145,7 @@ def test_the_report_and_figure_are_written(make_study, study_domain, tmp_path):
     assert "repeated-measures ANOVA" in report and "| Q4 |" in report and "β" in report
     assert len(pd.read_csv(tmp_path / "out" / "betas.csv")) == 4
     empty = analysis.analyze_tables(
-        export_tables(make_study(db=tmp_path / "e.db")._sessions), None, study.config
+        export_tables(make_study(db=tmp_path / "e.db").sessions), None, study.config
     )
     assert "No participant" in analysis.to_markdown(empty)
 
@@ -157,7 +159,7 @@ def test_simulated_participants_are_excluded_unless_asked_for(make_study, study_
     study = make_study()
     real = [_take(study, participant_for(study_domain, k)) for k in range(2)]
     fake = [run_participant(study, participant_for(study_domain, k)) for k in range(2, 4)]
-    tables = export_tables(study._sessions)
+    tables = export_tables(study.sessions)
     flags = tables["participants"].set_index("participant")["simulated"]
     assert not flags[real].any() and flags[fake].all()  # run_participant flags its own
 
@@ -197,7 +199,7 @@ def test_unfinished_participants_are_excluded(make_study, study_domain):
     done = _take(study, participant_for(study_domain, 0))
     # Both training blocks and the validation answered, the post-study questions not.
     stopped = _take(study, participant_for(study_domain, 1), until="post")
-    tables = export_tables(study._sessions)
+    tables = export_tables(study.sessions)
     assert stopped in set(tables["validation"]["participant"])  # it has answers to leave out
     result = analysis.analyze_tables(tables, study_domain, study.config)
     assert result.counts["analysed"] == 1 and result.counts["unfinished"] == 1
@@ -213,7 +215,7 @@ def test_a_study_with_nobody_left_says_so(make_study, study_domain, tmp_path):
     study = make_study()
     run_participant(study, participant_for(study_domain, 0))
     _take(study, participant_for(study_domain, 1), until="validation")
-    result = analysis.analyze_tables(export_tables(study._sessions), study_domain, study.config)
+    result = analysis.analyze_tables(export_tables(study.sessions), study_domain, study.config)
     assert result.counts["analysed"] == 0 and result.betas.empty
     analysis.write(result, tmp_path / "out")  # tables and an empty figure, no failure
     report = (tmp_path / "out" / "study_report.md").read_text()
@@ -256,7 +258,7 @@ def test_beta_bounds_are_flagged_and_reported_as_bounds(make_study, study_domain
     query = int(hits[0][1])
     study = make_study()
     code = _take(study, participant_for(study_domain, 0))
-    tables = export_tables(study._sessions)
+    tables = export_tables(study.sessions)
     k = 3
     tables["training"] = pd.DataFrame(
         [
@@ -298,3 +300,13 @@ def test_beta_bound_and_format():
     assert analysis.format_beta(0.01, "lower") == "≤ 0.01"
     assert analysis.format_beta(2.345, "") == "2.35"
     assert analysis.format_beta(0.01, "unidentified") == "n/a"
+
+
+def test_the_analysis_imports_neither_the_service_nor_the_database():
+    code = (
+        "import sys, richpref.study.analysis; "
+        "print(sorted({'sqlalchemy', 'richpref.study.service'} & set(sys.modules)))"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "[]"

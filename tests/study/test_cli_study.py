@@ -1,4 +1,9 @@
+import json
+import shutil
+import sys
+
 import pandas as pd
+import pytest
 from tests.study.conftest import SMALL_STUDY
 from typer.testing import CliRunner
 
@@ -28,6 +33,7 @@ def _serve_args(db, study_artifacts, *extra):
     ]
 
 
+@pytest.mark.slow
 def test_simulate_export_analyze_and_admin(study_artifacts, tmp_path):
     db = tmp_path / "cli.db"
     result = runner.invoke(app, _serve_args(db, study_artifacts, "--simulate", "4", "--no-serve"))
@@ -92,3 +98,64 @@ def test_clear_errors_for_bad_databases_and_options(study_artifacts, tmp_path):
         _serve_args(tmp_path / "v.db", study_artifacts, "--no-serve", "--validation-items", "99"),
     )
     assert result.exit_code == 1 and "validation_items" in result.output
+
+
+def one_line_error(result, *words):
+    """The command failed with status 1 on one ``error:`` line naming every word."""
+    assert result.exit_code == 1, result.output
+    assert not isinstance(result.exception, Exception), result.exception
+    assert "Traceback" not in result.output
+    (line,) = [line for line in result.output.splitlines() if line.startswith("error:")]
+    for word in words:
+        assert word in line, line
+
+
+def test_db_in_a_missing_folder_is_refused_and_not_made(study_artifacts, tmp_path):
+    db = str(tmp_path / "missing_folder" / "study.db")
+    words = ("missing_folder", "does not exist; create it first")
+    one_line_error(runner.invoke(app, _serve_args(db, study_artifacts, "--no-serve")), *words)
+    one_line_error(runner.invoke(app, ["study", "admin", "--db", db, "--password", "pw"]), *words)
+    out = str(tmp_path / "out")
+    one_line_error(runner.invoke(app, ["study", "export", "--db", db, "--out", out]), *words)
+    one_line_error(runner.invoke(app, ["study", "analyze", "--db", db, "--out", out]), *words)
+    assert not (tmp_path / "missing_folder").exists() and not (tmp_path / "out").exists()
+
+
+def test_unwritable_out_folders_are_one_line(tmp_path):
+    (tmp_path / "file").write_text("")
+    db = str(tmp_path / "s.db")
+    for command in ("export", "analyze"):
+        result = runner.invoke(app, ["study", command, "--db", db, "--out", str(tmp_path / "file")])
+        one_line_error(result, "--out", "file is a file, not a folder")
+        under = str(tmp_path / "file" / "out")
+        result = runner.invoke(app, ["study", command, "--db", db, "--out", under])
+        one_line_error(result, "--out", "cannot make the folder", "is a file")
+
+
+def test_postgresql_without_its_driver_is_one_line(monkeypatch, tmp_path):
+    monkeypatch.setitem(sys.modules, "psycopg2", None)  # `import psycopg2` now fails
+    url = "postgresql+psycopg2://user:secret@127.0.0.1/study"
+    result = runner.invoke(app, ["study", "export", "--db", url, "--out", str(tmp_path)])
+    one_line_error(result, "psycopg2", "install richpref[postgres]", "pip install -e '.[postgres]'")
+    assert "secret" not in result.output
+
+
+def test_a_bad_domain_file_is_one_line(study_artifacts, tmp_path):
+    domain = tmp_path / "domain.json"
+    domain.write_text(json.dumps({"seed": "x"}))
+    args = _serve_args(tmp_path / "s.db", study_artifacts, "--no-serve")
+    args[args.index("--domain") + 1] = str(domain)
+    one_line_error(runner.invoke(app, args), "--domain", "domain.json", "seed must be an integer")
+
+
+def test_an_edited_artifact_is_one_line(study_artifacts, tmp_path):
+    _, root, _ = study_artifacts
+    copy = tmp_path / "artifacts"
+    shutil.copytree(root, copy)
+    (directory,) = copy.glob("driving-*")
+    manifest = json.loads((directory / "manifest.json").read_text())
+    manifest["config"]["num_truths"] = 1
+    (directory / "manifest.json").write_text(json.dumps(manifest))
+    args = _serve_args(tmp_path / "s.db", study_artifacts, "--no-serve")
+    args[args.index("--artifacts") + 1] = str(copy)
+    one_line_error(runner.invoke(app, args), "manifest.json", "recorded config hash", "rebuild")

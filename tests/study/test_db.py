@@ -1,3 +1,4 @@
+import sys
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
@@ -51,14 +52,29 @@ def test_a_database_from_a_newer_richpref_is_refused(tmp_path):
 
 def test_database_targets_are_checked(tmp_path):
     assert database_url("postgresql://u@h/db") == "postgresql://u@h/db"
-    assert database_url(str(tmp_path / "a" / "b.db")).startswith("sqlite:////")
-    assert (tmp_path / "a").is_dir()  # the folder is made for the file
+    assert database_url(str(tmp_path / "b.db")) == f"sqlite:///{tmp_path / 'b.db'}"
+    with pytest.raises(DatabaseError, match=r"the folder .*a does not exist; create it first"):
+        database_url(str(tmp_path / "a" / "b.db"))
+    assert not (tmp_path / "a").exists()  # a mistyped folder is never made
+    (tmp_path / "file").write_text("")
+    with pytest.raises(DatabaseError, match="is a file, not a folder"):
+        database_url(str(tmp_path / "file" / "b.db"))
     with pytest.raises(DatabaseError, match="is a directory"):
         database_url(str(tmp_path))
     with pytest.raises(DatabaseError, match="invalid database URL"):
         database_url("nonsense://::")
     with pytest.raises(DatabaseError, match="cannot use database"):
         make_engine("nosuchdialect://u@h/db")
+
+
+def test_postgresql_without_its_driver_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "psycopg2", None)  # `import psycopg2` now fails
+    monkeypatch.setitem(sys.modules, "psycopg", None)
+    for url in ("postgresql+psycopg2://u:secret@h/db", "postgresql://u:secret@h/db"):
+        with pytest.raises(DatabaseError, match=r"install richpref\[postgres\]") as error:
+            make_engine(url)
+        assert "secret" not in str(error.value) and "\n" not in str(error.value)
+    assert "write the URL as postgresql+psycopg2://" in str(error.value)  # the bare URL's
 
 
 def test_cascading_deletes_are_on_for_sqlite(tmp_path):

@@ -66,14 +66,14 @@ def test_concurrent_registrations_with_one_id_make_one_participant(make_study):
     assert len({r.code for r in results}) == 1
     assert sum(not r.resumed for r in results) == 1
     assert len(study.participants()) == 1
-    assert len(export_tables(study._sessions)["training"]) == 1  # one first query, not six
+    assert len(export_tables(study.sessions)["training"]) == 1  # one first query, not six
 
 
 def test_the_last_page_carries_the_completion_code_and_url(make_study, study_domain, tmp_path):
     url = "https://app.prolific.com/submissions/complete?cc=C1A2B3"
     study = make_study()
     completed = Study(
-        study_domain, study._sessions, SMALL_STUDY, completion=Completion("C1A2B3", url)
+        study_domain, study.sessions, SMALL_STUDY, completion=Completion("C1A2B3", url)
     )
     token = completed.register(external_id=PID).token
     state = finish(completed, token)
@@ -96,7 +96,7 @@ def test_deleting_a_participant_deletes_their_external_id_and_tokens(make_study)
     registration = study.register(external_id=PID)
     study.resume(PID)
     study.delete_participant(registration.code)
-    with study._sessions() as session:
+    with study.sessions() as session:
         assert session.scalar(sa.text("SELECT count(*) FROM participant_tokens")) == 0
     assert not study.register(external_id=PID).resumed  # a fresh participant
 

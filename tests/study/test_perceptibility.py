@@ -63,14 +63,14 @@ def test_every_served_query_passes_the_criterion(make_study, study_domain):
     for _ in range(4):
         token, _ = study.create_participant()
         answer_training(study, token, lambda s: (["left", "right"][rng.integers(2)], "speed"))
-    training = export_tables(study._sessions)["training"]
+    training = export_tables(study.sessions)["training"]
     assert len(training) == 4 * 2 * 6
     for query in training["query_index"]:
         separation, _, _ = perceptible_reference.query_measures(study_domain, int(query))
         assert separation >= CAR_LENGTH
     # What the participant's page draws is these rollouts.
     state = study.state(study.create_participant()[0])
-    q = int(export_tables(study._sessions)["training"]["query_index"].iloc[-1])
+    q = int(export_tables(study.sessions)["training"]["query_index"].iloc[-1])
     a, b = DomainPaths.of(study_domain).query(study_domain, np.array([q]))
     drawn = {tuple(map(tuple, state["query"]["left"])), tuple(map(tuple, state["query"]["right"]))}
     assert len(drawn) == 2

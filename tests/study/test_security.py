@@ -60,7 +60,7 @@ def client(study):
 
 def snapshot(study) -> dict[str, str]:
     """Every table of the database, as CSV text (so that NaN/NaT compare equal)."""
-    return {name: t.to_csv(index=False) for name, t in export_tables(study._sessions).items()}
+    return {name: t.to_csv(index=False) for name, t in export_tables(study.sessions).items()}
 
 
 def register(client) -> dict:
@@ -674,6 +674,6 @@ def test_the_api_conforms_to_its_schema_under_fuzzing(fuzz_app):
             except Unsatisfiable:
                 assert mode is GenerationMode.NEGATIVE  # nothing to get wrong (GET /api/meta)
     assert statuses[200] and statuses[422] and not any(code >= 500 for code in statuses)
-    tables = export_tables(study._sessions)
+    tables = export_tables(study.sessions)
     for column in ("position", "query_index"):  # no NaN or huge number reached the database
         assert tables["training"][column].between(0, 10**6).all()

@@ -1,3 +1,5 @@
+import ast
+import inspect
 import math
 import sqlite3
 
@@ -8,7 +10,9 @@ from tests.learning import reference
 from tests.study import perceptible_reference
 from tests.study.conftest import SMALL_STUDY
 
-from richpref.driving.world import CAR_LENGTH, FEATURE_NAMES
+from richpref.driving.world import CAR_LENGTH, CAR_WIDTH, FEATURE_NAMES
+from richpref.study import _credentials, _errors, _exports, _participants, answers, service
+from richpref.study.answers import PHASES
 from richpref.study.config import StudyConfig
 from richpref.study.service import (
     InvalidAnswerError,
@@ -51,11 +55,13 @@ def test_a_participant_goes_through_every_phase(make_study):
         (b, k) for b in state["blocks"] for k in range(n)
     ]
     assert state["phase"] == "validation" and state["total"] == SMALL_STUDY.validation_items
+    phases = [seen[0]["phase"], state["phase"]]
     while state["phase"] == "validation":
         state = study.answer_validation(token, state["position"], "left", [7] * 4, [1] * 4)
     assert state["phase"] == "post"
-    assert study.answer_post(token, [1, 2, 3, 4, 5], "fine")["phase"] == "done"
-    tables = export_tables(study._sessions)
+    phases += [state["phase"], study.answer_post(token, [1, 2, 3, 4, 5], "fine")["phase"]]
+    assert phases == list(PHASES) == ["training", "validation", "post", "done"]
+    tables = export_tables(study.sessions)
     assert len(tables["training"]) == 2 * n and tables["training"]["answered_at"].notna().all()
     assert len(tables["validation"]) == SMALL_STUDY.validation_items
     assert tables["post"][["q1", "q5"]].values.tolist() == [[1, 5]]
@@ -88,7 +94,7 @@ def assert_each_shown_query_maximises(study, domain, objective, *, participants,
         )
     hyps = domain.hypotheses.tolist()
     uniform = [1.0 / len(hyps)] * len(hyps)
-    training = export_tables(study._sessions)["training"]
+    training = export_tables(study.sessions)["training"]
     for (_, block), rows in training.groupby(["participant", "block"]):
         model = study.config.model(block)
         answers, asked = [], set()
@@ -119,7 +125,7 @@ def test_sides_are_randomised_and_clicks_map_to_the_right_trajectory(make_study,
     study = make_study(StudyConfig(queries_per_block=8, validation_items=2))
     token, _ = study.create_participant()
     seen, _ = answer_training(study, token, lambda s: ("right", "unknown"))
-    training = export_tables(study._sessions)["training"]
+    training = export_tables(study.sessions)["training"]
     assert set(training["a_on_left"]) == {True, False}
     # Clicking "right" chose B when A was on the left, and A otherwise.
     expected = ["B" if left else "A" for left in training["a_on_left"]]
@@ -154,7 +160,7 @@ def test_resubmitting_is_idempotent_and_changing_is_refused(make_study):
         study.answer_validation(token, 0, "left", [4] * 4, [4] * 4)
     with pytest.raises(WrongItemError):
         study.answer_post(token, [4] * 5)
-    assert len(export_tables(study._sessions)["training"]) == 2  # nothing else was written
+    assert len(export_tables(study.sessions)["training"]) == 2  # nothing else was written
 
 
 @pytest.mark.parametrize(
@@ -202,7 +208,7 @@ def test_validation_shows_each_blocks_map_trajectories(make_study, study_domain)
     _, state = answer_training(
         study, token, lambda s: ("left", [*FEATURE_NAMES, "unknown"][rng.integers(8)])
     )
-    tables = export_tables(study._sessions)
+    tables = export_tables(study.sessions)
     training = tables["training"]
     for block in ("rich", "comparison"):
         rows = training[training.block == block].sort_values("position")
@@ -231,7 +237,7 @@ def test_validation_shows_each_blocks_map_trajectories(make_study, study_domain)
     assert np.allclose(item["left_features"], study_domain.test_features[h, first["situation"]])
     assert np.allclose(item["left"], study.paths.test[h, first["situation"]], atol=1e-6)
     state = study.answer_validation(token, 0, "left", [7, 7, 7, 7], [1, 2, 3, 4])
-    stored = export_tables(study._sessions)["validation"].iloc[0]
+    stored = export_tables(study.sessions)["validation"].iloc[0]
     assert stored["chosen"] == left
     right = "comparison" if left == "rich" else "rich"
     assert [stored[f"{left}_q{k}"] for k in range(1, 5)] == [7, 7, 7, 7]
@@ -259,13 +265,13 @@ def test_tokens_are_stored_hashed_and_deletion_cascades(make_study, tmp_path):
     token, code = study.create_participant()
     other, _ = study.create_participant()
     answer_training(study, token)
-    study._sessions.kw["bind"].dispose()
+    study.sessions.kw["bind"].dispose()
     raw = b"".join(p.read_bytes() for p in tmp_path.glob("s.db*"))
     assert token.encode() not in raw
     study.delete_participant(code)
     with pytest.raises(UnknownParticipantError):
         study.state(token)
-    tables = export_tables(study._sessions)
+    tables = export_tables(study.sessions)
     assert code not in set(tables["training"]["participant"])
     assert len(tables["participants"]) == 1 and study.state(other)["phase"] == "training"
     with sqlite3.connect(tmp_path / "s.db") as db:
@@ -299,9 +305,50 @@ def test_config_round_trips_and_validates():
     with pytest.raises(ValueError, match="comparison-only"):
         StudyConfig(comparison_model=StudyConfig().rich_model)
     with pytest.raises(ValueError, match="acquisition"):
-        StudyConfig(acquisition="random")
+        StudyConfig(acquisition="no_such_objective")
     with pytest.raises(ValueError, match="not a study config"):
         StudyConfig.from_json("{}")
+
+
+def test_the_config_refuses_an_unknown_block():
+    config = StudyConfig()
+    assert [config.model(b).query for b in ("comparison", "rich")] == ["comparison", "rich"]
+    with pytest.raises(ValueError, match=r"one of \('comparison', 'rich'\), got 'both'"):
+        config.model("both")
+
+
+def test_meta_sends_the_world_modules_car_size(make_study):
+    world = make_study().meta()["world"]
+    assert (world["car_length"], world["car_width"]) == (CAR_LENGTH, CAR_WIDTH)
+
+
+def _defined_names(module) -> set[str]:
+    """The public names a module defines itself (not those it imports)."""
+    tree = ast.parse(inspect.getsource(module))
+    names = set()
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef | ast.ClassDef):
+            names.add(node.name)
+        elif isinstance(node, ast.Assign):
+            names.update(t.id for t in node.targets if isinstance(t, ast.Name))
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            names.add(node.target.id)
+    return {name for name in names if not name.startswith("_")}
+
+
+@pytest.mark.parametrize(
+    "module", [_credentials, _errors, _exports, _participants, answers], ids=lambda m: m.__name__
+)
+def test_the_service_re_exports_every_public_name_of_its_modules(module):
+    names = _defined_names(module) - {"ADMIN_PASSWORD", "PHASES"}  # internal, and answers'
+    assert names <= set(service.__all__), names - set(service.__all__)
+    for name in names:
+        assert getattr(service, name) is getattr(module, name)
+
+
+def test_the_services_errors_know_nothing_of_http():
+    for error in (_errors.StudyError, InvalidAnswerError, UnknownParticipantError, WrongItemError):
+        assert not hasattr(error, "status") and not hasattr(error("x"), "status")
 
 
 def test_passwords_are_salted_scrypt():
@@ -323,9 +370,9 @@ def test_simulated_participants_complete_the_study(make_study):
     assert people["completed_at"].notna().all() and people["simulated"].all()
     assert (people["training_answered"] == 2 * SMALL_STUDY.queries_per_block).all()
     # The same seed gives the same answers.
-    again = make_study(db=study._sessions.kw["bind"].url.database + "-2")
+    again = make_study(db=study.sessions.kw["bind"].url.database + "-2")
     run_participant(again, participant_for(again.domain, 0))
-    a = export_tables(study._sessions)["training"]
-    b = export_tables(again._sessions)["training"]
+    a = export_tables(study.sessions)["training"]
+    b = export_tables(again.sessions)["training"]
     columns = ["block", "position", "query_index", "choice", "feature"]
     assert a[a.participant == codes[0]][columns].reset_index(drop=True).equals(b[columns])

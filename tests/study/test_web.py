@@ -7,9 +7,15 @@ import pytest
 from fastapi.testclient import TestClient
 from tests.study.conftest import SMALL_STUDY
 
-from richpref.study.service import export_tables
+from richpref.study.service import (
+    InvalidAnswerError,
+    StudyError,
+    UnknownParticipantError,
+    WrongItemError,
+    export_tables,
+)
 from richpref.study.simulate import http_participant, participant_for
-from richpref.study.web import create_app
+from richpref.study.web import ERROR_STATUS, create_app, error_status
 
 
 @pytest.fixture
@@ -45,7 +51,7 @@ def test_a_simulated_participant_completes_the_study_over_http(client, study):
     token = http_participant(client, participant_for(study.domain, 0))
     state = client.get("/api/state", headers={"X-Participant-Token": token}).json()
     assert state["phase"] == "done"
-    tables = export_tables(study._sessions)
+    tables = export_tables(study.sessions)
     assert tables["training"]["answered_at"].notna().sum() == 2 * SMALL_STUDY.queries_per_block
 
 
@@ -74,7 +80,7 @@ def test_bad_answers_get_a_clear_4xx_and_change_nothing(client, study, body, sta
     assert response.status_code == status
     assert response.json()["detail"]
     assert client.get("/api/state", headers=headers).json() == before
-    assert export_tables(study._sessions)["training"]["answered_at"].isna().all()
+    assert export_tables(study.sessions)["training"]["answered_at"].isna().all()
 
 
 def test_malformed_bodies_and_tokens(client):
@@ -189,3 +195,18 @@ def test_http_participant_reports_errors():
         pytest.raises(RuntimeError, match="500 boom"),
     ):
         http_participant(client, None)
+
+
+def test_the_web_app_maps_each_study_error_to_its_status():
+    class Subclass(WrongItemError):
+        pass
+
+    errors = [
+        UnknownParticipantError("x"),
+        WrongItemError("x"),
+        InvalidAnswerError("x"),
+        StudyError("x"),
+        Subclass("x"),
+    ]
+    assert [error_status(error) for error in errors] == [404, 409, 422, 400, 409]
+    assert set(ERROR_STATUS) == {StudyError, *(type(e) for e in errors[:3])}

@@ -8,12 +8,16 @@ that P(theta_GT) is defined. Uniform samples on the sphere are offered too.
 from __future__ import annotations
 
 import itertools
+from typing import Literal
 
 import numpy as np
 
 from richpref.driving.world import FEATURE_NAMES
 
 GRID_VALUES = (-1.0, -0.75, -0.5, -0.25, 0.25, 0.5, 0.75, 1.0)
+
+HypothesisSet = Literal["grid", "sphere"]
+"""The hypothesis sets: the authors' plausible grid or uniform on the sphere."""
 
 
 def plausible(weights: np.ndarray) -> np.ndarray:
@@ -61,6 +65,10 @@ def sphere_hypotheses(num: int, num_features: int = 7, *, seed: int = 0) -> np.n
     """``num`` hypotheses uniform on the unit sphere, ``(num, num_features)``."""
     points = np.random.default_rng(seed).normal(size=(num, num_features))
     return points / np.linalg.norm(points, axis=1, keepdims=True)
+
+
+HYPOTHESIS_SETS = {"grid": grid_hypotheses, "sphere": sphere_hypotheses}
+"""Each :data:`HypothesisSet`'s sampler, called as ``sampler(num, seed=seed)``."""
 
 
 def choose_ground_truths(num_hypotheses: int, num: int = 20, *, seed: int = 0) -> np.ndarray:

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal, get_args
 
 import jax
 import jax.numpy as jnp
@@ -50,7 +51,7 @@ import numpy as np
 
 from richpref.driving.dynamics import rollout
 from richpref.driving.features import trajectory_features
-from richpref.driving.hypotheses import choose_ground_truths, grid_hypotheses, sphere_hypotheses
+from richpref.driving.hypotheses import HYPOTHESIS_SETS, HypothesisSet, choose_ground_truths
 from richpref.driving.optimizer import Solution, optimize_trajectories
 from richpref.driving.scenarios import Environments, generate_environments, with_start_states
 from richpref.driving.world import World
@@ -60,6 +61,15 @@ FORWARD_TOL = 1e-3
 
 Progress = Callable[[str, int, int], None]
 """``progress(stage, done, total)``: called as work completes."""
+
+DeltaNormalization = Literal["unit", "clip", "max"]
+"""How each query's scaled difference is brought to norm at most one (module docstring)."""
+
+_NORMALIZATIONS = {  # norms (P,) -> (each query's divisor (P,), the regret tables' norm)
+    "unit": lambda norms: (norms, 1.0),
+    "clip": lambda norms: (np.maximum(1, norms), 1.0),
+    "max": lambda norms: (np.full_like(norms, norms.max()), float(norms.max())),
+}
 
 
 @dataclass(frozen=True)
@@ -104,12 +114,12 @@ class DomainConfig:
     num_test_envs: int = 10
     test_starts_per_env: int = 4
     num_hypotheses: int = 2000
-    hypotheses: str = "grid"
+    hypotheses: HypothesisSet = "grid"
     num_plausible: int = 19
     min_plausible_fraction: float = 0.9
     num_truths: int = 20
     min_delta_norm: float = 0.1
-    delta_normalization: str = "unit"
+    delta_normalization: DeltaNormalization = "unit"
     scale_samples: int = 1000
     max_plausible_candidates: int = 2000
     seed: int = 0
@@ -134,13 +144,12 @@ class DomainConfig:
             raise ValueError(f"num_plausible must be an integer >= 2, got {self.num_plausible!r}.")
         if not 0 < self.min_plausible_fraction <= 1:
             raise ValueError("min_plausible_fraction must be in (0, 1].")
-        if self.delta_normalization not in ("unit", "clip", "max"):
-            raise ValueError(
-                "delta_normalization must be 'unit', 'clip' or 'max', "
-                f"got {self.delta_normalization!r}."
-            )
-        if self.hypotheses not in ("grid", "sphere"):
-            raise ValueError(f"hypotheses must be 'grid' or 'sphere', got {self.hypotheses!r}.")
+        choices = {"delta_normalization": DeltaNormalization, "hypotheses": HypothesisSet}
+        for name, kind in choices.items():
+            allowed, value = get_args(kind), getattr(self, name)
+            if value not in allowed:
+                listed = ", ".join(map(repr, allowed[:-1])) + f" or {allowed[-1]!r}"
+                raise ValueError(f"{name} must be {listed}, got {value!r}.")
         if self.num_truths > self.num_hypotheses:
             raise ValueError("num_truths must not exceed num_hypotheses.")
 
@@ -197,12 +206,12 @@ class DrivingDomain:
 
     def query_states(self, query: int) -> tuple[np.ndarray, np.ndarray]:
         """States of trajectories A and B of a query, each ``(T, 4)``."""
-        env = self.query_env[query]
-        start = jnp.asarray(self.train.starts[env], jnp.float32)
-        return tuple(
-            np.asarray(rollout(start, jnp.asarray(u, jnp.float32), self.config.world))
-            for u in self.query_controls(query)
+        starts = np.repeat(self.train.starts[self.query_env[query]][None], 2, axis=0)
+        controls = np.stack(self.query_controls(query))
+        states = rollout_batch(
+            jnp.asarray(starts, jnp.float32), jnp.asarray(controls, jnp.float32), self.config.world
         )
+        return np.asarray(states[0]), np.asarray(states[1])
 
 
 _features_batch = jax.jit(jax.vmap(trajectory_features, in_axes=(0, 0, 0, None)), static_argnums=3)
@@ -305,22 +314,14 @@ def build_domain(
     test_envs = generate_environments(config.num_test_envs, world, seed=streams[1])
     test = with_start_states(test_envs, config.test_starts_per_env, world, seed=streams[2])
     scale = feature_scales(train, world, config.scale_samples, streams[3])
-    if config.hypotheses == "grid":
-        hypotheses = grid_hypotheses(config.num_hypotheses, seed=streams[4])
-    else:
-        hypotheses = sphere_hypotheses(config.num_hypotheses, seed=streams[4])
+    hypotheses = HYPOTHESIS_SETS[config.hypotheses](config.num_hypotheses, seed=streams[4])
     truths = choose_ground_truths(len(hypotheses), config.num_truths, seed=streams[5])
 
     plausible, controls, features = _plausible_rewards(hypotheses, train, scale, config, report)
     query_env, query_pair, delta = _pairs(features, scale, config.min_delta_norm)
     delta_norm = np.linalg.norm(delta, axis=1)
-    if config.delta_normalization == "max":
-        norm = float(delta_norm.max())
-        delta_phi = delta / norm
-    else:
-        norm = 1.0
-        divisor = delta_norm if config.delta_normalization == "unit" else np.maximum(1, delta_norm)
-        delta_phi = delta / divisor[:, None]
+    divisor, norm = _NORMALIZATIONS[config.delta_normalization](delta_norm)
+    delta_phi = delta / divisor[:, None]
 
     num_h, num_s = len(hypotheses), len(test)
     test_features = np.empty((num_h, num_s, 7))

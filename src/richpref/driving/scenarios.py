@@ -141,6 +141,8 @@ def with_start_states(
 
 
 def _roll(starts: np.ndarray, controls: np.ndarray, world: World) -> np.ndarray:
+    # Not jitted like pool.rollout_batch: jit changes float32 results in the last bit, and
+    # every built domain's numbers depend on these paths.
     fn = jax.vmap(rollout, in_axes=(0, 0, None))
     return np.asarray(
         fn(jnp.asarray(starts, jnp.float32), jnp.asarray(controls, jnp.float32), world),

@@ -15,6 +15,7 @@ import pandas as pd
 from scipy.stats import spearmanr
 
 from richpref.experiments.statistics import HIGHER_IS_BETTER, format_p
+from richpref.paper import PILOT_BETA_C_RICH
 
 
 @dataclass(frozen=True)
@@ -153,8 +154,8 @@ def evaluate(stats: pd.DataFrame, results: pd.DataFrame) -> pd.DataFrame:
                 stats,
                 f"noisy-control-{measure}",
                 f"Control (not in the paper): rich queries {words[measure]} than comparison-only "
-                "queries answered with the rich block's beta_c = 5.65, i.e. the feature answers "
-                "help beyond the pilot's more accurate rich-block comparisons.",
+                f"queries answered with the rich block's beta_c = {PILOT_BETA_C_RICH:g}, i.e. the "
+                "feature answers help beyond the pilot's more accurate rich-block comparisons.",
                 "not tested in the paper",
                 "noisy",
                 "comparison-betac=5.65",

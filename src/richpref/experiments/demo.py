@@ -1,84 +1,31 @@
 """The demo: oracle and noisy simulated users teaching the random toy domain.
 
-Four conditions (comparison-only vs rich queries, each with an oracle and with a noisy user at
-the paper's pilot-estimated noise), every run advanced together by one batched learner, and
-the four measures averaged over runs after every query.
+The ``oracle`` and ``noisy`` presets' comparison-only and rich arms (volume removal), run by
+the experiments' :func:`~richpref.experiments.runner.execute` on a toy domain instead of the
+driving one; the four measures after every query.
 """
 
 from __future__ import annotations
 
-import math
+import dataclasses
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
-from richpref.experiments.users import answer_batch, make_users
-from richpref.learning import Learner, ObservationModel, all_measures
+from richpref.experiments.presets import Arm, get_preset
+from richpref.experiments.runner import Task, execute
+from richpref.paper import MEASURES
 from richpref.toy import ToyDomain, make_toy_domain
 
-MEASURES = ("p_truth", "close_mass", "map_alignment", "regret")
 
-
-@dataclass(frozen=True)
-class Condition:
-    """One arm: how the simulated user answers and how the learner models it."""
-
-    name: str
-    user: ObservationModel
-    learner: ObservationModel
-    acquisition: str = "volume_removal"
-
-
-def demo_conditions() -> list[Condition]:
-    """The oracle (beta = inf) and noisy (beta_c = 1.6 / 5.65, beta_f = 2.5) arms."""
-    inf = math.inf
-    oracle_c = ObservationModel("comparison", beta_c=inf)
-    oracle_r = ObservationModel("rich", beta_c=inf, beta_f=inf)
-    noisy_c = ObservationModel("comparison", beta_c=1.6)
-    noisy_r = ObservationModel("rich", beta_c=5.65, beta_f=2.5)
+def demo_conditions() -> list[Arm]:
+    """The ``oracle`` and ``noisy`` presets' two volume-removal arms, named ``"noisy rich"`` etc."""
     return [
-        Condition("oracle comparison", oracle_c, oracle_c),
-        Condition("oracle rich", oracle_r, oracle_r),
-        Condition("noisy comparison", noisy_c, noisy_c),
-        Condition("noisy rich", noisy_r, noisy_r),
+        dataclasses.replace(arm, name=f"{preset} {arm.name}")
+        for preset in ("oracle", "noisy")
+        for arm in get_preset(preset).arms
+        if arm.name in ("comparison", "rich")
     ]
-
-
-def run_condition(
-    condition: Condition, domain: ToyDomain, *, num_queries: int, num_runs: int, seed: int
-) -> dict[str, np.ndarray]:
-    """Runs ``num_runs`` runs of one condition, cycling through the domain's ground truths.
-
-    Returns:
-        Each measure's values, shape ``(num_queries + 1, num_runs)`` (row t: after t answers).
-    """
-    truth_index = domain.truths[np.arange(num_runs) % domain.truths.size]
-    users = make_users(condition.user, domain.hypotheses[truth_index], seed)
-    learner = Learner(
-        domain.hypotheses,
-        domain.delta_phi,
-        condition.learner,
-        condition.acquisition,
-        num_runs=num_runs,
-        seed=seed,
-    )
-    history = {name: [] for name in MEASURES}
-
-    def record() -> None:
-        values = all_measures(
-            learner.probabilities, domain.hypotheses, truth_index, domain.test_features
-        )
-        for name in MEASURES:
-            history[name].append(values[name])
-
-    record()
-    for _ in range(num_queries):
-        queries = learner.select()
-        choices, features = answer_batch(users, domain.delta_phi[queries])
-        learner.observe(choices, features)
-        record()
-    return {name: np.array(values) for name, values in history.items()}
 
 
 def run_demo(
@@ -87,26 +34,33 @@ def run_demo(
     num_runs: int = 20,
     seed: int = 0,
     domain: ToyDomain | None = None,
-    on_condition: Callable[[Condition], None] | None = None,
+    on_condition: Callable[[Arm], None] | None = None,
 ) -> dict[str, dict[str, np.ndarray]]:
     """Runs every demo condition on the toy domain.
 
     Args:
         num_queries: answers per run.
-        num_runs: runs per condition (ground truths cycle through the domain's).
-        seed: seeds the domain (unless given) and the users.
+        num_runs: runs per condition; run ``r`` teaches the domain's ground truth
+            ``r % num_truths`` with seed ``seed + r // num_truths``.
+        seed: seeds the domain (unless given) and the runs.
         domain: the domain; a default toy domain from ``seed`` if omitted.
         on_condition: called after each condition finishes (for progress display).
 
     Returns:
-        ``{condition name: {measure: (num_queries + 1, num_runs) array}}``.
+        ``{condition name: {measure: (num_queries + 1, num_runs) array}}`` (row t: after t
+        answers).
     """
     domain = domain or make_toy_domain(seed=seed)
+    runs = np.arange(num_runs)
+    truths = tuple(int(t) for t in domain.truths[runs % domain.truths.size])
+    seeds = tuple(int(s) for s in seed + runs // domain.truths.size)
     results = {}
-    for index, condition in enumerate(demo_conditions()):
-        results[condition.name] = run_condition(
-            condition, domain, num_queries=num_queries, num_runs=num_runs, seed=seed + index
-        )
+    for arm in demo_conditions():
+        task = Task("demo", arm, truths, seeds, num_queries, artifact="", domain_hash="toy")
+        table = execute(task, domain).measures  # rows ordered by step, then run
+        results[arm.name] = {
+            m: table[m].to_numpy().reshape(num_queries + 1, num_runs) for m in MEASURES
+        }
         if on_condition is not None:
-            on_condition(condition)
+            on_condition(arm)
     return results

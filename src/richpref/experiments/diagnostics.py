@@ -14,7 +14,7 @@ import pandas as pd
 from richpref.driving.pool import DrivingDomain
 from richpref.driving.world import FEATURE_NAMES
 from richpref.experiments.presets import Arm
-from richpref.learning import observation_log_likelihood
+from richpref.learning.belief import replay
 
 RUN_CHUNK = 128
 """Runs replayed together."""
@@ -42,16 +42,16 @@ def final_maps(table: pd.DataFrame, arm: Arm, domain: DrivingDomain) -> pd.DataF
     choices = answered["choice"].to_numpy().reshape(shape)
     features = answered["feature"].to_numpy().reshape(shape)
     log_belief = np.zeros((len(keys), domain.hypotheses.shape[0]))
-    for start in range(0, len(keys), RUN_CHUNK):  # bounds the (H, runs, 2, d) temporaries
+    for start in range(0, len(keys), RUN_CHUNK):  # bounds the (runs, H, 2, d) temporaries
         rows = slice(start, start + RUN_CHUNK)
-        for step in range(queries.shape[1]):
-            log_belief[rows] += observation_log_likelihood(
-                arm.learner,
-                domain.hypotheses,
-                domain.delta_phi[queries[rows, step]],
-                choices[rows, step],
-                features[rows, step],
-            )
+        log_belief[rows] = replay(
+            arm.learner,
+            domain.hypotheses,
+            domain.delta_phi,
+            queries[rows],
+            choices[rows],
+            features[rows],
+        )
     last = table[table.step == table.step.max()].set_index(["truth", "seed"])
     return pd.DataFrame(
         {

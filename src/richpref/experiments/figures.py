@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from richpref.experiments.statistics import MEASURES
+from richpref.paper import MEASURES, NOISY_BETA_F
 
 TITLES = {
     "p_truth": r"$P(\theta_{GT})$",
@@ -113,7 +113,7 @@ def sweep_figure(table: pd.DataFrame) -> Figure:
         stats["se"] = stats["std"].fillna(0.0) / np.sqrt(stats["count"])
         means = [stats.loc[a, "mean"] for a in sweep_arms]
         ses = [stats.loc[a, "se"] for a in sweep_arms]
-        ax.errorbar(xs, means, yerr=ses, marker="o", label=r"rich, $\beta^f_m=2.5$")
+        ax.errorbar(xs, means, yerr=ses, marker="o", label=rf"rich, $\beta^f_m={NOISY_BETA_F:g}$")
         for ref, style in (("comparison", "--"), ("rich-oracle", ":")):
             if ref in stats.index:
                 ax.axhline(stats.loc[ref, "mean"], ls=style, color="grey", label=ref)

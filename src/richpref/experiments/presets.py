@@ -16,6 +16,14 @@ from dataclasses import dataclass, field
 
 from richpref.driving.pool import DomainConfig, OptimizerConfig
 from richpref.learning import ObservationModel
+from richpref.paper import (
+    FIG4_BETA_C_COMPARISON,
+    FIG4_BETA_C_RICH,
+    NOISY_BETA_F,
+    PILOT_BETA_C_COMPARISON,
+    PILOT_BETA_C_RICH,
+    PILOT_EPSILON,
+)
 
 INF = math.inf
 SCALES = ("quick", "paper")
@@ -112,10 +120,11 @@ def _with_extras(arms: list[Arm]) -> tuple[Arm, ...]:
 
 
 def _presets() -> dict[str, Preset]:
+    beta_c1, beta_c2, beta_f = PILOT_BETA_C_COMPARISON, PILOT_BETA_C_RICH, NOISY_BETA_F
     oracle_c, oracle_r = _comparison(INF), _rich(INF, INF)
-    noisy_c, noisy_r = _comparison(1.6), _rich(5.65, 2.5)
-    fig4_c, fig4_r = _comparison(5.0), _rich(2.0, 2.5)
-    epsilon = 0.066
+    noisy_c, noisy_r = _comparison(beta_c1), _rich(beta_c2, beta_f)
+    fig4_c, fig4_r = _comparison(FIG4_BETA_C_COMPARISON), _rich(FIG4_BETA_C_RICH, beta_f)
+    skipping = _rich(beta_c2, beta_f, PILOT_EPSILON)
     sweep = (0.0, 0.5, 1.0, 2.5, 5.0, 10.0, INF)
     presets = [
         Preset(
@@ -127,57 +136,50 @@ def _presets() -> dict[str, Preset]:
         Preset(
             "noisy",
             "Noisy users at the pilot-estimated noise, modelled exactly: comparison-only "
-            "beta_c = 1.6; rich beta_c = 5.65, beta_f = 2.5 (Fig. 3).",
+            f"beta_c = {beta_c1:g}; rich beta_c = {beta_c2:g}, beta_f = {beta_f:g} (Fig. 3).",
             (
                 *_with_extras([_same("comparison", noisy_c), _same("rich", noisy_r)]),
                 # A control the paper does not run: comparison-only queries answered as
                 # accurately as the rich block's comparisons, to separate the feature answers'
                 # contribution from the pilot's higher beta_c for rich queries.
-                _same("comparison-betac=5.65", _comparison(5.65)),
+                _same("comparison-betac=5.65", _comparison(beta_c2)),
                 # Another: users (and the model) naming a feature whose weighted difference
                 # favours their choice (the sign-consistent score described after eq. 5),
                 # which tells the learner the sign of a weight as well as its size.
-                _same(
-                    "rich-signed",
-                    ObservationModel("rich", beta_c=5.65, beta_f=2.5, feature_score="signed"),
-                ),
+                _same("rich-signed", dataclasses.replace(noisy_r, feature_score="signed")),
             ),
             {"quick": Scale(6, 4, 30), "paper": Scale(20, 100, 40)},
         ),
         Preset(
             "noisy_fig4",
-            "The noisy scatter figure's caption values (Fig. 4): beta^c1 = 5 for comparison-only "
-            "and beta^c2 = 2 for rich queries, beta_f = 2.5; taken literally from the caption, "
+            "The noisy scatter figure's caption values (Fig. 4): beta^c1 = "
+            f"{FIG4_BETA_C_COMPARISON:g} for comparison-only and beta^c2 = {FIG4_BETA_C_RICH:g} "
+            f"for rich queries, beta_f = {beta_f:g}; taken literally from the caption, "
             "which reverses the pilot's ordering of the two beta_c.",
             (_same("comparison", fig4_c), _same("rich", fig4_r)),
             {"quick": Scale(6, 4, 30), "paper": Scale(20, 100, 40)},
         ),
         Preset(
             "beta_sweep",
-            "The simulated user's beta_f from 0 to inf with the model's beta_f = 2.5 and "
+            f"The simulated user's beta_f from 0 to inf with the model's beta_f = {beta_f:g} and "
             "noise-free comparisons (beta_c = inf for user and model); comparison-only and "
             "oracle rich queries for reference (Fig. 5).",
             (
                 _same("comparison", oracle_c),
-                *(Arm(f"rich-betaf_s={b:g}", _rich(INF, b), _rich(INF, 2.5)) for b in sweep),
+                *(Arm(f"rich-betaf_s={b:g}", _rich(INF, b), _rich(INF, beta_f)) for b in sweep),
                 _same("rich-oracle", oracle_r),
             ),
             {"quick": Scale(6, 3, 30), "paper": Scale(20, 20, 40)},
         ),
         Preset(
             "skip",
-            "'I don't know' (Figs. 6-7): noisy users (beta_c = 5.65, beta_f = 2.5) who never "
-            "skip, who skip with epsilon_s = 0.066, and the same with a learner that models "
-            "skipping (epsilon_m = epsilon_s, skip-aware objective eq. 10).",
+            f"'I don't know' (Figs. 6-7): noisy users (beta_c = {beta_c2:g}, beta_f = {beta_f:g}) "
+            f"who never skip, who skip with epsilon_s = {PILOT_EPSILON:g}, and the same with a "
+            "learner that models skipping (epsilon_m = epsilon_s, skip-aware objective eq. 10).",
             (
                 _same("no-skip", noisy_r),
-                Arm("skip-allowed", _rich(5.65, 2.5, epsilon), noisy_r),
-                Arm(
-                    "skip-modeled",
-                    _rich(5.65, 2.5, epsilon),
-                    _rich(5.65, 2.5, epsilon),
-                    "skip_volume_removal",
-                ),
+                Arm("skip-allowed", skipping, noisy_r),
+                Arm("skip-modeled", skipping, skipping, "skip_volume_removal"),
             ),
             {"quick": Scale(6, 4, 30), "paper": Scale(20, 25, 40)},
         ),

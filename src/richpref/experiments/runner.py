@@ -23,8 +23,9 @@ from richpref.driving.pool import DrivingDomain
 from richpref.experiments.presets import Arm, stable_hash
 from richpref.experiments.users import SimulatedUser, answer_batch
 from richpref.learning import NO_FEATURE, Learner, PoolScorer, all_measures
+from richpref.paper import MEASURES
+from richpref.toy import ToyDomain
 
-MEASURES = ("p_truth", "close_mass", "map_alignment", "regret")
 RESULTS_VERSION = 2
 """Part of every task key: bump it when a code change alters results, so old shards are redone."""
 
@@ -98,15 +99,20 @@ def _scorer(path: str, arm_learner, acquisition: str) -> PoolScorer:
     return PoolScorer(domain.hypotheses, domain.delta_phi, arm_learner, acquisition)
 
 
-def execute(task: Task) -> TaskResult:
+def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> TaskResult:
     """Runs a task and returns its tidy results.
+
+    Args:
+        task: the runs.
+        domain: a domain to run on instead of loading ``task.artifact`` (say, a toy domain).
 
     Returns:
         ``measures``: one row per run and query count, with the arm's fields, ``truth``,
         ``seed``, ``step``, the four measures, the query asked to reach that step, the answer,
         and the number of skips so far; ``beliefs``: final beliefs of the seed-0 runs.
     """
-    domain = _domain(task.artifact)
+    loaded = domain is None
+    domain = _domain(task.artifact) if loaded else domain
     arm = task.arm
     truths = np.asarray(task.truths, dtype=np.int64)
     entropy = arm_hash(arm)
@@ -120,8 +126,10 @@ def execute(task: Task) -> TaskResult:
         for t, seed in zip(truths, user_seeds, strict=True)
     ]
     common = {"num_runs": len(truths), "seed": list(learner_seeds)}
-    if arm.acquisition == "random":
-        learner = Learner(domain.hypotheses, domain.delta_phi, arm.learner, "random", **common)
+    if arm.acquisition == "random" or not loaded:
+        learner = Learner(
+            domain.hypotheses, domain.delta_phi, arm.learner, arm.acquisition, **common
+        )
     else:
         scorer = _scorer(task.artifact, arm.learner, arm.acquisition)
         learner = Learner(None, None, arm.learner, arm.acquisition, scorer=scorer, **common)
@@ -171,7 +179,7 @@ def execute(task: Task) -> TaskResult:
     return TaskResult(table, _final_beliefs(task, domain, learner.probabilities, truths))
 
 
-def _final_beliefs(task: Task, domain: DrivingDomain, probs: np.ndarray, truths) -> pd.DataFrame:
+def _final_beliefs(task: Task, domain, probs: np.ndarray, truths) -> pd.DataFrame:
     keep = np.flatnonzero(np.asarray(task.seeds) == 0)
     num_h = domain.hypotheses.shape[0]
     dots = domain.hypotheses[truths[keep]] @ domain.hypotheses.T  # (k, H)

@@ -17,7 +17,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pandas as pd
 
-MEASURES = ("p_truth", "close_mass", "map_alignment", "regret")
+from richpref.paper import MEASURES
+
 HIGHER_IS_BETTER = {"p_truth": True, "close_mass": True, "map_alignment": True, "regret": False}
 
 

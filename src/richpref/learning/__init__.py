@@ -7,9 +7,9 @@ pool of feature differences ``delta_phi`` ``(num_queries, num_features)``; no fi
 from richpref.learning import belief
 from richpref.learning.acquisition import (
     ACQUISITIONS,
-    RANDOM,
     Acquisition,
     InformationGain,
+    RandomSelection,
     SkipAwareVolumeRemoval,
     VolumeRemoval,
     get_acquisition,
@@ -29,15 +29,14 @@ from richpref.learning.observation import (
     CHOICE_A,
     CHOICE_B,
     NO_FEATURE,
+    AnswerTable,
     ObservationModel,
-    answer_log_probabilities,
+    answer_table,
     comparison_log_probabilities,
     feature_log_probabilities,
     feature_scores,
     observation_log_likelihood,
     sample_answer,
-    skip_indicator,
-    skip_probabilities,
 )
 from richpref.learning.scoring import PoolScorer
 
@@ -46,8 +45,8 @@ __all__ = [
     "CHOICE_A",
     "CHOICE_B",
     "NO_FEATURE",
-    "RANDOM",
     "Acquisition",
+    "AnswerTable",
     "BetaEstimate",
     "ImpossibleObservationError",
     "InformationGain",
@@ -55,10 +54,11 @@ __all__ = [
     "Observation",
     "ObservationModel",
     "PoolScorer",
+    "RandomSelection",
     "SkipAwareVolumeRemoval",
     "VolumeRemoval",
     "all_measures",
-    "answer_log_probabilities",
+    "answer_table",
     "belief",
     "close_mass",
     "comparison_log_probabilities",
@@ -73,6 +73,4 @@ __all__ = [
     "regret",
     "sample_answer",
     "score_queries",
-    "skip_indicator",
-    "skip_probabilities",
 ]

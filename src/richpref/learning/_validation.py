@@ -79,6 +79,18 @@ def check_beta(name: str, beta: float) -> float:
     return beta
 
 
+def check_literal(name: str, value: object, options: tuple[str, ...]) -> str:
+    """Validates a value of a ``Literal`` type: one of ``options``.
+
+    Raises:
+        ValueError: listing the valid values.
+    """
+    if not isinstance(value, str) or value not in options:
+        valid = ", ".join(repr(option) for option in options)
+        raise ValueError(f"{name} must be one of {valid}; got {value!r}.")
+    return value
+
+
 def check_indices(name: str, value: object, size: int, shape: tuple[int, ...]) -> np.ndarray:
     """Validates an integer index array of a given shape with entries in ``[0, size)``."""
     array = np.asarray(value)

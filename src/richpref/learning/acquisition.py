@@ -1,14 +1,17 @@
-"""Active query selection objectives (paper eqs. 6, 7, 9, 10, and information gain).
+r"""Active query selection objectives (paper eqs. 6, 7, 9, 10, information gain, random).
 
 Every objective here is linear in the belief up to a cheap final step: it needs only belief
 expectations of per-hypothesis quantities ("moments"),
 
-    m̄[r, q, k] = sum_theta b_r(theta) M[theta, q, k],
+.. math::
+
+    \bar m_{r,q,k} = \sum_\theta b_r(\theta)\, M_{\theta,q,k},
 
 followed by an elementwise ``score(m̄)``. An :class:`Acquisition` therefore says which moments
-``M`` it needs (shape ``(num_hypotheses, num_queries, num_moments)``, computed once per pool) and
-how to score them. :class:`richpref.learning.scoring.PoolScorer` caches ``M`` and evaluates
-``m̄`` for a batch of beliefs as one matrix product.
+``M`` it needs (shape ``(num_hypotheses, num_queries, num_moments)``, computed once per pool
+from :func:`~richpref.learning.observation.answer_probabilities`) and how to score them.
+:class:`richpref.learning.scoring.PoolScorer` caches ``M`` and evaluates ``m̄`` for a batch of
+beliefs as one matrix product. :data:`ACQUISITIONS` maps each objective's name to its class.
 """
 
 from __future__ import annotations
@@ -28,10 +31,22 @@ def _entropy_terms(p: np.ndarray) -> np.ndarray:
         return np.where(p > 0, -p * np.log(np.where(p > 0, p, 1.0)), 0.0)
 
 
+def _flat(p: np.ndarray) -> np.ndarray:
+    """``(num_hypotheses, num_queries, ...)`` to ``(num_hypotheses, num_queries, -1)``."""
+    return p.reshape(p.shape[0], p.shape[1], -1)
+
+
 class Acquisition:
-    """Base class of a query-selection objective expressed through belief moments."""
+    """Base class of a query-selection objective expressed through belief moments.
+
+    Attributes:
+        name: the objective's name in :data:`ACQUISITIONS`.
+        uses_scores: whether a learner selects the best-scoring query (``True``) or draws
+            uniformly among the unasked ones with each run's random stream (``False``).
+    """
 
     name: ClassVar[str]
+    uses_scores: ClassVar[bool] = True
 
     def check(self, model: ObservationModel) -> None:
         """Raises ``ValueError`` if this objective cannot be used with ``model``."""
@@ -53,12 +68,39 @@ class Acquisition:
 
 @dataclass(frozen=True)
 class VolumeRemoval(Acquisition):
-    """Expected volume removed, eq. 7 with eq. 6: ``sum_a p̄_a (1 - p̄_a)``.
+    r"""Expected volume removed, eq. 7 with eq. 6.
 
-    With ``V(q, a) = E_theta[1 - P(a | theta, q)] = 1 - p̄_a``, the objective
-    ``E_theta sum_a P(a | theta, q) V(q, a)`` equals ``sum_a p̄_a (1 - p̄_a)`` where
-    ``p̄_a = E_b P(a | theta, q)``. The answers are the model's: two choices for comparison
-    queries, ``2 * num_features`` (choice, feature) pairs for rich queries. Skips are ignored.
+    With the volume ``V(q, a) = E_b[1 - P(a | theta, q)] = 1 - p̄_a`` left after answer ``a``
+    (eq. 6), the expected volume removed is
+
+    .. math::
+
+        \mathbb{E}_{\theta \sim b} \sum_a P(a \mid \theta, q)\, V(q, a)
+        = \sum_a \bar p_a (1 - \bar p_a),
+        \qquad \bar p_a = \mathbb{E}_{\theta \sim b} P(a \mid \theta, q).
+
+    The answers ``a`` are the model's: two choices for comparison queries (eq. 3),
+    ``2 * num_features`` (choice, feature) pairs for rich queries (eq. 5). Skips are ignored.
+    Moments: ``P(a | theta, q)``, shape ``(num_hypotheses, num_queries, 2 F)`` with ``F = 1``
+    for comparison and ``num_features`` for rich models; scores ``(..., num_queries)``.
+
+    Examples:
+        Two hypotheses that disagree on query 0 and agree on query 1; a user with no noise:
+
+        >>> import math
+        >>> import numpy as np
+        >>> from richpref.learning import ObservationModel, VolumeRemoval, score_queries
+        >>> hypotheses = np.array([[1.0, 0.0], [0.0, 1.0]])  # (num_hypotheses, num_features)
+        >>> pool = np.array([[1.0, -1.0], [1.0, 1.0]])  # (num_queries, num_features)
+        >>> model = ObservationModel("comparison", beta_c=math.inf)
+        >>> VolumeRemoval().moments(model, hypotheses, pool).shape
+        (2, 2, 2)
+        >>> score_queries(VolumeRemoval(), model, hypotheses, pool, np.array([0.5, 0.5]))
+        array([0.5, 0. ])
+
+    References:
+        Basu, Singhal & Dragan, *Learning from Richer Human Guidance*, HRI 2018, eqs. 6-7;
+        Sadigh et al., *Active Preference-Based Learning of Reward Functions*, RSS 2017.
     """
 
     name: ClassVar[str] = "volume_removal"
@@ -69,8 +111,7 @@ class VolumeRemoval(Acquisition):
 
     def moments(self, model, hypotheses, delta_phi):
         """See :meth:`Acquisition.moments`."""
-        p, _ = answer_probabilities(model, hypotheses, delta_phi)
-        return p.reshape(p.shape[0], p.shape[1], -1)
+        return _flat(answer_probabilities(model, hypotheses, delta_phi)[0])
 
     def score(self, model, expected):
         """See :meth:`Acquisition.score`."""
@@ -79,12 +120,38 @@ class VolumeRemoval(Acquisition):
 
 @dataclass(frozen=True)
 class SkipAwareVolumeRemoval(Acquisition):
-    """The skip-aware objective of eq. 10, with P(skip) from eq. 8 and V^skip from eq. 9.
+    r"""The skip-aware objective of eq. 10, with P(skip) from eq. 8 and V^skip from eq. 9.
 
-    ``E_theta sum_c P(c|theta) [S_c(theta) V^skip(c) + (1 - S_c(theta)) sum_f P(f|c,theta) V(c,f)]``
-    with ``V^skip(c) = 1 - p̄_c`` and ``V(c, f) = 1 - p̄_{c,f}``. ``S`` depends on the choice
-    only for the ``"signed"`` feature score; otherwise this is eq. 10 exactly as printed. Both
-    volumes use the unconditioned belief expectations, as the paper writes them.
+    .. math::
+
+        \mathbb{E}_{\theta \sim b} \sum_c P(c \mid \theta, q) \Bigl[ S_c(\theta)\,
+        V^{skip}(q, c) + \bigl(1 - S_c(\theta)\bigr) \sum_f P(f \mid c, \theta, q)\,
+        V(q, c, f) \Bigr]
+
+    with ``V^skip(q, c) = 1 - p̄_c`` and ``V(q, c, f) = 1 - p̄_{c,f}``, both from the
+    unconditioned belief expectations as the paper writes them. ``S_c(theta)`` is eq. 8's skip
+    indicator; it depends on the choice only for the ``"signed"`` feature score, otherwise
+    this is eq. 10 exactly as printed. Needs a rich model with ``epsilon``. Moments: ``P(c,
+    f)``, ``(1 - S_c) P(c, f)`` and ``S_c P(c)``, shape ``(num_hypotheses, num_queries, 4
+    num_features + 2)``; scores ``(..., num_queries)``.
+
+    Examples:
+        Query 1's small difference makes every feature answer nearly uniform: the user says
+        "I don't know" (eq. 8), so it removes less volume than plain volume removal expects.
+
+        >>> import numpy as np
+        >>> from richpref.learning import ObservationModel, score_queries
+        >>> hypotheses = np.array([[0.6, 0.8], [0.8, -0.6]])
+        >>> pool = np.array([[2.0, 0.5], [0.1, -0.1]])
+        >>> model = ObservationModel("rich", beta_c=2.0, beta_f=2.0, epsilon=0.1)
+        >>> belief = np.array([0.5, 0.5])
+        >>> score_queries("skip_volume_removal", model, hypotheses, pool, belief).round(4)
+        array([0.291 , 0.4982])
+        >>> score_queries("volume_removal", model, hypotheses, pool, belief).round(4)
+        array([0.291 , 0.7491])
+
+    References:
+        Basu, Singhal & Dragan, *Learning from Richer Human Guidance*, HRI 2018, eqs. 8-10.
     """
 
     name: ClassVar[str] = "skip_volume_removal"
@@ -103,17 +170,9 @@ class SkipAwareVolumeRemoval(Acquisition):
 
     def moments(self, model, hypotheses, delta_phi):
         """See :meth:`Acquisition.moments`."""
-        p, skip = answer_probabilities(model, hypotheses, delta_phi, with_skip=True)
-        p_choice = p.sum(axis=-1)
-        num_h, num_q = p.shape[:2]
-        return np.concatenate(
-            [
-                p.reshape(num_h, num_q, -1),
-                ((1.0 - skip)[..., None] * p).reshape(num_h, num_q, -1),
-                skip * p_choice,
-            ],
-            axis=-1,
-        )
+        p, skip = answer_probabilities(model, hypotheses, delta_phi)
+        answered = (1.0 - skip)[..., None] * p
+        return np.concatenate([_flat(p), _flat(answered), skip * p.sum(axis=-1)], axis=-1)
 
     def score(self, model, expected):
         """See :meth:`Acquisition.score`."""
@@ -130,10 +189,35 @@ class SkipAwareVolumeRemoval(Acquisition):
 
 @dataclass(frozen=True)
 class InformationGain(Acquisition):
-    """Mutual information between the answer and theta: ``H(p̄) - E_b H(P(. | theta, q))``.
+    r"""Mutual information between the answer and theta.
 
-    The answers are the model's full answer distribution. For a rich model with ``epsilon``,
-    "I don't know" is an answer of its own: ``P(c, f) (1 - S_c)`` and ``P(c, skip) = P(c) S_c``.
+    .. math::
+
+        I(a; \theta) = H\bigl(\bar p\bigr) - \mathbb{E}_{\theta \sim b}\,
+        H\bigl(P(\cdot \mid \theta, q)\bigr),
+        \qquad H(p) = -\sum_a p_a \log p_a .
+
+    The answers are the model's full answer distribution (eq. 3 or 5). For a rich model with
+    ``epsilon``, "I don't know" is an answer of its own: ``P(c, f) (1 - S_c)`` and
+    ``P(c, skip) = P(c) S_c`` (eq. 8). Moments: each answer's probability and the
+    hypothesis' own answer entropy, shape ``(num_hypotheses, num_queries, num_answers + 1)``;
+    scores ``(..., num_queries)``, in nats, between 0 and ``log(num_answers)``.
+
+    Examples:
+        Query 0 splits two equally likely hypotheses perfectly: one bit, ``log 2`` nats.
+
+        >>> import math
+        >>> import numpy as np
+        >>> from richpref.learning import InformationGain, ObservationModel, score_queries
+        >>> hypotheses = np.array([[1.0, 0.0], [0.0, 1.0]])
+        >>> pool = np.array([[1.0, -1.0], [1.0, 1.0]])
+        >>> model = ObservationModel("comparison", beta_c=math.inf)
+        >>> score_queries(InformationGain(), model, hypotheses, pool, np.array([0.5, 0.5]))
+        array([0.69314718, 0.        ])
+
+    References:
+        Houlsby et al., *Bayesian Active Learning for Classification and Preference
+        Learning*, 2011; an alternative to the paper's eq. 7 (Basu et al., HRI 2018).
     """
 
     name: ClassVar[str] = "information_gain"
@@ -148,20 +232,13 @@ class InformationGain(Acquisition):
 
     def moments(self, model, hypotheses, delta_phi):
         """See :meth:`Acquisition.moments`."""
-        p, skip = answer_probabilities(
-            model, hypotheses, delta_phi, with_skip=model.epsilon is not None
-        )  # (H, Q, 2, F), (H, Q, 2)
-        num_h, num_q = p.shape[:2]
+        p, skip = answer_probabilities(model, hypotheses, delta_phi)  # (H, Q, 2, F), (H, Q, 2)
         if skip is not None:
             answers = np.concatenate(
-                [
-                    ((1.0 - skip)[..., None] * p).reshape(num_h, num_q, -1),
-                    skip * p.sum(axis=-1),
-                ],
-                axis=-1,
+                [_flat((1.0 - skip)[..., None] * p), skip * p.sum(axis=-1)], axis=-1
             )
         else:
-            answers = p.reshape(num_h, num_q, -1)
+            answers = _flat(p)
         own_entropy = _entropy_terms(answers).sum(axis=-1, keepdims=True)
         return np.concatenate([answers, own_entropy], axis=-1)
 
@@ -170,29 +247,66 @@ class InformationGain(Acquisition):
         return _entropy_terms(expected[..., :-1]).sum(axis=-1) - expected[..., -1]
 
 
+@dataclass(frozen=True)
+class RandomSelection(Acquisition):
+    r"""Uniformly random selection among the queries a run has not been asked.
+
+    .. math::
+
+        q \sim \mathrm{Uniform}\{q : q \text{ not yet asked}\}
+
+    It needs no moments (``K = 0``) and scores every query 0; a
+    :class:`~richpref.learning.Learner` draws with each run's own random stream (its
+    ``seed``), so a run's queries do not depend on the batch it is in.
+
+    Examples:
+        >>> import numpy as np
+        >>> from richpref.learning import Learner, ObservationModel
+        >>> hypotheses = np.array([[1.0, 0.0], [0.0, 1.0]])
+        >>> pool = np.arange(10.0).reshape(5, 2)
+        >>> model = ObservationModel("comparison", beta_c=1.0)
+        >>> learner = Learner(hypotheses, pool, model, "random", seed=0)
+        >>> learner.select() == Learner(hypotheses, pool, model, "random", seed=0).select()
+        True
+
+    References:
+        The paper's random-selection baseline arm; Basu et al., HRI 2018, Section 5.
+    """
+
+    name: ClassVar[str] = "random"
+    uses_scores: ClassVar[bool] = False
+
+    def num_moments(self, model: ObservationModel, num_features: int) -> int:
+        """See :meth:`Acquisition.num_moments`."""
+        return 0
+
+    def moments(self, model, hypotheses, delta_phi):
+        """See :meth:`Acquisition.moments`."""
+        return np.zeros((hypotheses.shape[0], delta_phi.shape[0], 0))
+
+    def score(self, model, expected):
+        """See :meth:`Acquisition.score`."""
+        return np.zeros(expected.shape[:-1])
+
+
 ACQUISITIONS: dict[str, type[Acquisition]] = {
-    cls.name: cls for cls in (VolumeRemoval, SkipAwareVolumeRemoval, InformationGain)
+    cls.name: cls
+    for cls in (VolumeRemoval, SkipAwareVolumeRemoval, InformationGain, RandomSelection)
 }
-RANDOM = "random"
-"""Name of uniformly random selection, which needs no scores."""
 
 
 def get_acquisition(acquisition: str | Acquisition) -> Acquisition:
-    """Looks up an acquisition by name (``"random"`` is handled by the learner).
+    """Looks up an acquisition by name (a key of :data:`ACQUISITIONS`).
 
     Raises:
         ValueError: for an unknown name, listing the known ones.
     """
     if isinstance(acquisition, Acquisition):
         return acquisition
-    if acquisition == RANDOM:
-        raise ValueError(
-            "'random' selection needs no scores: pass acquisition='random' to Learner instead."
-        )
     try:
         return ACQUISITIONS[acquisition]()
     except (KeyError, TypeError):
-        known = ", ".join([*ACQUISITIONS, RANDOM])
+        known = ", ".join(ACQUISITIONS)
         raise ValueError(f"unknown acquisition {acquisition!r}; choose one of: {known}.") from None
 
 

@@ -4,7 +4,8 @@ A belief is a float64 array of normalised log probabilities of shape
 ``(..., num_hypotheses)`` (``logsumexp`` over the last axis is 0); a leading batch axis
 ``num_runs`` holds many independent runs. Eliminated hypotheses (an oracle model) hold
 ``-inf``. Normalising after every update keeps the numbers in range however many answers come
-in, with any beta.
+in, with any beta. :func:`replay` rebuilds a belief from stored answers, the one code path
+for a learner's updates and for analyses of recorded runs.
 """
 
 from __future__ import annotations
@@ -12,6 +13,12 @@ from __future__ import annotations
 import numpy as np
 
 from richpref.learning._math import logsumexp
+from richpref.learning._validation import check_indices
+from richpref.learning.observation import (
+    ObservationModel,
+    check_answers,
+    observation_log_likelihood,
+)
 
 
 class ImpossibleObservationError(ValueError):
@@ -58,7 +65,7 @@ def normalize(log_weights: np.ndarray) -> np.ndarray:
         rows = np.argwhere(~np.isfinite(total[..., 0]))
         raise ImpossibleObservationError(
             "every hypothesis has zero probability"
-            + (f" in run {tuple(rows[0])}" if rows.size else "")
+            + (f" in run {tuple(rows[0].tolist())}" if rows.size else "")
             + ": the answers contradict the observation model (for instance a noisy user "
             "answering a learner that models an oracle, beta = inf). Use a finite beta."
         )
@@ -77,6 +84,66 @@ def update(log_belief: np.ndarray, log_likelihood: np.ndarray) -> np.ndarray:
     """
     with np.errstate(invalid="ignore"):
         return normalize(log_belief + log_likelihood)
+
+
+def replay(
+    model: ObservationModel,
+    hypotheses: np.ndarray,
+    delta_phi: np.ndarray,
+    queries: np.ndarray,
+    choices: np.ndarray,
+    features: np.ndarray,
+    log_prior: np.ndarray | None = None,
+) -> np.ndarray:
+    """The belief after answers, eq. 2 applied answer by answer and normalised after each.
+
+    Args:
+        model: the learner's observation model.
+        hypotheses: shape ``(num_hypotheses, num_features)``.
+        delta_phi: the pool, shape ``(num_queries, num_features)``.
+        queries: pool indices of the answered queries in order, shape ``(num_answers,)`` for
+            one run or ``(num_runs, num_answers)``.
+        choices: :data:`~richpref.learning.observation.CHOICE_A` (0) or ``CHOICE_B`` (1),
+            same shape.
+        features: feature indices or
+            :data:`~richpref.learning.observation.NO_FEATURE` (-1), same shape.
+        log_prior: a normalised log belief, shape ``(num_hypotheses,)`` or ``(num_runs,
+            num_hypotheses)``; uniform by default.
+
+    Returns:
+        The log belief, shape ``(num_hypotheses,)`` or ``(num_runs, num_hypotheses)`` as
+        ``queries``; a run's belief does not depend on the other runs of the batch.
+
+    Raises:
+        ValueError: for answers of the wrong shape or range.
+        ImpossibleObservationError: if an answer has zero likelihood under every hypothesis
+            still in the belief (possible only with beta = inf).
+
+    Example:
+        >>> import numpy as np
+        >>> from richpref.learning import ObservationModel, belief
+        >>> hypotheses = np.array([[1.0, 0.0], [0.0, 1.0]])
+        >>> pool = np.array([[1.0, -1.0]])
+        >>> model = ObservationModel("comparison", beta_c=1.0)
+        >>> np.exp(belief.replay(model, hypotheses, pool, [0, 0], [0, 0], [-1, -1])).round(4)
+        array([0.8808, 0.1192])
+    """
+    queries = np.asarray(queries)
+    if queries.ndim not in (1, 2):
+        raise ValueError(
+            f"queries must be (num_answers,) or (num_runs, num_answers), not {queries.shape}."
+        )
+    queries = check_indices("queries", queries, delta_phi.shape[0], queries.shape)
+    choices, features = check_answers(model, choices, features, hypotheses.shape[1], queries.shape)
+    runs = [np.atleast_2d(a) for a in (queries, choices, features)]  # (num_runs, num_answers)
+    log_belief = uniform(hypotheses.shape[0]) if log_prior is None else log_prior
+    log_belief = np.array(np.broadcast_to(log_belief, (runs[0].shape[0], hypotheses.shape[0])))
+    for step, choice, feature in zip(*(a.T for a in runs), strict=True):
+        log_likelihood = observation_log_likelihood(
+            model, hypotheses, delta_phi[step], choice, feature
+        )
+        log_belief = update(log_belief, log_likelihood)
+    return log_belief if queries.ndim == 2 else log_belief[0]
 
 
 def probabilities(log_belief: np.ndarray) -> np.ndarray:

@@ -147,7 +147,8 @@ def estimate_beta_f(
     margin = np.where(choices == CHOICE_A, 1.0, -1.0) * (delta_phi @ reference)
     comparison = float(comparison_log_probabilities(margin, beta_c)[:, CHOICE_A].sum())
     answered = np.flatnonzero(features != NO_FEATURE)
-    scores = feature_scores(reference[None, :], delta_phi[answered], feature_score)[0]
+    scores = feature_scores(reference, delta_phi[answered], feature_score)  # (n, 1 or 2, d)
+    scores = np.broadcast_to(scores, (answered.size, 2, num_features))
     scores = scores[np.arange(answered.size), choices[answered]]  # (n, d)
     picked = np.empty(grid.size)
     step = max(1, 2**22 // max(1, scores.size))  # bound the (grid, n, d) temporaries

@@ -28,8 +28,8 @@ import numpy as np
 
 from richpref.learning import belief as belief_lib
 from richpref.learning._validation import check_delta_phi, check_hypotheses, check_indices
-from richpref.learning.acquisition import RANDOM, Acquisition, get_acquisition
-from richpref.learning.observation import NO_FEATURE, ObservationModel, observation_log_likelihood
+from richpref.learning.acquisition import Acquisition, get_acquisition
+from richpref.learning.observation import ObservationModel, check_answers
 from richpref.learning.scoring import DEFAULT_MEMORY_BUDGET, PoolScorer
 
 NEAR_TIE = 1e-6
@@ -57,7 +57,8 @@ class Learner:
         delta_phi: the pool's feature differences, shape ``(num_queries, num_features)``.
         model: the learner's model of the user (beta_m, epsilon_m).
         acquisition: ``"volume_removal"`` (eq. 7), ``"skip_volume_removal"`` (eq. 10),
-            ``"information_gain"``, ``"random"``, or an
+            ``"information_gain"``, ``"random"`` (any key of
+            :data:`~richpref.learning.acquisition.ACQUISITIONS`), or an
             :class:`~richpref.learning.acquisition.Acquisition`.
         num_runs: ``None`` for one run (scalars in and out), or the size of a batch of runs
             (arrays of shape ``(num_runs,)`` in and out).
@@ -72,13 +73,15 @@ class Learner:
         memory_budget: see :class:`PoolScorer`.
         prune_tol: see :class:`PoolScorer`.
 
-    Selection picks the highest-scoring query not yet asked in the run and never re-asks one.
-    Scores of a batch come from one float32 matrix product whose rounding depends on the
+    Selection picks the highest-scoring query not yet asked in the run and never re-asks one
+    (for an acquisition without scores, ``"random"``, a uniform draw among those). Scores of a
+    batch come from one float32 matrix product whose rounding depends on the
     batch (about 1e-7); so that a run's choices do not, the candidates within
     :data:`NEAR_TIE` of the maximum are re-scored in float64 in a fixed order and the lowest
     index among exact ties (:data:`EXACT_TIE`) wins.
 
-    Updates follow the paper: an answered rich query multiplies the belief by
+    Updates are :func:`~richpref.learning.belief.replay` of each step's answers and follow the
+    paper: an answered rich query multiplies the belief by
     P(c | theta, q) P(f | theta, q), and a skip ("I don't know") by P(c | theta, q) only, whether
     or not the model has an ``epsilon``; ``epsilon`` changes only what the skip-aware
     objective (eq. 10) and information gain expect.
@@ -118,22 +121,17 @@ class Learner:
         else:
             self.hypotheses = check_hypotheses(hypotheses)
             self.delta_phi = check_delta_phi(delta_phi, self.hypotheses.shape[1])
-        self._rngs = None
-        if acquisition == RANDOM:
-            self.acquisition_name = RANDOM
-            self._scorer = None
-            self._rngs = [np.random.default_rng(s) for s in _run_seeds(seed, runs)]
-        else:
-            self.acquisition_name = get_acquisition(acquisition).name
-            self._scorer = scorer or PoolScorer(
-                self.hypotheses,
-                self.delta_phi,
-                model,
-                acquisition,
-                dtype=dtype,
-                memory_budget=memory_budget,
-                prune_tol=prune_tol,
-            )
+        self._scorer = scorer or PoolScorer(
+            self.hypotheses,
+            self.delta_phi,
+            model,
+            acquisition,
+            dtype=dtype,
+            memory_budget=memory_budget,
+            prune_tol=prune_tol,
+        )
+        self.acquisition: Acquisition = self._scorer.acquisition
+        self._rngs = [np.random.default_rng(s) for s in _run_seeds(seed, runs)]
         num_h = self.hypotheses.shape[0]
         if prior is None:
             self.log_belief = belief_lib.uniform(num_h, runs)
@@ -152,7 +150,7 @@ class Learner:
     def _check_scorer(scorer: PoolScorer, model: ObservationModel, acquisition) -> None:
         if scorer.model != model:
             raise ValueError(f"the scorer models {scorer.model}, the learner {model}.")
-        if acquisition == RANDOM or scorer.acquisition.name != get_acquisition(acquisition).name:
+        if scorer.acquisition.name != get_acquisition(acquisition).name:
             raise ValueError(
                 f"the scorer is for {scorer.acquisition.name!r}, the learner for {acquisition!r}."
             )
@@ -182,8 +180,8 @@ class Learner:
             Shape ``(num_queries,)`` or ``(num_runs, num_queries)``; already asked queries
             score ``-inf``.
         """
-        if self._scorer is None:
-            raise ValueError("random selection has no scores.")
+        if not self.acquisition.uses_scores:
+            raise ValueError(f"{self.acquisition.name} selection has no scores.")
         return self._out(self._masked_scores())
 
     def _masked_scores(self) -> np.ndarray:
@@ -218,20 +216,16 @@ class Learner:
         """
         if self.asked.all(axis=1).any():
             raise RuntimeError("the query pool is exhausted: every query has been asked.")
-        if self._rngs is not None:
-            queries = np.array(
-                [
-                    rng.choice(np.flatnonzero(~asked))
-                    for rng, asked in zip(self._rngs, self.asked, strict=True)
-                ]
-            )
-        else:
+        if self.acquisition.uses_scores:
             queries = self._best_queries(self._masked_scores())
+        else:
+            unasked = [np.flatnonzero(~asked) for asked in self.asked]
+            queries = np.array([rng.choice(q) for rng, q in zip(self._rngs, unasked, strict=True)])
         self._pending = queries.astype(np.int64)
         return int(queries[0]) if not self._batched else self._pending.copy()
 
-    def observe(self, choice, feature=None, query=None) -> None:
-        """Updates the belief with answers (eq. 2).
+    def observe(self, choice, feature=None, query_index=None) -> None:
+        """Updates the belief with answers (eq. 2, by :func:`~richpref.learning.belief.replay`).
 
         Args:
             choice: :data:`~richpref.learning.observation.CHOICE_A` (0) or ``CHOICE_B`` (1);
@@ -239,9 +233,11 @@ class Learner:
             feature: the most responsible feature's index, or ``None`` /
                 :data:`~richpref.learning.observation.NO_FEATURE` (-1) for none ("I don't
                 know", or a comparison-only query); same shape as ``choice``.
-            query: the queries answered; by default the ones :meth:`select` just chose.
+            query_index: the pool indices of the queries answered; by default the ones
+                :meth:`select` just chose.
 
         Raises:
+            TypeError: for an answer that is not a number (a choice ``"A"``, a feature name).
             ValueError: for answers of the wrong shape or range, a feature answer to a
                 comparison-only model, or no query to answer.
             ImpossibleObservationError: if the answer has zero likelihood under every
@@ -249,43 +245,30 @@ class Learner:
         """
         runs = self.num_runs
         shape = (runs,)
-        if query is None:
+        if query_index is None:
             if self._pending is None:
-                raise ValueError("no query is pending: call select() first or pass query=.")
+                raise ValueError("no query is pending: call select() first or pass query_index=.")
             queries = self._pending
         else:
-            queries = check_indices("query", np.reshape(query, -1), self.delta_phi.shape[0], shape)
-        choices = check_indices("choice", np.reshape(choice, -1), 2, shape)
-        features = _feature_array(feature, shape, self.hypotheses.shape[1])
-        if not self.model.is_rich and np.any(features != NO_FEATURE):
-            raise ValueError("the learner asks comparison-only queries; feature must be None.")
-        log_lik = observation_log_likelihood(
-            self.model, self.hypotheses, self.delta_phi[queries], choices, features
+            num_queries = self.delta_phi.shape[0]
+            queries = check_indices("query_index", np.reshape(query_index, -1), num_queries, shape)
+        if feature is not None:
+            feature = np.reshape(np.asarray(feature, dtype=object), -1)
+        choices, features = check_answers(
+            self.model, np.reshape(choice, -1), feature, self.hypotheses.shape[1], shape
         )
-        self.log_belief = belief_lib.update(self.log_belief, log_lik)
+        self.log_belief = belief_lib.replay(
+            self.model,
+            self.hypotheses,
+            self.delta_phi,
+            queries[:, None],
+            choices[:, None],
+            features[:, None],
+            log_prior=self.log_belief,
+        )
         self.asked[np.arange(runs), queries] = True
         self.history.append(Observation(queries.copy(), choices, features))
         self._pending = None
-
-
-def _feature_array(feature, shape: tuple[int, ...], num_features: int) -> np.ndarray:
-    """Feature answers as an int array of ``shape``, ``None`` entries becoming NO_FEATURE."""
-    if feature is None:
-        return np.full(shape, NO_FEATURE, dtype=np.int64)
-    values = [NO_FEATURE if f is None else f for f in np.reshape(np.asarray(feature, object), -1)]
-    try:
-        features = np.array(values, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"feature must be feature indices or None, got {feature!r}.") from None
-    if features.shape != shape:
-        raise ValueError(f"feature must have shape {shape}, got {features.shape}.")
-    bad = (features != np.round(features)) | (features < NO_FEATURE) | (features >= num_features)
-    if np.any(bad):
-        raise ValueError(
-            f"feature must be an index in [0, {num_features}) or None/-1 for no feature; "
-            f"got {features[bad][0]:g}."
-        )
-    return features.astype(np.int64)
 
 
 def _run_seeds(seed, runs: int) -> list:

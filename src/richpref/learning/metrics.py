@@ -98,7 +98,7 @@ def all_measures(
     hypotheses: np.ndarray,
     truth_index: np.ndarray | int,
     test_features: np.ndarray | None = None,
-) -> dict[str, np.ndarray]:
+) -> dict[str, np.ndarray | float]:
     """All four measures for ground truths taken from the hypothesis set.
 
     Args:
@@ -109,7 +109,8 @@ def all_measures(
             regret is left out.
 
     Returns:
-        ``{"p_truth", "close_mass", "map_alignment"[, "regret"]}``, each of shape ``(...)``.
+        ``{"p_truth", "close_mass", "map_alignment"[, "regret"]}``, each of shape ``(...)``:
+        arrays for a batch of beliefs, plain floats for one.
     """
     truth_index = np.asarray(truth_index)
     truth = hypotheses[truth_index]
@@ -120,4 +121,4 @@ def all_measures(
     }
     if test_features is not None:
         out["regret"] = regret(belief_probs, test_features, truth, test_features[truth_index])
-    return out
+    return {name: float(value) if np.ndim(value) == 0 else value for name, value in out.items()}

@@ -5,26 +5,24 @@ pair ``(choice, feature)``: ``choice`` is :data:`CHOICE_A` or :data:`CHOICE_B`, 
 index of the feature most responsible for the preference, or :data:`NO_FEATURE` when none was
 given (a comparison-only query, or "I don't know").
 
-Conventions used throughout:
-
-* Answer tables have shape ``(..., 2, num_answer_features)``: axis ``-2`` is the choice, axis
-  ``-1`` the feature (``num_answer_features = 1`` for comparison-only queries, where the feature
-  is not asked, and ``num_features`` for rich queries).
-* ``beta = math.inf`` is the noise-free oracle, computed exactly: the likelihood is the indicator
-  of the maximiser, with ties (within :data:`TIE_TOL`) split evenly.
+One kernel, :func:`answer_table`, computes the log-likelihood of every answer and the skip mask;
+everything else is derived from it: the selection moments (:func:`answer_probabilities`), the
+belief-update factors (:func:`observation_log_likelihood`) and simulated answers
+(:func:`sample_answer`). ``beta = math.inf`` is the noise-free oracle, computed exactly: the
+likelihood is the indicator of the maximiser, with ties (within :data:`TIE_TOL`) split evenly.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple, get_args
 
 import numpy as np
 from scipy.special import log_expit
 
 from richpref.learning._math import logsumexp
-from richpref.learning._validation import check_beta
+from richpref.learning._validation import check_beta, check_literal
 
 CHOICE_A = 0
 CHOICE_B = 1
@@ -32,9 +30,10 @@ NO_FEATURE = -1
 TIE_TOL = 1e-12
 """Two rewards (or feature scores) closer than this are a tie for an oracle (beta = inf)."""
 
-QueryType = Literal["comparison", "rich"]
+QueryKind = Literal["comparison", "rich"]
 FeatureScore = Literal["magnitude", "paper", "signed"]
-FEATURE_SCORES: tuple[str, ...] = ("magnitude", "paper", "signed")
+QUERY_KINDS: tuple[str, ...] = get_args(QueryKind)
+FEATURE_SCORES: tuple[str, ...] = get_args(FeatureScore)
 
 
 @dataclass(frozen=True)
@@ -42,8 +41,8 @@ class ObservationModel:
     """A model of how a user answers queries; used both by learners and by simulated users.
 
     Attributes:
-        query: ``"comparison"`` (which trajectory is preferred, eq. 3) or ``"rich"``
-            (comparison and most responsible feature, eq. 5).
+        query: the kind of query, ``"comparison"`` (which trajectory is preferred, eq. 3) or
+            ``"rich"`` (comparison and most responsible feature, eq. 5).
         beta_c: rationality of comparison answers, in [0, inf]; ``math.inf`` is an oracle.
         beta_f: rationality of feature answers, in [0, inf]; ignored for comparison queries.
         feature_score: the score g_i(theta, delta_phi) inside the softmax of eq. 4:
@@ -59,23 +58,22 @@ class ObservationModel:
             with an ``epsilon`` says "I don't know" when every P(f | theta, q) lies within
             ``epsilon`` of ``1 / num_features``; a learner with one can use the skip-aware
             objective (eq. 10).
+
+    Raises:
+        ValueError: for a setting out of range, naming the valid values.
     """
 
-    query: QueryType = "rich"
+    query: QueryKind = "rich"
     beta_c: float = 1.0
     beta_f: float = 1.0
     feature_score: FeatureScore = "magnitude"
     epsilon: float | None = None
 
     def __post_init__(self) -> None:
-        if self.query not in ("comparison", "rich"):
-            raise ValueError(f"query must be 'comparison' or 'rich', got {self.query!r}.")
+        check_literal("query", self.query, QUERY_KINDS)
         object.__setattr__(self, "beta_c", check_beta("beta_c", self.beta_c))
         object.__setattr__(self, "beta_f", check_beta("beta_f", self.beta_f))
-        if self.feature_score not in FEATURE_SCORES:
-            raise ValueError(
-                f"feature_score must be one of {FEATURE_SCORES}, got {self.feature_score!r}."
-            )
+        check_literal("feature_score", self.feature_score, FEATURE_SCORES)
         if self.epsilon is not None:
             epsilon = float(self.epsilon)
             if not 0.0 <= epsilon <= 1.0:
@@ -97,17 +95,27 @@ class ObservationModel:
         return num_features if self.is_rich else 1
 
 
-def utility_differences(hypotheses: np.ndarray, delta_phi: np.ndarray) -> np.ndarray:
-    """Reward differences ``theta . delta_phi`` for every hypothesis and query.
+# ---------------------------------------------------------------- the pieces: eqs. 3 and 4
+
+
+def utility_differences(theta: np.ndarray, delta_phi: np.ndarray) -> np.ndarray:
+    """Reward differences ``theta . delta_phi``, broadcast over the leading axes.
+
+    Summed feature by feature, not by a matrix product: BLAS rounds a product differently for
+    different batch sizes, and a run's likelihood must not depend on the batch it is in.
 
     Args:
-        hypotheses: shape ``(num_hypotheses, num_features)``.
-        delta_phi: shape ``(num_queries, num_features)``.
+        theta: shape ``(..., num_features)``.
+        delta_phi: shape ``(..., num_features)``, broadcastable against ``theta``.
 
     Returns:
-        Shape ``(num_hypotheses, num_queries)``.
+        The broadcast leading shape ``(...)``.
     """
-    return hypotheses @ delta_phi.T
+    shape = np.broadcast_shapes(theta.shape[:-1], delta_phi.shape[:-1])
+    utility = np.zeros(shape)
+    for i in range(theta.shape[-1]):
+        utility += theta[..., i] * delta_phi[..., i]
+    return utility
 
 
 def comparison_log_probabilities(utility_diff: np.ndarray, beta_c: float) -> np.ndarray:
@@ -132,83 +140,30 @@ def comparison_log_probabilities(utility_diff: np.ndarray, beta_c: float) -> np.
 
 
 def feature_scores(
-    hypotheses: np.ndarray, delta_phi: np.ndarray, kind: FeatureScore = "magnitude"
+    theta: np.ndarray, delta_phi: np.ndarray, kind: FeatureScore = "magnitude"
 ) -> np.ndarray:
-    """The scores g_i(theta, q) of eq. 4, for each choice.
+    """The scores g_i(theta, q) of eq. 4, broadcast over the leading axes.
 
     Args:
-        hypotheses: shape ``(num_hypotheses, num_features)``.
-        delta_phi: shape ``(num_queries, num_features)``.
+        theta: shape ``(..., num_features)``.
+        delta_phi: shape ``(..., num_features)``, broadcastable against ``theta``.
         kind: ``"magnitude"``, ``"paper"`` or ``"signed"`` (see :class:`ObservationModel`).
 
     Returns:
-        Shape ``(num_hypotheses, num_queries, 2, num_features)``; axis 2 is the choice, which
-        matters only for ``"signed"`` (the other kinds are broadcast, read-only views).
+        Shape ``(..., C, num_features)``: the choice axis has ``C = 2`` entries (A, B) for
+        ``"signed"``, whose score depends on the choice, and ``C = 1`` (the same for both
+        choices, to be broadcast) for the other kinds.
+
+    Raises:
+        ValueError: for an unknown ``kind``, listing the valid ones.
     """
-    scores = _compact_feature_scores(hypotheses, delta_phi, kind)
-    return np.broadcast_to(scores, (*scores.shape[:2], 2, scores.shape[3]))
-
-
-def _compact_feature_scores(hypotheses, delta_phi, kind):
-    """:func:`feature_scores` with a choice axis of size 1 unless the score is ``"signed"``."""
-    theta = hypotheses[:, None, :]
+    check_literal("feature_score", kind, FEATURE_SCORES)
+    contribution = theta * delta_phi
     if kind == "magnitude":
-        return np.abs(theta * delta_phi[None, :, :])[:, :, None, :]
+        return np.abs(contribution)[..., None, :]
     if kind == "paper":
-        return (theta * np.abs(delta_phi)[None, :, :])[:, :, None, :]
-    if kind == "signed":
-        contribution = theta * delta_phi[None, :, :]
-        return np.stack([contribution, -contribution], axis=2)
-    raise ValueError(f"feature score must be one of {FEATURE_SCORES}, got {kind!r}.")
-
-
-def _feature_probabilities(scores: np.ndarray, beta_f: float) -> np.ndarray:
-    """``exp`` of :func:`feature_log_probabilities`, computed directly (one ``exp``)."""
-    if math.isinf(beta_f):
-        tied = scores >= scores.max(axis=-1, keepdims=True) - TIE_TOL
-        return tied / tied.sum(axis=-1, keepdims=True)
-    weights = np.exp(beta_f * (scores - scores.max(axis=-1, keepdims=True)))
-    return weights / weights.sum(axis=-1, keepdims=True)
-
-
-def answer_probabilities(
-    model: ObservationModel,
-    hypotheses: np.ndarray,
-    delta_phi: np.ndarray,
-    *,
-    with_skip: bool = False,
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """P(c, f | theta, q) (eq. 3 or 5) and, optionally, P(skip | theta, q, c) (eq. 8).
-
-    The same numbers as ``exp`` of :func:`answer_log_probabilities` and
-    :func:`skip_probabilities`, computed in one pass for building selection tables.
-
-    Args:
-        model: the observation model.
-        hypotheses: shape ``(num_hypotheses, num_features)``.
-        delta_phi: shape ``(num_queries, num_features)``.
-        with_skip: also return the skip indicator (needs ``model.epsilon``).
-
-    Returns:
-        ``(probabilities, skip)``: shapes ``(num_hypotheses, num_queries, 2, F)`` and
-        ``(num_hypotheses, num_queries, 2)`` (``None`` unless ``with_skip``).
-    """
-    p_choice = np.exp(
-        comparison_log_probabilities(utility_differences(hypotheses, delta_phi), model.beta_c)
-    )
-    if not model.is_rich:
-        return p_choice[..., None], None
-    p_feature = _feature_probabilities(
-        _compact_feature_scores(hypotheses, delta_phi, model.feature_score), model.beta_f
-    )
-    skip = None
-    if with_skip:
-        if model.epsilon is None:
-            raise ValueError("skip probabilities need a model with epsilon set.")
-        deviation = np.abs(p_feature - 1.0 / p_feature.shape[-1])
-        skip = np.all(deviation <= model.epsilon, axis=-1).astype(np.float64)
-        skip = np.broadcast_to(skip, p_choice.shape)
-    return p_choice[..., None] * p_feature, skip
+        return (theta * np.abs(delta_phi))[..., None, :]
+    return np.stack([contribution, -contribution], axis=-2)
 
 
 def feature_log_probabilities(scores: np.ndarray, beta_f: float) -> np.ndarray:
@@ -232,27 +187,69 @@ def feature_log_probabilities(scores: np.ndarray, beta_f: float) -> np.ndarray:
     return logits - logsumexp(logits, axis=-1, keepdims=True)
 
 
-def skip_indicator(feature_log_probs: np.ndarray, epsilon: float) -> np.ndarray:
-    """P(skip | theta, q) of eq. 8: one when every P(f | theta, q) is within epsilon of 1/d.
+# ---------------------------------------------------------------- the kernel
+
+
+class AnswerTable(NamedTuple):
+    """Log-likelihood of every answer (eqs. 3-5) and the skip mask (eq. 8).
+
+    The leading shape ``(...)`` is the broadcast of the leading shapes of ``theta`` and
+    ``delta_phi`` given to :func:`answer_table`. ``C`` is 2 for the ``"signed"`` score and 1
+    otherwise (broadcast over the choices); ``F`` is ``num_features`` for rich models and 1
+    for comparison-only ones.
+
+    Attributes:
+        log_choice: log P(c | theta, q), eq. 3, shape ``(..., 2)``.
+        log_feature: log P(f | theta, q, c), eq. 4, shape ``(..., C, F)``; zeros (a
+            read-only broadcast) for comparison-only models, where no feature is asked.
+        skip: eq. 8's indicator that the user says "I don't know", boolean of shape
+            ``(..., C)``; ``None`` when the model has no ``epsilon``.
+    """
+
+    log_choice: np.ndarray
+    log_feature: np.ndarray
+    skip: np.ndarray | None
+
+    @property
+    def log_answer(self) -> np.ndarray:
+        """Log P(c, f | theta, q) = log P(c) + log P(f | c), eq. 5, shape ``(..., 2, F)``."""
+        return self.log_choice[..., None] + self.log_feature
+
+
+def answer_table(model: ObservationModel, theta: np.ndarray, delta_phi: np.ndarray) -> AnswerTable:
+    """The single likelihood kernel: every answer's log-likelihood and the skip mask.
 
     Args:
-        feature_log_probs: shape ``(..., num_features)``.
-        epsilon: the threshold.
+        model: the observation model.
+        theta: weights, shape ``(..., num_features)`` (e.g. ``hypotheses[:, None, :]``).
+        delta_phi: query differences, shape ``(..., num_features)``, broadcastable against
+            ``theta`` (e.g. ``delta_phi[None, :, :]`` for a ``(num_hypotheses, num_queries)``
+            table).
 
     Returns:
-        Boolean array of shape ``(...)``.
+        The :class:`AnswerTable`; ``logsumexp`` of ``log_answer`` over its last two axes is 0.
     """
-    num_features = feature_log_probs.shape[-1]
-    deviation = np.abs(np.exp(feature_log_probs) - 1.0 / num_features)
-    return np.all(deviation <= epsilon, axis=-1)
+    theta = np.asarray(theta, dtype=np.float64)
+    delta_phi = np.asarray(delta_phi, dtype=np.float64)
+    log_choice = comparison_log_probabilities(utility_differences(theta, delta_phi), model.beta_c)
+    if not model.is_rich:
+        return AnswerTable(log_choice, np.broadcast_to(0.0, (*log_choice.shape[:-1], 1, 1)), None)
+    scores = feature_scores(theta, delta_phi, model.feature_score)
+    log_feature = feature_log_probabilities(scores, model.beta_f)
+    skip = None
+    if model.epsilon is not None:
+        deviation = np.abs(np.exp(log_feature) - 1.0 / log_feature.shape[-1])
+        skip = np.all(deviation <= model.epsilon, axis=-1)
+    return AnswerTable(log_choice, log_feature, skip)
 
 
-def answer_log_probabilities(
+# ---------------------------------------------------------------- derived from the kernel
+
+
+def answer_probabilities(
     model: ObservationModel, hypotheses: np.ndarray, delta_phi: np.ndarray
-) -> np.ndarray:
-    """Log P(c, f | theta, q) for every hypothesis, query and answer (eq. 3, or eq. 5 if rich).
-
-    Skipping is not part of this table; see :func:`skip_probabilities`.
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """P(c, f | theta, q) (eq. 3 or 5) and P(skip | theta, q, c) (eq. 8): the selection moments.
 
     Args:
         model: the observation model.
@@ -260,37 +257,15 @@ def answer_log_probabilities(
         delta_phi: shape ``(num_queries, num_features)``.
 
     Returns:
-        Shape ``(num_hypotheses, num_queries, 2, F)`` with ``F = 1`` for comparison queries
-        and ``F = num_features`` for rich queries; ``logsumexp`` over the last two axes is 0.
+        ``(probabilities, skip)``: shapes ``(num_hypotheses, num_queries, 2, F)`` and
+        ``(num_hypotheses, num_queries, 2)`` of zeros and ones (``None`` unless the model has
+        an ``epsilon``).
     """
-    log_choice = comparison_log_probabilities(
-        utility_differences(hypotheses, delta_phi), model.beta_c
-    )[..., None]
-    if not model.is_rich:
-        return log_choice
-    log_feature = feature_log_probabilities(
-        feature_scores(hypotheses, delta_phi, model.feature_score), model.beta_f
-    )
-    return log_choice + log_feature
-
-
-def skip_probabilities(
-    model: ObservationModel, hypotheses: np.ndarray, delta_phi: np.ndarray
-) -> np.ndarray:
-    """P(skip | theta, q, c) of eq. 8 under ``model`` (which must have an ``epsilon``).
-
-    Args:
-        model: a rich model with ``epsilon`` set.
-        hypotheses: shape ``(num_hypotheses, num_features)``.
-        delta_phi: shape ``(num_queries, num_features)``.
-
-    Returns:
-        Shape ``(num_hypotheses, num_queries, 2)`` of zeros and ones. It depends on the choice
-        only for the ``"signed"`` feature score.
-    """
-    if model.epsilon is None:
-        raise ValueError("skip probabilities need a model with epsilon set.")
-    return np.array(answer_probabilities(model, hypotheses, delta_phi, with_skip=True)[1])
+    table = answer_table(model, hypotheses[:, None, :], delta_phi[None, :, :])
+    probabilities = np.exp(table.log_choice)[..., None] * np.exp(table.log_feature)
+    if table.skip is None:
+        return probabilities, None
+    return probabilities, np.broadcast_to(table.skip, table.log_choice.shape).astype(np.float64)
 
 
 def observation_log_likelihood(
@@ -306,7 +281,7 @@ def observation_log_likelihood(
     with P(c | theta, q) only, as the paper does for skips.
 
     Args:
-        model: the observation model; ``model.query`` decides whether features may be given.
+        model: the observation model.
         hypotheses: shape ``(num_hypotheses, num_features)``.
         delta_phi: the asked queries' differences, shape ``(num_runs, num_features)``.
         choices: shape ``(num_runs,)``, each :data:`CHOICE_A` or :data:`CHOICE_B`.
@@ -315,24 +290,23 @@ def observation_log_likelihood(
     Returns:
         Shape ``(num_runs, num_hypotheses)``.
     """
-    num_runs = delta_phi.shape[0]
-    runs = np.arange(num_runs)
-    # theta . delta_phi summed feature by feature, not as one matrix product: BLAS rounds a
-    # product differently for different numbers of runs, and a run's belief must not depend
-    # on the batch it is in (a batched learner equals separate ones, bit for bit).
-    utility = np.zeros((num_runs, hypotheses.shape[0]))  # (num_runs, num_hypotheses)
-    for i in range(hypotheses.shape[1]):
-        utility += delta_phi[:, i, None] * hypotheses[None, :, i]
-    log_choice = comparison_log_probabilities(utility, model.beta_c)  # (R, H, 2)
-    log_lik = log_choice[runs, :, choices]
-    answered = np.flatnonzero(features != NO_FEATURE)
-    if answered.size:
-        scores = feature_scores(hypotheses, delta_phi[answered], model.feature_score)
-        scores = scores[:, np.arange(answered.size), choices[answered], :]  # (H, n, d)
-        log_feature = feature_log_probabilities(scores, model.beta_f)
-        picked = log_feature[:, np.arange(answered.size), features[answered]]  # (H, n)
-        log_lik[answered] += picked.T
-    return log_lik
+    table = answer_table(model, hypotheses[None, :, :], delta_phi[:, None, :])  # (R, H, ...)
+    runs = np.arange(delta_phi.shape[0])
+    log_choice = table.log_choice[runs, :, choices]  # (R, H)
+    row = choices if table.log_feature.shape[-2] == 2 else 0
+    log_feature = table.log_feature[runs, :, row, features]  # (R, H); garbage where skipped
+    return np.where((features != NO_FEATURE)[:, None], log_choice + log_feature, log_choice)
+
+
+def _draw(probabilities: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One index per row of ``probabilities`` ``(n, k)``, as ``rng.choice(k, p=row)`` draws it.
+
+    The same uniform draws and the same cumulative sums as ``Generator.choice``, so that a
+    batch of one gives exactly the answers of the unbatched call; shape ``(n,)``.
+    """
+    cdf = np.cumsum(probabilities / probabilities.sum(axis=-1, keepdims=True), axis=-1)
+    cdf /= cdf[:, -1:]
+    return (rng.random(cdf.shape[0])[:, None] >= cdf).sum(axis=-1)
 
 
 def sample_answer(
@@ -340,33 +314,91 @@ def sample_answer(
     theta: np.ndarray,
     delta_phi: np.ndarray,
     rng: np.random.Generator,
-) -> tuple[int, int]:
-    """Draws one answer from ``model`` for a user with weights ``theta`` (a simulated user).
+) -> tuple[int, int] | tuple[np.ndarray, np.ndarray]:
+    """Draws answers from ``model`` for users with weights ``theta`` (simulated users).
 
     The choice is drawn from eq. 3; for rich queries the feature from eq. 4 (given the choice
     for the ``"signed"`` score), or :data:`NO_FEATURE` when the model has an ``epsilon`` and
-    eq. 8 says the user skips. Oracle ties are broken uniformly at random.
+    eq. 8 says the user skips. Oracle ties are broken uniformly at random. All choices are
+    drawn first, then the features of the users who name one, in order.
 
     Args:
-        model: the user's own observation model (beta_s, epsilon_s).
-        theta: the user's weights, shape ``(num_features,)``.
-        delta_phi: the query's difference, shape ``(num_features,)``.
+        model: the users' own observation model (beta_s, epsilon_s).
+        theta: the users' weights, shape ``(num_features,)`` or ``(num_runs, num_features)``
+            (any leading shape broadcastable against ``delta_phi``'s).
+        delta_phi: the queries' differences, shape ``(num_features,)`` or ``(num_runs,
+            num_features)``.
         rng: the source of randomness.
 
     Returns:
-        ``(choice, feature)``.
+        ``(choice, feature)``: two ints for one user, else two int arrays of the broadcast
+        leading shape, e.g. ``(num_runs,)``.
     """
-    theta = np.asarray(theta, dtype=np.float64)[None, :]
-    delta_phi = np.asarray(delta_phi, dtype=np.float64)[None, :]
-    p_choice = np.exp(
-        comparison_log_probabilities(float((theta @ delta_phi.T)[0, 0]), model.beta_c)
-    )
-    choice = int(rng.choice(2, p=p_choice / p_choice.sum()))
-    if not model.is_rich:
-        return choice, NO_FEATURE
-    scores = feature_scores(theta, delta_phi, model.feature_score)[0, 0, choice]
-    log_feature = feature_log_probabilities(scores, model.beta_f)
-    if model.epsilon is not None and skip_indicator(log_feature, model.epsilon):
-        return choice, NO_FEATURE
-    p_feature = np.exp(log_feature)
-    return choice, int(rng.choice(p_feature.size, p=p_feature / p_feature.sum()))
+    table = answer_table(model, theta, delta_phi)
+    shape = table.log_choice.shape[:-1]
+    log_choice = table.log_choice.reshape(-1, 2)
+    choices = _draw(np.exp(log_choice), rng)
+    features = np.full(choices.shape, NO_FEATURE, dtype=np.int64)
+    if model.is_rich:
+        num_c, num_f = table.log_feature.shape[-2:]
+        rows = (np.arange(choices.size), choices if num_c == 2 else 0)
+        log_feature = table.log_feature.reshape(-1, num_c, num_f)[rows]  # (n, num_features)
+        named = (
+            np.ones(choices.size, bool)
+            if table.skip is None
+            else ~table.skip.reshape(-1, num_c)[rows]
+        )
+        features[named] = _draw(np.exp(log_feature[named]), rng)
+    if not shape:
+        return int(choices[0]), int(features[0])
+    return choices.reshape(shape), features.reshape(shape)
+
+
+def check_answers(
+    model: ObservationModel, choices: object, features: object, num_features: int, shape: tuple
+) -> tuple[np.ndarray, np.ndarray]:
+    """Validates answers and converts them to int arrays (``None`` features: NO_FEATURE).
+
+    Args:
+        model: the model the answers update; features are rejected for comparison queries.
+        choices: :data:`CHOICE_A` (0) or :data:`CHOICE_B` (1) each, of shape ``shape``.
+        features: feature indices in ``[0, num_features)``, ``None`` or :data:`NO_FEATURE`
+            (-1) for none, of shape ``shape``; or ``None`` alone for no feature anywhere.
+        num_features: the number of features.
+        shape: the shape both must have, e.g. ``(num_runs,)``.
+
+    Returns:
+        ``(choices, features)``, int64 arrays of ``shape``.
+
+    Raises:
+        TypeError: for a choice or feature that is not a number (e.g. ``"A"``, a feature name).
+        ValueError: for a wrong shape, a value out of range, or a feature answer to a
+            comparison-only model.
+    """
+    choices = _answers("choice", "choice must be 0 (A) or 1 (B)", choices, shape, CHOICE_B)
+    features = np.full(shape, None) if features is None else np.asarray(features, dtype=object)
+    features = np.where(np.equal(features, None), NO_FEATURE, features)
+    text = f"feature must be a feature index in [0, {num_features}) or None (no feature)"
+    features = _answers("feature", text, features, shape, num_features - 1, low=NO_FEATURE)
+    if not model.is_rich and np.any(features != NO_FEATURE):
+        raise ValueError("the model asks comparison-only queries; feature must be None.")
+    return choices, features
+
+
+def _answers(name: str, text: str, value: object, shape: tuple, high: int, low: int = 0):
+    """``value`` as an int64 array of ``shape`` with entries in ``[low, high]``, or an error."""
+    values = np.asarray(value, dtype=object)
+    for v in values.flat:
+        if v is None or isinstance(v, str | bytes):
+            hint = "" if v is None else " (answers are indices, not names)"
+            raise TypeError(f"{text}, got {v!r}{hint}.")
+    try:
+        array = values.astype(np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"{text}, got {value!r}.") from None
+    if array.shape != tuple(shape):
+        raise ValueError(f"{name} must have shape {tuple(shape)}, got {array.shape}.")
+    bad = (array != np.round(array)) | (array < low) | (array > high)  # NaN: != is True
+    if np.any(bad):
+        raise ValueError(f"{text}; got {array[bad][0]:g}.")
+    return array.astype(np.int64)

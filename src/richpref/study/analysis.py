@@ -40,13 +40,9 @@ from richpref.driving.pool import DrivingDomain
 from richpref.driving.world import FEATURE_NAMES
 from richpref.experiments.figures import save
 from richpref.experiments.statistics import format_p
-from richpref.learning import (
-    NO_FEATURE,
-    estimate_beta_c,
-    estimate_beta_f,
-    observation_log_likelihood,
-)
+from richpref.learning import NO_FEATURE, belief, estimate_beta_c, estimate_beta_f
 from richpref.learning.beta import DEFAULT_GRID, BetaEstimate
+from richpref.study.answers import Answer
 from richpref.study.config import (
     BLOCKS,
     LIKERT_POINTS,
@@ -54,7 +50,6 @@ from richpref.study.config import (
     VALIDATION_ITEMS,
     StudyConfig,
 )
-from richpref.study.service import Answer
 
 METHODS = ("rich", "comparison")
 LIKERT_RANGE = (1, LIKERT_POINTS)
@@ -342,15 +337,14 @@ def beta_estimates(
                 )
                 for r in table.itertuples()
             ]
-            queries = [a.query_index for a in parsed[block]]
-            log_lik = observation_log_likelihood(
+            log_belief = log_belief + belief.replay(  # eq. 2 with a uniform prior, per block
                 config.model(block),
                 domain.hypotheses,
-                domain.delta_phi[queries],
-                np.array([a.choice for a in parsed[block]]),
-                np.array([NO_FEATURE if a.feature is None else a.feature for a in parsed[block]]),
+                domain.delta_phi,
+                [a.query_index for a in parsed[block]],
+                [a.choice for a in parsed[block]],
+                [NO_FEATURE if a.feature is None else a.feature for a in parsed[block]],
             )
-            log_belief = log_belief + log_lik.sum(axis=0)  # eq. 2 with a uniform prior
         reference = domain.hypotheses[int(np.argmax(log_belief))]
         comparison, rich = parsed["comparison"], parsed["rich"]
         estimates = {

@@ -19,11 +19,16 @@ study_app = typer.Typer(
 )
 console = Console()
 
-DB_HELP = "Database: a SQLite file path, or a SQLAlchemy URL such as postgresql://user@host/db."
+DB_HELP = (
+    "Database: a SQLite file path (its folder must exist), or a SQLAlchemy URL such as "
+    "postgresql+psycopg2://user@host/db (needs richpref[postgres])."
+)
 
 
 def _fail(error: object) -> None:
-    console.print(f"[red]error:[/red] {error}", soft_wrap=True, highlight=False)
+    from rich.markup import escape
+
+    console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True, highlight=False)
     raise typer.Exit(code=1)
 
 
@@ -74,14 +79,27 @@ def _domain_config(scale: str, domain_file: Path | None):
     try:
         return read_config(domain_file)
     except ArtifactError as error:
-        raise typer.BadParameter(str(error), param_hint="--domain") from None
+        _fail(f"--domain {error}")
+
+
+def _check_out_folder(out: Path) -> None:
+    """Fails on one line when the output folder ``out`` cannot be made or written."""
+    from richpref.paths import OutputPathError, check_output_folder
+
+    try:
+        check_output_folder(out)
+    except OutputPathError as error:
+        _fail(f"--out: {error}")
 
 
 def _load_domain(config, artifacts: Path, stages: _Stages):
     from richpref.driving import artifact
 
     stages(f"loading (or building) the driving artifact under {artifacts}")
-    domain, directory, _ = artifact.load_or_build(config, artifacts, stages.build)
+    try:
+        domain, directory, _ = artifact.load_or_build(config, artifacts, stages.build)
+    except artifact.ArtifactError as error:
+        _fail(error)
     stages(f"driving artifact {directory}: {domain.delta_phi.shape[0]} pool queries")
     return domain
 
@@ -284,15 +302,20 @@ def export(
 
     if fmt not in ("csv", "parquet"):
         raise typer.BadParameter("choose csv or parquet.", param_hint="--format")
+    _check_out_folder(out)
     _, sessions = _open(db)
-    out.mkdir(parents=True, exist_ok=True)
-    for name, table in export_tables(sessions).items():
-        path = out / f"{name}.{fmt}"
-        if fmt == "csv":
-            neutralise_formulas(table).to_csv(path, index=False)
-        else:
-            table.to_parquet(path, index=False)
-        console.print(f"{path}: {len(table)} rows")
+    tables = export_tables(sessions)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for name, table in tables.items():
+            path = out / f"{name}.{fmt}"
+            if fmt == "csv":
+                neutralise_formulas(table).to_csv(path, index=False)
+            else:
+                table.to_parquet(path, index=False)
+            console.print(f"{path}: {len(table)} rows")
+    except OSError as error:
+        _fail(f"cannot write to {out}: {error}")
 
 
 @study_app.command()
@@ -317,18 +340,26 @@ def analyze(
     from richpref.study.models import Setting
     from richpref.study.service import StudyMismatchError, export_tables, stored_domain_config
 
+    _check_out_folder(out)
     _, sessions = _open(db)
     try:
         domain_config = stored_domain_config(sessions)
-    except StudyMismatchError as error:
+    except (StudyMismatchError, artifact.ArtifactError) as error:
         _fail(error)
     with sessions() as session:
         config = StudyConfig.from_json(session.get(Setting, "study_config").value)
-    with console.status("loading the driving artifact…"):
-        domain, _, _ = artifact.load_or_build(domain_config, artifacts)
+    try:
+        with console.status("loading the driving artifact…"):
+            domain, _, _ = artifact.load_or_build(domain_config, artifacts)
+    except artifact.ArtifactError as error:
+        _fail(error)
     result = analysis.analyze_tables(
         export_tables(sessions), domain, config, include_simulated=include_simulated
     )
-    for path in analysis.write(result, out):
+    try:
+        written = analysis.write(result, out)
+    except OSError as error:
+        _fail(f"cannot write to {out}: {error}")
+    for path in written:
         console.print(str(path))
     console.print(analysis.to_markdown(result))

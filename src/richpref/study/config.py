@@ -11,12 +11,11 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 
+from richpref import paper
 from richpref.driving.perceptibility import PerceptibilityCriterion
 from richpref.driving.world import CAR_LENGTH
 from richpref.learning import ACQUISITIONS, ObservationModel
-
-BLOCKS = ("comparison", "rich")
-"""The two training blocks: comparison-only queries and rich queries."""
+from richpref.study.answers import BLOCKS, Block
 
 FEATURE_LABELS = {
     "lanes": ("Lanes", "staying near the middle of a lane rather than between lanes"),
@@ -78,10 +77,12 @@ class StudyConfig:
     queries_per_block: int = 20
     validation_items: int = 10
     comparison_model: ObservationModel = field(
-        default_factory=lambda: ObservationModel("comparison", beta_c=1.6)
+        default_factory=lambda: ObservationModel("comparison", beta_c=paper.PILOT_BETA_C_COMPARISON)
     )
     rich_model: ObservationModel = field(
-        default_factory=lambda: ObservationModel("rich", beta_c=5.65, beta_f=2.5)
+        default_factory=lambda: ObservationModel(
+            "rich", beta_c=paper.PILOT_BETA_C_RICH, beta_f=paper.NOISY_BETA_F
+        )
     )
     acquisition: str = "volume_removal"
     min_separation: float = CAR_LENGTH
@@ -107,9 +108,16 @@ class StudyConfig:
         """Which pool queries the study may show."""
         return PerceptibilityCriterion(self.min_separation, self.min_travel)
 
-    def model(self, block: str) -> ObservationModel:
-        """The learner's model in ``block``."""
-        return self.comparison_model if block == "comparison" else self.rich_model
+    def model(self, block: Block) -> ObservationModel:
+        """The learner's model in ``block``.
+
+        Raises:
+            ValueError: for a block that is not one of :data:`BLOCKS`.
+        """
+        models = {"comparison": self.comparison_model, "rich": self.rich_model}
+        if block not in models:
+            raise ValueError(f"block must be one of {BLOCKS}, got {block!r}.")
+        return models[block]
 
     def to_json(self) -> str:
         """Canonical JSON (infinite betas written as strings)."""

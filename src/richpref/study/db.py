@@ -1,7 +1,8 @@
 """Database engines and schema migrations.
 
 SQLite (a file path or ``sqlite:///study.db``) is the embedded default; any SQLAlchemy URL
-works, PostgreSQL included (``postgresql+psycopg2://user:pass@host/db``). :func:`open_database`
+works, PostgreSQL included (``postgresql+psycopg2://user:pass@host/db``, with the driver from
+the ``postgres`` extra: ``pip install 'richpref[postgres]'``). :func:`open_database`
 migrates the schema to the newest revision with Alembic before anything is read.
 """
 
@@ -20,6 +21,8 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.exc import ArgumentError
 from sqlalchemy.orm import Session, sessionmaker
 
+from richpref.paths import OutputPathError, check_file_folder
+
 MIGRATIONS = Path(__file__).parent / "migrations"
 MIGRATION_LOCK = 0x72696368
 """The PostgreSQL advisory lock key that serialises migrations ("rich")."""
@@ -30,7 +33,14 @@ class DatabaseError(ValueError):
 
 
 def database_url(target: str) -> str:
-    """A SQLAlchemy URL from ``target``: a URL as is, or a file path for SQLite."""
+    """A SQLAlchemy URL from ``target``: a URL as is, or a file path for SQLite.
+
+    A file path's folder must exist: a mistyped ``--db`` is refused instead of silently
+    starting a study in a new folder.
+
+    Raises:
+        DatabaseError: for an invalid URL, a directory, or a path whose folder is missing.
+    """
     if "://" in target:
         try:
             make_url(target)
@@ -40,7 +50,10 @@ def database_url(target: str) -> str:
     path = Path(target).expanduser().resolve()
     if path.is_dir():
         raise DatabaseError(f"{path} is a directory; give a file such as {path / 'study.db'}.")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        check_file_folder(path)
+    except OutputPathError as error:
+        raise DatabaseError(str(error)) from None
     return f"sqlite:///{path}"
 
 
@@ -66,8 +79,28 @@ def make_engine(target: str) -> Engine:
             event.listen(engine, "connect", _sqlite_pragmas)
         else:
             engine = create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=30)
-    except (ArgumentError, ModuleNotFoundError) as error:
-        raise DatabaseError(f"cannot use database {url!r}: {error}") from None
+    except ModuleNotFoundError as error:
+        shown = make_url(url).render_as_string(hide_password=True)
+        extra = (
+            "install richpref[postgres] (pip install 'richpref[postgres]', or "
+            "pip install -e '.[postgres]' in a checkout)"
+        )
+        missing = (error.name or "").split(".")[0]
+        if missing == "psycopg2":
+            raise DatabaseError(
+                f"cannot use database {shown!r}: the PostgreSQL driver psycopg2 is not "
+                f"installed; {extra}."
+            ) from None
+        if missing == "psycopg":  # SQLAlchemy's default for a bare postgresql:// URL
+            raise DatabaseError(
+                f"cannot use database {shown!r}: it asks for the PostgreSQL driver psycopg "
+                f"(version 3), which is not installed; write the URL as "
+                f"postgresql+psycopg2://... and {extra}, or install psycopg."
+            ) from None
+        raise DatabaseError(f"cannot use database {shown!r}: {error}") from None
+    except ArgumentError as error:
+        shown = make_url(url).render_as_string(hide_password=True)
+        raise DatabaseError(f"cannot use database {shown!r}: {error}") from None
     return engine
 
 

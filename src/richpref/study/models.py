@@ -23,6 +23,8 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
+from richpref.study.answers import Block
+
 
 def utcnow() -> datetime:
     """The current time, timezone-aware (UTC)."""
@@ -79,7 +81,7 @@ class Participant(Base):
     )
 
     @property
-    def blocks(self) -> tuple[str, ...]:
+    def blocks(self) -> tuple[Block, ...]:
         """The training blocks in this participant's order."""
         return tuple(self.block_order.split(","))
 
@@ -111,7 +113,7 @@ class TrainingQuery(Base):
     participant_id: Mapped[int] = mapped_column(
         ForeignKey("participants.id", ondelete="CASCADE"), index=True
     )
-    block: Mapped[str] = mapped_column(String(16))
+    block: Mapped[str] = mapped_column(String(16))  # a Block
     position: Mapped[int] = mapped_column(Integer)
     query_index: Mapped[int] = mapped_column(Integer)
     a_on_left: Mapped[bool] = mapped_column(Boolean)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,9 +25,13 @@ from richpref.driving.pool import DrivingDomain
 from richpref.driving.world import FEATURE_NAMES
 from richpref.experiments.users import SimulatedUser
 from richpref.learning import CHOICE_A, NO_FEATURE, ObservationModel, sample_answer
+from richpref.study.answers import Block, Phase
 from richpref.study.config import POST_ITEMS, VALIDATION_ITEMS
 
-PILOT_USERS = {
+if TYPE_CHECKING:
+    from richpref.study.service import Study
+
+PILOT_USERS: dict[Block, ObservationModel] = {
     "comparison": ObservationModel("comparison", beta_c=1.6),
     "rich": ObservationModel("rich", beta_c=5.65, beta_f=2.5, epsilon=0.066),
 }
@@ -48,9 +53,9 @@ class SimulatedParticipant:
     theta: np.ndarray
     rng: np.random.Generator
     feature_names: tuple[str, ...]
-    users: dict[str, ObservationModel] | None = None
+    users: dict[Block, ObservationModel] | None = None
 
-    def _user(self, block: str) -> SimulatedUser:
+    def _user(self, block: Block) -> SimulatedUser:
         return SimulatedUser((self.users or PILOT_USERS)[block], self.theta, self.rng)
 
     def respond(self, state: dict) -> tuple[str, dict] | None:
@@ -112,7 +117,11 @@ def participant_for(domain: DrivingDomain, number: int, seed: int = 0) -> Simula
 
 
 def run_participant(
-    study, participant: SimulatedParticipant, *, simulated: bool = True, until: str | None = None
+    study: Study,
+    participant: SimulatedParticipant,
+    *,
+    simulated: bool = True,
+    until: Phase | None = None,
 ) -> str:
     """Takes the whole study in-process (the same service calls the HTTP API makes).
 

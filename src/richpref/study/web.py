@@ -3,8 +3,9 @@
 Participant endpoints take the participant's token in the ``X-Participant-Token`` header
 (the browser keeps it in local storage, so a reload continues where it left off). Every
 request body is validated by pydantic (unknown fields are refused); the study's own checks
-raise :class:`~richpref.study.service.StudyError`, answered with its status (404 unknown
-token, 409 wrong or changed item, 422 invalid value) and ``{"detail": message}``.
+raise a :class:`~richpref.study.service.StudyError`, answered with the status
+:data:`ERROR_STATUS` maps it to (404 unknown token, 409 wrong or changed item, 422 invalid
+value) and ``{"detail": message}``.
 
 The admin pages use HTTP Basic authentication (user ``admin``) against the scrypt hash
 stored in the database.
@@ -36,6 +37,7 @@ from fastapi.security import HTTPBasic, HTTPBasicCredentials
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field
 
+from richpref.study.answers import Block, Side
 from richpref.study.security import (
     DEFAULT_ALLOWED_HOSTS,
     CsrfGuard,
@@ -47,12 +49,31 @@ from richpref.study.security import (
     same_origin,
     validation_error_handler,
 )
-from richpref.study.service import Study, StudyError
+from richpref.study.service import (
+    InvalidAnswerError,
+    Study,
+    StudyError,
+    UnknownParticipantError,
+    WrongItemError,
+)
 
 STATIC = Path(__file__).parent / "static"
 TABLES = ("participants", "training", "validation", "post")
 Rating = Annotated[int, Field(ge=1, le=7, strict=True)]
 Position = Annotated[int, Field(ge=0, le=10**6, strict=True)]
+
+ERROR_STATUS: dict[type[StudyError], int] = {
+    UnknownParticipantError: 404,
+    WrongItemError: 409,
+    InvalidAnswerError: 422,
+    StudyError: 400,
+}
+"""The HTTP status of each error the study raises (the nearest class in its MRO decides)."""
+
+
+def error_status(error: StudyError) -> int:
+    """The HTTP status answering ``error`` (:data:`ERROR_STATUS`)."""
+    return next(ERROR_STATUS[c] for c in type(error).__mro__ if c in ERROR_STATUS)
 
 
 class _Body(BaseModel):
@@ -81,9 +102,9 @@ class ResumeBody(_Body):
 class AnswerBody(_Body):
     """A training answer."""
 
-    block: Literal["comparison", "rich"]
+    block: Block
     position: Position
-    choice: Literal["left", "right"]
+    choice: Side
     feature: str | None = None
 
 
@@ -98,7 +119,7 @@ class ValidationBody(_Body):
     """A validation answer."""
 
     position: Position
-    choice: Literal["left", "right"]
+    choice: Side
     ratings: RatingsBody
 
 
@@ -181,7 +202,7 @@ def create_app(study: Study, *, allowed_hosts: Iterable[str] | None = None) -> F
 
     @app.exception_handler(StudyError)
     def _study_error(_request: Request, error: StudyError) -> JSONResponse:
-        return JSONResponse({"detail": str(error)}, status_code=error.status)
+        return JSONResponse({"detail": str(error)}, status_code=error_status(error))
 
     @app.get("/", include_in_schema=False)
     def index() -> FileResponse:

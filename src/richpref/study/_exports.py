@@ -1,0 +1,177 @@
+"""Exports: every answer as tidy tables, the researcher's overview, and deletion.
+
+These need only the database, not the driving domain: `richpref study export` and `study
+analyze` use them without loading a driving artifact. Tables are keyed by the participant's
+pseudonymous code; token hashes and seeds never leave the database.
+"""
+
+from __future__ import annotations
+
+import pandas as pd
+from sqlalchemy import select
+from sqlalchemy.orm import Session, sessionmaker
+
+from richpref.driving.world import FEATURE_NAMES
+from richpref.learning import NO_FEATURE
+from richpref.study._errors import UnknownParticipantError
+from richpref.study.answers import SIDES, UNKNOWN
+from richpref.study.config import POST_ITEMS, VALIDATION_ITEMS
+from richpref.study.models import Participant, PostAnswer, TrainingQuery, ValidationItem
+
+METHODS = ("rich", "comparison")
+"""The two learning methods a validation item compares (its rating columns' prefixes)."""
+
+
+def delete_participant(sessions: sessionmaker[Session], code: str) -> None:
+    """Deletes the participant with ``code`` and all their answers.
+
+    Raises:
+        UnknownParticipantError: when no participant has that code.
+    """
+    with sessions.begin() as session:
+        participant = session.scalar(select(Participant).where(Participant.code == code))
+        if participant is None:
+            raise UnknownParticipantError(f"no participant has the code {code!r}.")
+        session.delete(participant)
+
+
+def participants_table(sessions: sessionmaker[Session]) -> pd.DataFrame:
+    """One row per participant: code, order, answers so far, timestamps."""
+    tables = export_tables(sessions)
+    people = tables["participants"]
+    if people.empty:
+        return people.assign(training_answered=[], validation_answered=[])
+    counts = {
+        name: tables[table].dropna(subset=["answered_at"]).groupby("participant").size()
+        for name, table in (
+            ("training_answered", "training"),
+            ("validation_answered", "validation"),
+        )
+    }
+    for name, count in counts.items():
+        people[name] = people["participant"].map(count).fillna(0).astype(int)
+    return people
+
+
+def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
+    """Every answer, as tidy tables keyed by participant code (no token hashes).
+
+    Returns:
+        ``participants``, ``training`` (one row per shown query: block, position, pool
+        query, which side A was on, the choice as both ``A``/``B`` and the side clicked, the
+        feature's name or ``unknown``), ``validation`` (one row per situation: the
+        hypotheses, the chosen method, the ratings) and ``post`` (Table 2 and the comment).
+    """
+    with sessions() as session:
+        people = session.scalars(select(Participant).order_by(Participant.id)).all()
+        codes = {p.id: p.code for p in people}
+        participants = pd.DataFrame(
+            [
+                {
+                    "participant": p.code,
+                    "number": p.id,
+                    "external_id": p.external_id,
+                    "external_study": p.external_study,
+                    "external_session": p.external_session,
+                    "block_order": p.block_order,
+                    "simulated": p.simulated,
+                    "created_at": p.created_at,
+                    "updated_at": p.updated_at,
+                    "completed_at": p.completed_at,
+                }
+                for p in people
+            ],
+            columns=[
+                "participant",
+                "number",
+                "external_id",
+                "external_study",
+                "external_session",
+                "block_order",
+                "simulated",
+                "created_at",
+                "updated_at",
+                "completed_at",
+            ],
+        )
+        training = pd.DataFrame(
+            [
+                {
+                    "participant": codes[q.participant_id],
+                    "block": q.block,
+                    "position": q.position,
+                    "query_index": q.query_index,
+                    "a_on_left": q.a_on_left,
+                    "choice": None if q.choice is None else "AB"[q.choice],
+                    "side": None if q.choice is None else SIDES[int(q.a_on_left == bool(q.choice))],
+                    "feature": _feature_name(q.feature),
+                    "shown_at": q.shown_at,
+                    "answered_at": q.answered_at,
+                }
+                for q in session.scalars(
+                    select(TrainingQuery).order_by(TrainingQuery.participant_id, TrainingQuery.id)
+                )
+            ],
+            columns=[
+                "participant",
+                "block",
+                "position",
+                "query_index",
+                "a_on_left",
+                "choice",
+                "side",
+                "feature",
+                "shown_at",
+                "answered_at",
+            ],
+        )
+        rating_columns = [f"{m}_q{k}" for m in METHODS for k in range(1, len(VALIDATION_ITEMS) + 1)]
+        validation_columns = [
+            "participant",
+            "position",
+            "situation",
+            "rich_hypothesis",
+            "comparison_hypothesis",
+            "rich_on_left",
+            "chosen",
+            *rating_columns,
+            "shown_at",
+            "answered_at",
+        ]
+        validation = pd.DataFrame(
+            [
+                {"participant": codes[v.participant_id]}
+                | {c: getattr(v, c) for c in validation_columns[1:]}
+                for v in session.scalars(
+                    select(ValidationItem).order_by(
+                        ValidationItem.participant_id, ValidationItem.position
+                    )
+                )
+            ],
+            columns=validation_columns,
+        )
+        post_columns = [f"q{k}" for k in range(1, len(POST_ITEMS) + 1)]
+        post = pd.DataFrame(
+            [
+                {"participant": codes[a.participant_id]}
+                | {c: getattr(a, c) for c in [*post_columns, "comment", "answered_at"]}
+                for a in session.scalars(select(PostAnswer).order_by(PostAnswer.participant_id))
+            ],
+            columns=["participant", *post_columns, "comment", "answered_at"],
+        )
+    for table in (validation, post):
+        for column in table.columns:
+            if column.endswith(tuple(f"q{k}" for k in range(1, 6))):
+                table[column] = table[column].astype("Int64")
+    return {
+        "participants": participants,
+        "training": training,
+        "validation": validation,
+        "post": post,
+    }
+
+
+def _feature_name(index: int | None) -> str | None:
+    if index is None:
+        return None
+    return UNKNOWN if index == NO_FEATURE else FEATURE_NAMES[index]

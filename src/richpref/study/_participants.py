@@ -1,0 +1,581 @@
+"""The participant state machine: registration, the current item, and answers.
+
+A participant goes through the phases training (each block's queries, in the participant's
+block order), validation, post (the questionnaire) and done. Their whole state lives in the
+database; nothing is kept in memory, so a restart loses nothing and any number of server
+threads or processes can serve anyone. The item a participant sees next is always a row
+written in the same transaction as the answer before it: every answer is committed before
+the next item is shown.
+
+Answers are idempotent: resubmitting the answer already stored returns the current state
+and changes nothing; a different answer to an answered item, or an answer to an item that
+is not the current one, is a :class:`WrongItemError`.
+
+What a participant is shown (which query the learner asks, which validation situations,
+each item's drives) comes from a :class:`StudyContent`, which the
+:class:`~richpref.study.service.Study` provides from its driving domain.
+"""
+
+from __future__ import annotations
+
+import re
+import secrets
+from collections.abc import Sequence
+from typing import NamedTuple, Protocol
+
+import numpy as np
+from sqlalchemy import select, update
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session, sessionmaker
+
+from richpref.driving.world import FEATURE_NAMES
+from richpref.learning import NO_FEATURE
+from richpref.study._credentials import hash_token
+from richpref.study._errors import InvalidAnswerError, UnknownParticipantError, WrongItemError
+from richpref.study.answers import BLOCKS, SIDES, UNKNOWN, Answer, Block, Side
+from richpref.study.config import (
+    LIKERT_POINTS,
+    MAX_COMMENT,
+    POST_ITEMS,
+    VALIDATION_ITEMS,
+    Completion,
+    StudyConfig,
+)
+from richpref.study.models import (
+    Participant,
+    ParticipantToken,
+    PostAnswer,
+    TrainingQuery,
+    ValidationItem,
+    utcnow,
+)
+
+
+class StudyContent(Protocol):
+    """What participants are shown, as the state machine asks for it."""
+
+    def next_query(self, block: Block, answers: Sequence[Answer]) -> int:
+        """The pool index of the query ``block``'s learner asks after ``answers``."""
+
+    def map_hypothesis(self, block: Block, answers: Sequence[Answer]) -> int:
+        """The most probable hypothesis of ``block``'s learner after ``answers``."""
+
+    def validation_situations(self, rng: np.random.Generator) -> list[int]:
+        """The test situations of the validation phase, in the order they are shown."""
+
+    def query_payload(self, row: TrainingQuery) -> dict:
+        """What the browser draws for a training query."""
+
+    def validation_payload(self, item: ValidationItem) -> dict:
+        """What the browser draws for a validation item."""
+
+
+class Registration(NamedTuple):
+    """A registered (or resumed) participant: the browser's token and the researcher's code."""
+
+    token: str
+    code: str
+    resumed: bool
+
+
+EXTERNAL_ID = re.compile(r"[A-Za-z0-9_.-]{1,128}")
+"""What a recruitment platform's id may look like (Prolific's are 24 hex digits)."""
+
+
+def check_external_id(name: str, value: str | None) -> None:
+    """Raises :class:`InvalidAnswerError` unless ``value`` is None or an :data:`EXTERNAL_ID`."""
+    if value is not None and not (isinstance(value, str) and EXTERNAL_ID.fullmatch(value)):
+        raise InvalidAnswerError(
+            f"{name} must be 1-128 letters, digits, '_', '-' or '.', got {str(value)[:40]!r}."
+        )
+
+
+class Participants:
+    """Every participant's progress through the study, on a database.
+
+    Args:
+        sessions: a session factory on a migrated database.
+        config: the study's settings (block sizes, the seed).
+        completion: how a finished participant is sent back to a recruitment platform.
+        content: what participants are shown.
+    """
+
+    def __init__(
+        self,
+        sessions: sessionmaker[Session],
+        config: StudyConfig,
+        completion: Completion,
+        content: StudyContent,
+    ) -> None:
+        self._sessions = sessions
+        self._config = config
+        self._completion = completion
+        self._content = content
+
+    # ------------------------------------------------------------------- registration
+    def register(
+        self,
+        *,
+        simulated: bool = False,
+        external_id: str | None = None,
+        external_study: str | None = None,
+        external_session: str | None = None,
+    ) -> Registration:
+        """Registers a participant (after consent) and shows them their first query.
+
+        Args:
+            simulated: marks a simulated participant (excluded from analyses by default).
+            external_id: a recruitment platform's participant id (e.g. ``PROLIFIC_PID``). When
+                a participant with this id exists, they are resumed (:meth:`resume`) instead.
+            external_study: the platform's study id, stored as given.
+            external_session: the platform's session id, stored as given.
+
+        Returns:
+            The secret token the participant's browser keeps, the pseudonymous code the
+            researcher sees, and whether an existing participant was resumed.
+
+        Raises:
+            InvalidAnswerError: for an external id that is not 1-128 letters, digits, ``_``,
+                ``-`` or ``.``.
+        """
+        ids = {
+            "external_id": external_id,
+            "external_study": external_study,
+            "external_session": external_session,
+        }
+        for name, value in ids.items():
+            check_external_id(name, value)
+        if external_id is not None:
+            try:
+                return self.resume(external_id)
+            except UnknownParticipantError:
+                pass
+        token = secrets.token_urlsafe(32)
+        try:
+            with self._sessions.begin() as session:
+                participant = Participant(
+                    code=secrets.token_hex(4).upper(),
+                    block_order="",
+                    seed=0,
+                    simulated=simulated,
+                    **ids,
+                )
+                session.add(participant)
+                session.flush()
+                session.add(
+                    ParticipantToken(token_hash=hash_token(token), participant_id=participant.id)
+                )
+                participant.block_order = ",".join(_order(participant.id))
+                seeds = np.random.SeedSequence([self._config.seed, participant.id])
+                participant.seed = int(seeds.generate_state(1)[0])
+                session.add(self._new_query(participant, participant.blocks[0], 0, []))
+                code = participant.code
+        except IntegrityError:
+            if external_id is None:
+                raise
+            return self.resume(external_id)  # the same id registered concurrently
+        return Registration(token, code, resumed=False)
+
+    def resume(self, external_id: str) -> Registration:
+        """A new token for the participant with a recruitment platform's ``external_id``.
+
+        Earlier tokens keep working (the participant may have another tab open).
+
+        Raises:
+            UnknownParticipantError: when no participant has this external id.
+            InvalidAnswerError: for a malformed id.
+        """
+        check_external_id("external_id", external_id)
+        if external_id is None:
+            raise InvalidAnswerError("external_id is required.")
+        token = secrets.token_urlsafe(32)
+        with self._sessions.begin() as session:
+            participant = session.scalar(
+                select(Participant).where(Participant.external_id == external_id)
+            )
+            if participant is None:
+                raise UnknownParticipantError("no participant has this external id.")
+            session.add(
+                ParticipantToken(token_hash=hash_token(token), participant_id=participant.id)
+            )
+            code = participant.code
+        return Registration(token, code, resumed=True)
+
+    def _participant(self, session: Session, token: str) -> Participant:
+        if not isinstance(token, str) or not token:
+            raise UnknownParticipantError("no participant token given.")
+        participant = session.scalar(
+            select(Participant)
+            .join(ParticipantToken)
+            .where(ParticipantToken.token_hash == hash_token(token))
+        )
+        if participant is None:
+            raise UnknownParticipantError(
+                "unknown participant token: start the study again from its first page."
+            )
+        return participant
+
+    # -------------------------------------------------------------------- next items
+    def _new_query(
+        self, participant: Participant, block: Block, position: int, answers: Sequence[Answer]
+    ) -> TrainingQuery:
+        query = self._content.next_query(block, answers)
+        side = _rng(participant, BLOCKS.index(block), position).random() < 0.5
+        return TrainingQuery(
+            participant_id=participant.id,
+            block=block,
+            position=position,
+            query_index=query,
+            a_on_left=bool(side),
+        )
+
+    def _validation_items(
+        self, participant: Participant, answers: dict[Block, list[Answer]]
+    ) -> list[ValidationItem]:
+        """The validation situations, with each block's MAP reward's optimal trajectory."""
+        maps = {block: self._content.map_hypothesis(block, answers[block]) for block in BLOCKS}
+        rng = _rng(participant, len(BLOCKS))
+        order = self._content.validation_situations(rng)
+        return [
+            ValidationItem(
+                participant_id=participant.id,
+                position=k,
+                situation=int(order[k]),
+                rich_hypothesis=maps["rich"],
+                comparison_hypothesis=maps["comparison"],
+                rich_on_left=bool(rng.random() < 0.5),
+            )
+            for k in range(self._config.validation_items)
+        ]
+
+    # ------------------------------------------------------------------------- state
+    def state(self, token: str) -> dict:
+        """What the participant sees now.
+
+        Returns:
+            ``code``, ``blocks`` (the participant's block order) and ``online`` (whether
+            they came from a recruitment platform), and their ``phase``: in ``training``,
+            the ``block``, its ``block_number``, the ``position`` of the query in it, the
+            block's ``total`` and the ``query``; in ``validation``, the ``position``, the
+            ``total`` and the ``item``; in ``post``, the questionnaire's ``items``; in
+            ``done``, the ``completion`` (a code and a URL, or None).
+
+        Raises:
+            UnknownParticipantError: for an unknown token.
+        """
+        with self._sessions() as session:
+            return self._state(session, self._participant(session, token))
+
+    def _state(self, session: Session, participant: Participant) -> dict:
+        base = {
+            "code": participant.code,
+            "blocks": list(participant.blocks),
+            "online": participant.external_id is not None,
+        }
+        pending = session.scalar(
+            select(TrainingQuery)
+            .where(TrainingQuery.participant_id == participant.id)
+            .where(TrainingQuery.answered_at.is_(None))
+        )
+        if pending is not None:
+            return base | {
+                "phase": "training",
+                "block": pending.block,
+                "block_number": participant.blocks.index(pending.block) + 1,
+                "position": pending.position,
+                "total": self._config.queries_per_block,
+                "query": self._content.query_payload(pending),
+            }
+        item = session.scalar(
+            select(ValidationItem)
+            .where(ValidationItem.participant_id == participant.id)
+            .where(ValidationItem.answered_at.is_(None))
+            .order_by(ValidationItem.position)
+        )
+        if item is not None:
+            return base | {
+                "phase": "validation",
+                "position": item.position,
+                "total": self._config.validation_items,
+                "item": self._content.validation_payload(item),
+            }
+        if participant.completed_at is None:
+            return base | {"phase": "post", "items": list(POST_ITEMS)}
+        return base | {"phase": "done", "completion": self._completion.to_dict()}
+
+    # ----------------------------------------------------------------------- answers
+    def _commit_answer(self, token: str, find, values_of, follow_up, what: str) -> dict:
+        """Runs one answer: read, compute, then write in one short transaction.
+
+        Args:
+            token: the participant's token.
+            find: ``find(session, participant)`` returns the answered item's row, or raises
+                :class:`WrongItemError` when there is none.
+            values_of: ``values_of(row)`` returns the columns the answer sets on ``row``.
+            follow_up: ``follow_up(session, participant, row, values)`` checks that ``row`` is
+                the current item and returns the rows to show next (written with the answer).
+            what: names the item in the error for a changed answer.
+
+        Returns:
+            The new state. Resubmitting the stored answer (also one that raced in from another
+            request) returns the state and writes nothing; a different answer to an answered
+            item is a :class:`WrongItemError`.
+        """
+
+        def check_unchanged(row) -> None:
+            values = values_of(row)
+            if row.answered_at is None or {k: getattr(row, k) for k in values} != values:
+                raise WrongItemError(
+                    f"{what} was already answered differently; answers cannot be changed."
+                )
+
+        with self._sessions() as session:
+            participant = self._participant(session, token)
+            row = find(session, participant)
+            if row.answered_at is not None:
+                check_unchanged(row)
+                return self._state(session, participant)
+            values = values_of(row)
+            new_rows = follow_up(session, participant, row, values)
+            table, row_id, participant_id = type(row), row.id, participant.id
+        try:
+            with self._sessions.begin() as session:
+                done = session.execute(
+                    update(table)
+                    .where(table.id == row_id)
+                    .where(table.answered_at.is_(None))
+                    .values(answered_at=utcnow(), **values)
+                )
+                if done.rowcount != 1:
+                    raise _Concurrent
+                session.add_all(new_rows)
+                session.execute(
+                    update(Participant)
+                    .where(Participant.id == participant_id)
+                    .values(updated_at=utcnow())
+                )
+        except (_Concurrent, IntegrityError):
+            with self._sessions() as session:
+                check_unchanged(find(session, self._participant(session, token)))
+        return self.state(token)
+
+    def _missing(self, session: Session, participant: Participant, what: str) -> WrongItemError:
+        state = self._state(session, participant)
+        return WrongItemError(
+            f"there is no {what} for you yet; your current item is {_describe(state)}."
+        )
+
+    def answer_query(
+        self, token: str, block: Block, position: int, choice: Side, feature: str | None = None
+    ) -> dict:
+        """Stores a training answer and chooses the next query.
+
+        Args:
+            token: the participant's token.
+            block: ``"comparison"`` or ``"rich"``; must be the block of the current query.
+            position: the current query's position in its block (0-based).
+            choice: ``"left"`` or ``"right"``: the trajectory the participant prefers.
+            feature: in the rich block, the most responsible feature's name or
+                :data:`~richpref.study.answers.UNKNOWN` ("I don't know"); in the comparison
+                block, ``None``.
+
+        Returns:
+            The new state (:meth:`state`).
+
+        Raises:
+            UnknownParticipantError: for an unknown token.
+            InvalidAnswerError: for a value outside the allowed ones.
+            WrongItemError: when the query is not the current item, or was answered
+                differently.
+        """
+        if block not in BLOCKS:
+            raise InvalidAnswerError(f"block must be one of {BLOCKS}, got {block!r}.")
+        if choice not in SIDES:
+            raise InvalidAnswerError(f"choice must be 'left' or 'right', got {choice!r}.")
+        if block == "comparison" and feature is not None:
+            raise InvalidAnswerError("the comparison block asks no feature; send feature=null.")
+        if block == "rich" and feature not in (*FEATURE_NAMES, UNKNOWN):
+            raise InvalidAnswerError(
+                f"feature must be one of {[*FEATURE_NAMES, UNKNOWN]} in the rich block, "
+                f"got {feature!r}."
+            )
+        feature_index = None
+        if block == "rich":
+            feature_index = NO_FEATURE if feature == UNKNOWN else FEATURE_NAMES.index(feature)
+
+        def find(session, participant) -> TrainingQuery:
+            row = session.scalar(
+                select(TrainingQuery).where(
+                    TrainingQuery.participant_id == participant.id,
+                    TrainingQuery.block == block,
+                    TrainingQuery.position == position,
+                )
+            )
+            if row is None:
+                raise self._missing(session, participant, f"query {position} in the {block} block")
+            return row
+
+        def values_of(row: TrainingQuery) -> dict:
+            return {"choice": int((choice == "left") != row.a_on_left), "feature": feature_index}
+
+        def follow_up(session, participant, row, values) -> list:
+            # An unanswered training row is always the participant's current item.
+            answers = session.scalars(
+                select(TrainingQuery)
+                .where(TrainingQuery.participant_id == participant.id)
+                .where(TrainingQuery.answered_at.is_not(None))
+                .order_by(TrainingQuery.position)
+            )
+            by_block: dict[Block, list[Answer]] = {b: [] for b in BLOCKS}
+            for r in answers:
+                by_block[r.block].append(Answer(r.query_index, r.choice, r.feature))
+            by_block[block].append(Answer(row.query_index, values["choice"], feature_index))
+            if position + 1 < self._config.queries_per_block:
+                return [self._new_query(participant, block, position + 1, by_block[block])]
+            if block == participant.blocks[0]:
+                second = participant.blocks[1]
+                return [self._new_query(participant, second, 0, by_block[second])]
+            return self._validation_items(participant, by_block)
+
+        return self._commit_answer(
+            token, find, values_of, follow_up, f"query {position} of the {block} block"
+        )
+
+    def answer_validation(
+        self,
+        token: str,
+        position: int,
+        choice: Side,
+        left_ratings: Sequence[int],
+        right_ratings: Sequence[int],
+    ) -> dict:
+        """Stores a validation answer: the preferred side and the Table 1 ratings of each.
+
+        Args:
+            token: the participant's token.
+            position: the current validation item (0-based).
+            choice: ``"left"`` or ``"right"``.
+            left_ratings: the four ratings (1-7) of the left trajectory, in Table 1's order.
+            right_ratings: the same for the right one.
+
+        Returns:
+            The new state (:meth:`state`).
+
+        Raises:
+            UnknownParticipantError: for an unknown token.
+            InvalidAnswerError: for a value outside the allowed ones.
+            WrongItemError: when the item is not the current one, or was answered differently.
+        """
+        if choice not in SIDES:
+            raise InvalidAnswerError(f"choice must be 'left' or 'right', got {choice!r}.")
+        left = _ratings("left_ratings", left_ratings, len(VALIDATION_ITEMS))
+        right = _ratings("right_ratings", right_ratings, len(VALIDATION_ITEMS))
+
+        def find(session, participant) -> ValidationItem:
+            item = session.scalar(
+                select(ValidationItem).where(
+                    ValidationItem.participant_id == participant.id,
+                    ValidationItem.position == position,
+                )
+            )
+            if item is None:
+                raise self._missing(session, participant, f"validation item {position}")
+            return item
+
+        def values_of(item: ValidationItem) -> dict:
+            rich, comparison = (left, right) if item.rich_on_left else (right, left)
+            chosen = "rich" if (choice == "left") == item.rich_on_left else "comparison"
+            values = {"chosen": chosen}
+            for k in range(len(VALIDATION_ITEMS)):
+                values[f"rich_q{k + 1}"] = rich[k]
+                values[f"comparison_q{k + 1}"] = comparison[k]
+            return values
+
+        def follow_up(session, participant, item, values) -> list:
+            state = self._state(session, participant)  # items are answered in order
+            if state["phase"] != "validation" or state["position"] != position:
+                raise WrongItemError(f"your current item is {_describe(state)}.")
+            return []
+
+        return self._commit_answer(token, find, values_of, follow_up, f"validation item {position}")
+
+    def answer_post(self, token: str, ratings: Sequence[int], comment: str = "") -> dict:
+        """Stores the post-study questionnaire (Table 2) and completes the participation.
+
+        Returns:
+            The final state (:meth:`state`).
+
+        Raises:
+            UnknownParticipantError: for an unknown token.
+            InvalidAnswerError: for a rating outside 1-7 or a comment that is too long.
+            WrongItemError: before the questionnaire's turn, or when it was answered
+                differently.
+        """
+        values = _ratings("ratings", ratings, len(POST_ITEMS))
+        if not isinstance(comment, str):
+            raise InvalidAnswerError("comment must be text.")
+        if len(comment) > MAX_COMMENT:
+            raise InvalidAnswerError(f"comment must be at most {MAX_COMMENT} characters.")
+        fields = {f"q{k + 1}": v for k, v in enumerate(values)} | {"comment": comment}
+        with self._sessions() as session:
+            participant = self._participant(session, token)
+            state = self._state(session, participant)
+            if state["phase"] == "done":
+                stored = session.get(PostAnswer, participant.id)
+                if {k: getattr(stored, k) for k in fields} != fields:
+                    raise WrongItemError(
+                        "the questionnaire was already answered differently; answers cannot "
+                        "be changed."
+                    )
+                return state
+            if state["phase"] != "post":
+                raise WrongItemError(f"your current item is {_describe(state)}.")
+            participant_id = participant.id
+        try:
+            with self._sessions.begin() as session:
+                now = utcnow()
+                session.add(PostAnswer(participant_id=participant_id, answered_at=now, **fields))
+                session.execute(
+                    update(Participant)
+                    .where(Participant.id == participant_id)
+                    .values(completed_at=now, updated_at=now)
+                )
+        except IntegrityError:
+            return self.answer_post(token, ratings, comment)  # raced: now "done"; re-check
+        return self.state(token)
+
+
+class _Concurrent(Exception):
+    """Another request answered the same item between our read and our write."""
+
+
+def _order(number: int) -> tuple[Block, ...]:
+    """Counterbalancing: odd participant numbers start with comparisons, even with rich."""
+    return BLOCKS if number % 2 == 1 else BLOCKS[::-1]
+
+
+def _rng(participant: Participant, *keys: int) -> np.random.Generator:
+    """A participant's random stream for one purpose (``keys``): sides, validation items."""
+    return np.random.default_rng(np.random.SeedSequence([participant.seed, *keys]))
+
+
+def _ratings(name: str, values, count: int) -> list[int]:
+    values = list(values) if isinstance(values, list | tuple) else None
+    if values is None or len(values) != count:
+        raise InvalidAnswerError(f"{name} must be a list of {count} ratings.")
+    for value in values:
+        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= LIKERT_POINTS:
+            raise InvalidAnswerError(
+                f"{name} must hold whole numbers from 1 to {LIKERT_POINTS}, got {value!r}."
+            )
+    return values
+
+
+def _describe(state: dict) -> str:
+    if state["phase"] == "training":
+        return f"query {state['position']} of the {state['block']} block"
+    if state["phase"] == "validation":
+        return f"validation item {state['position']}"
+    return {"post": "the post-study questionnaire", "done": "nothing: the study is complete"}[
+        state["phase"]
+    ]

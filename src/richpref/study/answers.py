@@ -1,0 +1,47 @@
+"""The study's vocabulary as plain values: blocks, phases, sides and a training answer.
+
+Nothing here touches the database or the learner, so the analysis (and anything else that
+reads exported tables) can import it cheaply. The literal values are the ones stored in the
+database and sent in the JSON API.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal, get_args
+
+Block = Literal["comparison", "rich"]
+"""A training block: comparison-only queries, or rich queries (a comparison and a feature)."""
+
+BLOCKS: tuple[Block, ...] = get_args(Block)
+"""The two training blocks, in the order odd-numbered participants meet them."""
+
+Phase = Literal["training", "validation", "post", "done"]
+"""Where a participant is: a training query, a validation item, the questionnaire, finished."""
+
+PHASES: tuple[Phase, ...] = get_args(Phase)
+"""The phases in the order a participant goes through them."""
+
+Side = Literal["left", "right"]
+"""The side of the screen a trajectory is shown on (what a participant clicks)."""
+
+SIDES: tuple[Side, ...] = get_args(Side)
+
+UNKNOWN = "unknown"
+"""The feature answer "I don't know"."""
+
+
+@dataclass(frozen=True)
+class Answer:
+    """A training answer as a learner replays it.
+
+    Attributes:
+        query_index: the pool query answered.
+        choice: 0 when trajectory A was preferred, 1 for B.
+        feature: the most responsible feature's index; None for no feature (a comparison),
+            and None or :data:`~richpref.learning.NO_FEATURE` for "I don't know".
+    """
+
+    query_index: int
+    choice: int
+    feature: int | None

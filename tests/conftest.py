@@ -1,0 +1,24 @@
+"""The one small driving domain shared by the driving, experiments and study tests."""
+
+import pytest
+
+from richpref.driving.pool import DomainConfig, OptimizerConfig, build_domain
+
+SMALL = DomainConfig(
+    num_train_envs=4,
+    num_test_envs=2,
+    test_starts_per_env=2,
+    num_hypotheses=30,
+    num_plausible=6,
+    num_truths=5,
+    min_plausible_fraction=0.75,
+    scale_samples=200,
+    optimizer=OptimizerConfig(num_restarts=2, num_samples=128, iterations=10),
+)
+"""A few environments and hypotheses (35 queries, 30 hypotheses): fast to build, every array."""
+
+
+@pytest.fixture(scope="session")
+def small_domain():
+    """:data:`SMALL`, built once per test run."""
+    return build_domain(SMALL)

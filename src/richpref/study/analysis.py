@@ -36,6 +36,7 @@ from matplotlib.figure import Figure
 from scipy import stats
 from statsmodels.stats.anova import AnovaRM
 
+from richpref import paper
 from richpref.driving.pool import DrivingDomain
 from richpref.driving.world import FEATURE_NAMES
 from richpref.experiments.figures import save
@@ -550,7 +551,9 @@ def to_markdown(analysis: StudyAnalysis) -> str:
         b = analysis.betas
         lines += [
             "Reference weights: the MAP of all of a participant's answers. Paper's pilot: "
-            "β_c = 1.6 (comparison), 5.65 (rich), β_f = 2.5.",
+            f"β_c = {paper.PILOT_BETA_C_COMPARISON:g} (comparison), "
+            f"{paper.PILOT_BETA_C_RICH:g} (rich), β_f ≈ 3.8 (its models use "
+            f"{paper.NOISY_BETA_F:g}).",
             "",
             f"The grid search runs from {DEFAULT_GRID[0]:g} to {DEFAULT_GRID[-1]:g}: an estimate "
             "on its edge is a bound (≥ or ≤), not a value, and a median is a bound when half "

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from richpref import paper
 from richpref.driving.pool import DrivingDomain
 from richpref.driving.world import FEATURE_NAMES
 from richpref.experiments.users import SimulatedUser
@@ -32,8 +33,13 @@ if TYPE_CHECKING:
     from richpref.study.service import Study
 
 PILOT_USERS: dict[Block, ObservationModel] = {
-    "comparison": ObservationModel("comparison", beta_c=1.6),
-    "rich": ObservationModel("rich", beta_c=5.65, beta_f=2.5, epsilon=0.066),
+    "comparison": ObservationModel("comparison", beta_c=paper.PILOT_BETA_C_COMPARISON),
+    "rich": ObservationModel(
+        "rich",
+        beta_c=paper.PILOT_BETA_C_RICH,
+        beta_f=paper.NOISY_BETA_F,
+        epsilon=paper.PILOT_EPSILON,
+    ),
 }
 """How simulated participants answer in each block: the paper's pilot estimates, with the
 skip threshold of its skip experiment (eq. 8)."""

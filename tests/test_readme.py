@@ -13,6 +13,10 @@ def test_readme_example_runs():
     namespace: dict = {}
     exec(compile(blocks[0], "README.md", "exec"), namespace)
     assert namespace["learner"].num_observed == 20
+    measures = namespace["measures"]
+    assert list(measures) == ["p_truth", "close_mass", "map_alignment", "regret"]
+    assert all(type(value) is float for value in measures.values())
+    assert measures["regret"] >= 0
 
 
 def test_ci_runs_the_readme_test_command():

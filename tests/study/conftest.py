@@ -13,7 +13,6 @@ import sqlalchemy as sa
 from tests.conftest import SMALL
 
 from richpref.driving import artifact
-from richpref.driving.pool import build_domain
 from richpref.study.config import StudyConfig
 from richpref.study.db import open_database
 from richpref.study.service import Study
@@ -24,10 +23,10 @@ SMALL_STUDY = StudyConfig(queries_per_block=3, validation_items=3)
 
 
 @pytest.fixture(scope="session")
-def study_artifacts(tmp_path_factory):
+def study_artifacts(tmp_path_factory, small_domain):
     """A small driving domain saved where `--artifacts DIR --domain FILE` finds it."""
     root = tmp_path_factory.mktemp("study-artifacts")
-    domain = build_domain(STUDY_DOMAIN)
+    domain = small_domain  # built once per test run, shared with the other test packages
     artifact.save(domain, artifact.artifact_dir(STUDY_DOMAIN, root))
     config_file = root / "domain.json"
     config_file.write_text(json.dumps(artifact.config_to_dict(STUDY_DOMAIN)))

@@ -22,3 +22,13 @@ SMALL = DomainConfig(
 def small_domain():
     """:data:`SMALL`, built once per test run."""
     return build_domain(SMALL)
+
+
+def one_line_error(result, *words):
+    """The command failed with status 1 on one ``error:`` line naming every word."""
+    assert result.exit_code == 1, result.output
+    assert not isinstance(result.exception, Exception), result.exception
+    assert "Traceback" not in result.output
+    (line,) = [line for line in result.output.splitlines() if line.startswith("error:")]
+    for word in words:
+        assert word in line, line

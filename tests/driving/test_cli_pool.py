@@ -2,6 +2,7 @@ import json
 from pathlib import Path
 
 import pytest
+from tests.conftest import one_line_error
 from typer.testing import CliRunner
 
 from richpref.cli import app
@@ -56,16 +57,6 @@ def test_bad_config_and_missing_artifact(tmp_path):
     assert result.exit_code != 0 and "JSON" in result.output
     info = runner.invoke(app, ["pool", "info", str(tmp_path / "nowhere")])
     assert info.exit_code == 1 and "not a richpref artifact" in " ".join(info.output.split())
-
-
-def one_line_error(result, *words):
-    """The command failed with status 1 on one ``error:`` line naming every word."""
-    assert result.exit_code == 1, result.output
-    assert not isinstance(result.exception, Exception), result.exception
-    assert "Traceback" not in result.output
-    (line,) = [line for line in result.output.splitlines() if line.startswith("error:")]
-    for word in words:
-        assert word in line, line
 
 
 @pytest.fixture(scope="module")

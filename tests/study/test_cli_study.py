@@ -4,6 +4,7 @@ import sys
 
 import pandas as pd
 import pytest
+from tests.conftest import one_line_error
 from tests.study.conftest import SMALL_STUDY
 from typer.testing import CliRunner
 
@@ -98,16 +99,6 @@ def test_clear_errors_for_bad_databases_and_options(study_artifacts, tmp_path):
         _serve_args(tmp_path / "v.db", study_artifacts, "--no-serve", "--validation-items", "99"),
     )
     assert result.exit_code == 1 and "validation_items" in result.output
-
-
-def one_line_error(result, *words):
-    """The command failed with status 1 on one ``error:`` line naming every word."""
-    assert result.exit_code == 1, result.output
-    assert not isinstance(result.exception, Exception), result.exception
-    assert "Traceback" not in result.output
-    (line,) = [line for line in result.output.splitlines() if line.startswith("error:")]
-    for word in words:
-        assert word in line, line
 
 
 def test_db_in_a_missing_folder_is_refused_and_not_made(study_artifacts, tmp_path):

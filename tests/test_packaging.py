@@ -32,7 +32,8 @@ def test_extras_postgres_is_its_own_and_dev_has_everything_the_tests_use():
     assert _names(extras["postgres"]) == {"psycopg2-binary"}
     dev = _names(extras["dev"])
     assert "psycopg2-binary" in dev or "richpref" in dev
-    assert "httpx2" not in dev and "httpx" in dev
+    # starlette's TestClient imports httpx2 (with httpx alone it warns, and warnings fail tests).
+    assert {"httpx", "httpx2", "schemathesis", "playwright"} <= dev
 
 
 def test_classifiers_and_urls():

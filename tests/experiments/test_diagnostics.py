@@ -1,10 +1,11 @@
 import numpy as np
 import pandas as pd
+import pytest
 from tests.experiments.conftest import TINY_SCALE
 
 from richpref.experiments import diagnostics
 from richpref.experiments.runner import execute, make_tasks
-from richpref.learning import Learner, metrics
+from richpref.learning import Learner, metrics, objective_anatomy
 
 
 def test_replayed_maps_give_the_stored_regret(small_artifact, noisy_preset):
@@ -48,3 +49,34 @@ def test_replay_matches_a_learner_fed_the_same_answers(small_artifact, noisy_pre
             learner.observe(row.choice, feature, query_index=row.query)
         expected = int(np.argmax(learner.probabilities))
         assert maps.set_index(["truth", "seed"]).loc[(truth, seed), "map"] == expected
+
+
+def test_anatomy_scores_each_query_under_the_belief_it_was_asked_with(small_artifact, noisy_preset):
+    domain, directory = small_artifact
+    tasks = make_tasks(noisy_preset, TINY_SCALE, domain, directory, runs_per_task=4)
+    table = pd.concat([execute(t).measures for t in tasks])
+    anatomy = diagnostics.objective_anatomy(table, list(noisy_preset.arms), domain)
+    assert list(anatomy.index) == [arm.name for arm in noisy_preset.arms]
+    for arm in noisy_preset.arms:
+        parts = []
+        runs = table[(table.arm == arm.name) & (table.step > 0)].groupby(["truth", "seed"])
+        for _, run in runs:
+            learner = Learner(domain.hypotheses, domain.delta_phi, arm.learner)
+            for row in run.sort_values("step").itertuples():
+                every = objective_anatomy(
+                    arm.learner, domain.hypotheses, domain.delta_phi, learner.probabilities
+                )
+                parts.append([every.noise[row.query], every.disagreement[row.query]])
+                parts[-1].append(every.information[row.query])
+                feature = None if row.feature < 0 else row.feature
+                learner.observe(row.choice, feature, query_index=row.query)
+        noise, disagreement, information = np.mean(parts, axis=0)
+        row = anatomy.loc[arm.name]
+        np.testing.assert_allclose(
+            [row.noise, row.disagreement, row.information],
+            [noise, disagreement, information],
+            rtol=0,
+            atol=1e-12,
+        )
+        assert row.volume_removal == pytest.approx(noise + disagreement, abs=1e-12)
+    assert "| rich |" in diagnostics.anatomy_markdown(anatomy)

@@ -233,6 +233,25 @@ def information_gain(model, hypotheses, belief, dphi):
     return entropy(marginal) - conditional
 
 
+def answer_noise(model, hypotheses, belief, dphi):
+    """The noise part of eq. 7: E_theta[1 - sum_a P(a | theta, q)^2], skips ignored."""
+    total = 0.0
+    for b, theta in zip(belief, hypotheses, strict=True):
+        table = answer_probs(model, theta, dphi)
+        total += b * (1.0 - sum(p * p for p in table.values()))
+    return total
+
+
+def disagreement(model, hypotheses, belief, dphi):
+    """The disagreement part of eq. 7: sum_a Var_theta P(a | theta, q), as a variance."""
+    tables = [answer_probs(model, theta, dphi) for theta in hypotheses]
+    total = 0.0
+    for a in tables[0]:
+        mean = sum(b * t[a] for b, t in zip(belief, tables, strict=True))
+        total += sum(b * (t[a] - mean) ** 2 for b, t in zip(belief, tables, strict=True))
+    return total
+
+
 def mean_answer_probs(model, hypotheses, belief, dphi):
     """p̄_a = E_b P(a | theta, q), as a list over the answers."""
     tables = [answer_probs(model, theta, dphi) for theta in hypotheses]

@@ -197,7 +197,7 @@ def test_point_mass_belief_learns_nothing(seed, name):
     scores = score_queries(name, model, p.hypotheses, p.delta_phi, point)
     theta = p.hyp_lists()[seed % 8]
     for q, dphi in enumerate(p.delta_phi.tolist()):
-        if name == "information_gain":
+        if name in ("information_gain", "disagreement"):
             assert scores[q] == pytest.approx(0.0, abs=1e-12)
         elif name == "volume_removal":
             probs = ref.answer_probs(model, theta, dphi).values()
@@ -257,13 +257,14 @@ def test_get_acquisition():
         "skip_volume_removal",
         "information_gain",
         "random",
+        "disagreement",
     ]
     assert all(ACQUISITIONS[name].name == name for name in ACQUISITIONS)
 
 
 @pytest.mark.parametrize("name", ["volume", "VolumeRemoval", "", None])
 def test_unknown_acquisition(name):
-    known = "volume_removal, skip_volume_removal, information_gain, random"
+    known = "volume_removal, skip_volume_removal, information_gain, random, disagreement"
     with pytest.raises(ValueError, match=f"unknown acquisition .*choose one of: {known}"):
         get_acquisition(name)
 

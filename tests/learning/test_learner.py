@@ -20,7 +20,7 @@ from richpref.learning import (
 from . import reference as ref
 from .conftest import make_problem, unit_rows
 
-SELECTORS = ["volume_removal", "skip_volume_removal", "information_gain"]
+SELECTORS = ["volume_removal", "skip_volume_removal", "information_gain", "disagreement"]
 SKIP_MODEL = ObservationModel("rich", beta_c=2.0, beta_f=1.0, epsilon=0.08)
 
 

@@ -3,7 +3,8 @@
 Every results row stores the query asked and the answer given, so the belief of any run at
 any step can be rebuilt exactly from its answers (eq. 2 with a uniform prior) without
 simulating again. :func:`regret_by_feature` uses that to split each arm's final regret into
-the seven features' contributions and to count sign errors of the MAP weights.
+the seven features' contributions and to count sign errors of the MAP weights;
+:func:`objective_anatomy` to score each asked query under the belief it was asked with.
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ import pandas as pd
 from richpref.driving.pool import DrivingDomain
 from richpref.driving.world import FEATURE_NAMES
 from richpref.experiments.presets import Arm
-from richpref.learning.belief import replay
+from richpref.learning.anatomy import asked_anatomy
+from richpref.learning.belief import replay, uniform
 
 RUN_CHUNK = 128
 """Runs replayed together."""
@@ -116,6 +118,80 @@ def asked_profile(table: pd.DataFrame, domain: DrivingDomain) -> pd.DataFrame:
     profile = pd.DataFrame(rows, index=list(FEATURE_NAMES)).T
     profile["distinct"] = pd.Series(distinct)
     return profile
+
+
+def objective_anatomy(table: pd.DataFrame, arms: list[Arm], domain: DrivingDomain) -> pd.DataFrame:
+    """Each arm's asked queries split into eq. 7's noise and disagreement, with their information.
+
+    Every run's belief is rebuilt step by step from its stored answers (eq. 2, uniform prior,
+    the arm's learner model), and the query asked at step ``t`` is scored under the belief
+    after ``t - 1`` answers, the one the learner chose it with
+    (:func:`richpref.learning.anatomy.asked_anatomy`).
+
+    Args:
+        table: results rows (all steps of the runs), of the arms in ``arms`` and maybe others.
+        arms: the arms to score (each one's learner model rebuilds its beliefs).
+        domain: the driving domain the runs used.
+
+    Returns:
+        One row per arm (the index), the means over runs and steps of ``noise``,
+        ``disagreement``, ``volume_removal`` (their sum) and ``information`` (nats).
+    """
+    rows = {}
+    for arm in arms:
+        answered = table[(table.arm == arm.name) & (table.step > 0)]
+        answered = answered.sort_values(["truth", "seed", "step"])
+        num_runs = answered.groupby(["truth", "seed"]).ngroups
+        if num_runs == 0:
+            continue
+        shape = (num_runs, -1)
+        queries = answered["query"].to_numpy().reshape(shape)
+        choices = answered["choice"].to_numpy().reshape(shape)
+        features = answered["feature"].to_numpy().reshape(shape)
+        sums = np.zeros(3)
+        for start in range(0, num_runs, RUN_CHUNK):  # bounds the (runs, H, 2, d) temporaries
+            runs = slice(start, start + RUN_CHUNK)
+            log_belief = uniform(domain.hypotheses.shape[0], queries[runs].shape[0])
+            for t in range(queries.shape[1]):
+                step = slice(t, t + 1)
+                parts = asked_anatomy(
+                    arm.learner,
+                    domain.hypotheses,
+                    domain.delta_phi[queries[runs, t]],
+                    np.exp(log_belief),
+                )
+                sums += [p.sum() for p in parts]
+                log_belief = replay(
+                    arm.learner,
+                    domain.hypotheses,
+                    domain.delta_phi,
+                    queries[runs, step],
+                    choices[runs, step],
+                    features[runs, step],
+                    log_prior=log_belief,
+                )
+        noise, disagreement, information = sums / queries.size
+        rows[arm.name] = {
+            "noise": noise,
+            "disagreement": disagreement,
+            "volume_removal": noise + disagreement,
+            "information": information,
+        }
+    return pd.DataFrame.from_dict(rows, orient="index")
+
+
+def anatomy_markdown(anatomy: pd.DataFrame) -> str:
+    """A Markdown table of :func:`objective_anatomy`."""
+    lines = [
+        "| arm | noise | disagreement | volume removed (sum) | information (nats) |",
+        "|---|---|---|---|---|",
+    ]
+    for arm, row in anatomy.iterrows():
+        lines.append(
+            f"| {arm} | {row.noise:.3f} | {row.disagreement:.3f} | {row.volume_removal:.3f} "
+            f"| {row.information:.3f} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def profile_markdown(profile: pd.DataFrame) -> str:

@@ -135,7 +135,8 @@ def preset_figures(
     out = Path(out)
     written = []
     arms = sorted(table["arm"].unique())
-    main = [a for a in arms if "-information_gain" not in a and "-random" not in a]
+    extras = ("-information_gain", "-random", "-disagreement")
+    main = [a for a in arms if not any(extra in a for extra in extras)]
     if preset == "beta_sweep":
         written.append(save(sweep_figure(table), out / f"{preset}_sweep")[0])
         main = [a for a in main if not a.startswith("rich-betaf_s=")] + [

@@ -147,6 +147,9 @@ def _presets() -> dict[str, Preset]:
                 # favours their choice (the sign-consistent score described after eq. 5),
                 # which tells the learner the sign of a weight as well as its size.
                 _same("rich-signed", dataclasses.replace(noisy_r, feature_score="signed")),
+                # An ablation of eq. 7: rich queries chosen by the disagreement part of the
+                # expected volume removed alone, without its answer-noise part.
+                _same("rich-disagreement", noisy_r, "disagreement"),
             ),
             {"quick": Scale(6, 4, 30), "paper": Scale(20, 100, 40)},
         ),

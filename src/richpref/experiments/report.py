@@ -122,7 +122,9 @@ def _report(store, results, stats, verdicts, figures, out: Path) -> str:
             ]
         rows = stats[stats.preset == preset]
         if not rows.empty:
-            lines += [statistics.to_markdown(rows), ""]
+            # The note on which test is which goes under the first statistics table only.
+            first = not any(line.startswith("| preset | measure |") for line in lines)
+            lines += [statistics.to_markdown(rows, note=first), ""]
         lines += _regret_diagnosis(str(preset), table, info)
     return "\n".join(lines)
 
@@ -143,6 +145,7 @@ def _regret_diagnosis(preset: str, table: pd.DataFrame, info: dict) -> list[str]
         "pool's mean, and how many distinct queries it asked.",
         "",
         diagnostics.profile_markdown(diagnostics.asked_profile(table, domain)),
+        *_anatomy_section(spec, table, domain),
         "### Where the regret comes from",
         "",
         "Each arm's regret after the last query, split into the features' contributions "
@@ -150,6 +153,25 @@ def _regret_diagnosis(preset: str, table: pd.DataFrame, info: dict) -> list[str]
         "sign and the mean absolute weight error (beliefs rebuilt from the stored answers).",
         "",
         diagnostics.to_markdown(diagnosis),
+    ]
+
+
+def _anatomy_section(spec, table: pd.DataFrame, domain) -> list[str]:
+    """The table of what each arm's asked queries were worth under the belief of the time."""
+    arms = [a for a in spec.arms if a.name in set(table.arm)]
+    return [
+        "### What the asked queries were worth",
+        "",
+        "Each asked query's expected volume removed (eq. 7) split into answer noise within "
+        "hypotheses, E_b[1 - Σ_a P(a|θ)²], and disagreement between hypotheses, "
+        "Σ_a Var_b P(a|θ), with the mutual information between the answer and θ, all under "
+        "the learner's belief when it asked the query (rebuilt from the stored answers) and "
+        "averaged over runs and steps. Only disagreement and information tell hypotheses "
+        "apart: an arm whose volume removed is mostly noise is choosing queries the user "
+        "answers at random. Comparison arms have 2 answers, rich arms 14, so compare the "
+        "parts within a query type; information is comparable across them.",
+        "",
+        diagnostics.anatomy_markdown(diagnostics.objective_anatomy(table, arms, domain)),
     ]
 
 

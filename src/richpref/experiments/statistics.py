@@ -3,7 +3,13 @@
 For two arms of a preset and one measure, :func:`mixed_model` fits a linear mixed model with
 the arm as fixed effect, the number of queries as a covariate and the ground truth as a random
 effect (statsmodels ``MixedLM``), and reports the arm's Wald test as ``F(1, df) = z^2`` with
-``df = n - (number of fixed effects)``, the way the paper reports ``F(1, 778)``.
+``df = n - (number of fixed effects)``, the way the paper reports ``F(1, 778)``. Like the
+paper's, that model treats every (run, query count) row as independent although the rows of one
+run are strongly correlated, so its p-values are optimistic. :func:`run_model` is the honest
+test beside it: the same comparison on one row per run (the run's mean over its curve), with the
+ground truth as the random effect. A mixed model with runs nested in ground truths (a variance
+component per run) gives nearly the same test but takes about 2 s per comparison at paper scale
+(800 runs of 41 rows) against 0.04 s, which would add minutes to the paper run.
 :func:`rm_anova` runs the repeated-measures ANOVA (ground truth as subject, arm and query count
 within) on the per-truth means when the design is balanced.
 """
@@ -45,6 +51,11 @@ class Comparison:
     anova_df1: float
     anova_df2: float
     anova_p: float
+    runs: int
+    se_runs: float
+    F_runs: float
+    df_runs: int
+    p_runs: float
 
     @property
     def b_better(self) -> bool:
@@ -85,6 +96,52 @@ def mixed_model(table: pd.DataFrame, measure: str, arm_a: str, arm_b: str) -> di
     z = effect / se if se > 0 else math.inf
     p = float(fit.pvalues["treatment"]) if np.isfinite(fit.pvalues["treatment"]) else math.nan
     return {"effect": effect, "se": se, "F": z * z, "df1": 1, "df2": n - 3, "p": p}
+
+
+def run_means(table: pd.DataFrame, measure: str, arm_a: str, arm_b: str) -> pd.DataFrame:
+    """One row per run (arm, truth, seed) of two arms, with the run's mean of ``measure``.
+
+    Returns:
+        Columns ``arm``, ``truth``, ``seed``, ``treatment`` and ``measure`` (the mean over the
+        run's query counts).
+    """
+    data = _pair(table, arm_a, arm_b)
+    return data.groupby(["arm", "truth", "seed"], as_index=False, sort=True).agg(
+        treatment=("treatment", "first"), **{measure: (measure, "mean")}
+    )
+
+
+def run_model(table: pd.DataFrame, measure: str, arm_a: str, arm_b: str) -> dict:
+    """``run mean ~ treatment + (1 | truth)`` on :func:`run_means`: arm b's effect, run by run.
+
+    Each run's curve counts once, so the rows of one run no longer pose as independent
+    observations. In a balanced design the effect equals :func:`mixed_model`'s (the run means
+    average out the query count); only its standard error is honest.
+
+    Returns:
+        ``runs`` (number of runs), ``se_runs``, ``F_runs`` = z^2, ``df_runs`` = runs - 2 and
+        ``p_runs`` from ``F(1, df_runs)`` (NaN when the measure does not vary).
+    """
+    import statsmodels.formula.api as smf
+    from scipy.stats import f as f_dist
+
+    data = run_means(table, measure, arm_a, arm_b)
+    runs = len(data)
+    nan = {"runs": runs, "se_runs": math.nan, "F_runs": math.nan, "df_runs": runs - 2}
+    if data[measure].std() == 0 or data["truth"].nunique() < 2 or runs < 4:
+        return {**nan, "p_runs": math.nan}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # convergence chatter on degenerate (oracle) data
+        model = smf.mixedlm(f"{measure} ~ treatment", data, groups=data["truth"])
+        try:
+            fit = model.fit(reml=True, method=["lbfgs", "powell"])
+        except (np.linalg.LinAlgError, ValueError):
+            fit = model.fit(reml=False, method=["powell"])
+    effect, se = float(fit.params["treatment"]), float(fit.bse["treatment"])
+    if not (np.isfinite(se) and se > 0):
+        return {**nan, "p_runs": math.nan}
+    F = (effect / se) ** 2
+    return {**nan, "se_runs": se, "F_runs": F, "p_runs": float(f_dist.sf(F, 1, runs - 2))}
 
 
 def rm_anova(table: pd.DataFrame, measure: str, arm_a: str, arm_b: str) -> dict:
@@ -135,6 +192,7 @@ def compare(table: pd.DataFrame, measure: str, arm_a: str, arm_b: str) -> Compar
         final_b=float(finals[arm_b]),
         **mixed_model(table, measure, arm_a, arm_b),
         **rm_anova(table, measure, arm_a, arm_b),
+        **run_model(table, measure, arm_a, arm_b),
     )
 
 
@@ -148,6 +206,7 @@ def default_pairs(arms: list[str]) -> list[tuple[str, str]]:
         ("comparison-random", "rich-random"),
         ("rich-random", "rich"),
         ("rich-information_gain", "rich"),
+        ("rich", "rich-disagreement"),
         ("no-skip", "skip-allowed"),
         ("skip-allowed", "skip-modeled"),
         ("comparison", "rich-oracle"),
@@ -180,15 +239,27 @@ def format_p(p: float) -> str:
     return f"= {p:.2f}".replace("0.", ".")
 
 
-def to_markdown(stats: pd.DataFrame) -> str:
-    """A Markdown table of :func:`analyze`'s output."""
+NOTE = (
+    "*Mixed model (rows)* is the paper's test: every (run, query count) row counts as an "
+    "observation, so its p-values are optimistic. *Per-run model* fits one row per run (its "
+    "mean over the curve, ground truth as random effect): the honest p-value."
+)
+
+
+def to_markdown(stats: pd.DataFrame, note: bool = True) -> str:
+    """A Markdown table of :func:`analyze`'s output, with :data:`NOTE` under it if ``note``."""
     lines = [
         "| preset | measure | arm a | arm b | mean a | mean b | final a | final b | "
-        "mixed model | RM ANOVA |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "mixed model (rows) | per-run model | RM ANOVA |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in stats.itertuples():
         mixed = f"F(1,{row.df2}) = {row.F:.2f}, p {format_p(row.p)}"
+        per_run = (
+            f"F(1,{row.df_runs}) = {row.F_runs:.2f}, p {format_p(row.p_runs)}"
+            if np.isfinite(row.F_runs)
+            else "n/a"
+        )
         anova = (
             f"F({row.anova_df1:.0f},{row.anova_df2:.0f}) = {row.anova_F:.2f}, "
             f"p {format_p(row.anova_p)}"
@@ -197,6 +268,9 @@ def to_markdown(stats: pd.DataFrame) -> str:
         )
         lines.append(
             f"| {row.preset} | {row.measure} | {row.arm_a} | {row.arm_b} | {row.mean_a:.4g} | "
-            f"{row.mean_b:.4g} | {row.final_a:.4g} | {row.final_b:.4g} | {mixed} | {anova} |"
+            f"{row.mean_b:.4g} | {row.final_a:.4g} | {row.final_b:.4g} | {mixed} | {per_run} | "
+            f"{anova} |"
         )
+    if note:
+        lines += ["", NOTE]
     return "\n".join(lines) + "\n"

@@ -4,10 +4,11 @@ Everything here is pure array math on ``hypotheses`` ``(num_hypotheses, num_feat
 pool of feature differences ``delta_phi`` ``(num_queries, num_features)``; no files, no printing.
 """
 
-from richpref.learning import belief
+from richpref.learning import anatomy, belief
 from richpref.learning.acquisition import (
     ACQUISITIONS,
     Acquisition,
+    Disagreement,
     InformationGain,
     RandomSelection,
     SkipAwareVolumeRemoval,
@@ -15,6 +16,7 @@ from richpref.learning.acquisition import (
     get_acquisition,
     score_queries,
 )
+from richpref.learning.anatomy import Anatomy, objective_anatomy
 from richpref.learning.belief import ImpossibleObservationError
 from richpref.learning.beta import BetaEstimate, estimate_beta_c, estimate_beta_f
 from richpref.learning.learner import Learner, Observation
@@ -46,8 +48,10 @@ __all__ = [
     "CHOICE_B",
     "NO_FEATURE",
     "Acquisition",
+    "Anatomy",
     "AnswerTable",
     "BetaEstimate",
+    "Disagreement",
     "ImpossibleObservationError",
     "InformationGain",
     "Learner",
@@ -58,6 +62,7 @@ __all__ = [
     "SkipAwareVolumeRemoval",
     "VolumeRemoval",
     "all_measures",
+    "anatomy",
     "answer_table",
     "belief",
     "close_mass",
@@ -68,6 +73,7 @@ __all__ = [
     "feature_scores",
     "get_acquisition",
     "map_alignment",
+    "objective_anatomy",
     "observation_log_likelihood",
     "probability_of_truth",
     "regret",

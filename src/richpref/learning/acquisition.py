@@ -1,4 +1,4 @@
-r"""Active query selection objectives (paper eqs. 6, 7, 9, 10, information gain, random).
+r"""Active query selection objectives (eqs. 6, 7, 9, 10, information gain, random, disagreement).
 
 Every objective here is linear in the belief up to a cheap final step: it needs only belief
 expectations of per-hypothesis quantities ("moments"),
@@ -248,6 +248,68 @@ class InformationGain(Acquisition):
 
 
 @dataclass(frozen=True)
+class Disagreement(Acquisition):
+    r"""The disagreement part of expected volume removed (eq. 7): an ablation objective.
+
+    Eq. 7 as implemented, ``sum_a p̄_a (1 - p̄_a)``, splits exactly into the answer noise within
+    hypotheses and the disagreement between them,
+
+    .. math::
+
+        \sum_a \bar p_a (1 - \bar p_a)
+        = \underbrace{\mathbb{E}_{\theta \sim b}\Bigl[1 - \sum_a P(a \mid \theta, q)^2\Bigr]}
+          _{\text{noise}}
+        + \underbrace{\sum_a \mathrm{Var}_{\theta \sim b}\, P(a \mid \theta, q)}
+          _{\text{disagreement}},
+
+    and only the second is informative about theta: it is zero for a point-mass belief, while
+    the noise part rewards queries every hypothesis answers at random. This objective is the
+    disagreement part alone, ``sum_a (E_b[P(a | theta, q)^2] - p̄_a^2)``, over the same answers
+    as :class:`VolumeRemoval` (skips ignored). Moments: ``P(a | theta, q)`` and ``sum_a P(a |
+    theta, q)^2``, shape ``(num_hypotheses, num_queries, 2 F + 1)`` with ``F = 1`` for
+    comparison and ``num_features`` for rich models; scores ``(..., num_queries)``, in
+    ``[0, 1 - 1 / num_answers]``. :func:`richpref.learning.anatomy.objective_anatomy` gives
+    both parts.
+
+    Examples:
+        Query 1 is a tie for both hypotheses: volume removal scores it as high as query 0,
+        which splits them; its disagreement is 0.
+
+        >>> import math
+        >>> import numpy as np
+        >>> from richpref.learning import Disagreement, ObservationModel, score_queries
+        >>> hypotheses = np.array([[1.0, 0.0], [-1.0, 0.0]])
+        >>> pool = np.array([[1.0, 0.3], [0.0, 1.0]])
+        >>> model = ObservationModel("comparison", beta_c=math.inf)
+        >>> belief = np.array([0.5, 0.5])
+        >>> score_queries("volume_removal", model, hypotheses, pool, belief)
+        array([0.5, 0.5])
+        >>> score_queries(Disagreement(), model, hypotheses, pool, belief)
+        array([0.5, 0. ])
+
+    References:
+        Basu, Singhal & Dragan, *Learning from Richer Human Guidance*, HRI 2018, eq. 7 (the
+        objective it ablates); the variance decomposition of the Brier score (Murphy, 1973).
+    """
+
+    name: ClassVar[str] = "disagreement"
+
+    def num_moments(self, model: ObservationModel, num_features: int) -> int:
+        """See :meth:`Acquisition.num_moments`."""
+        return 2 * model.num_answer_features(num_features) + 1
+
+    def moments(self, model, hypotheses, delta_phi):
+        """See :meth:`Acquisition.moments`."""
+        p = _flat(answer_probabilities(model, hypotheses, delta_phi)[0])
+        return np.concatenate([p, np.sum(p * p, axis=-1, keepdims=True)], axis=-1)
+
+    def score(self, model, expected):
+        """See :meth:`Acquisition.score`."""
+        p_bar = expected[..., :-1]
+        return expected[..., -1] - np.sum(p_bar * p_bar, axis=-1)
+
+
+@dataclass(frozen=True)
 class RandomSelection(Acquisition):
     r"""Uniformly random selection among the queries a run has not been asked.
 
@@ -291,7 +353,13 @@ class RandomSelection(Acquisition):
 
 ACQUISITIONS: dict[str, type[Acquisition]] = {
     cls.name: cls
-    for cls in (VolumeRemoval, SkipAwareVolumeRemoval, InformationGain, RandomSelection)
+    for cls in (
+        VolumeRemoval,
+        SkipAwareVolumeRemoval,
+        InformationGain,
+        RandomSelection,
+        Disagreement,
+    )
 }
 
 

@@ -1,0 +1,122 @@
+"""The statistics: the paper-style row-level mixed model and the honest per-run model."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from richpref.experiments import statistics
+
+# The paper-style columns of `analyze` on `correlated_runs(effect=0.1, seed=3)`, computed by the
+# code before the per-run model was added: adding it must not move them.
+PAPER_STYLE = [
+    # measure, mean_a, mean_b, final_a, final_b, effect, se, F, df2, p, anova_F, anova_p
+    ("p_truth", 0.045034692290803, 0.071437275732895, 0.08944947320026601, 0.11924997683439902,
+     0.026402583442091003, 0.02470020531503, 1.142593426450563, 525, 0.285104989720739,
+     0.205722823950011, 0.669147482043014),
+    ("close_mass", 0.08987215066043301, 0.14307449734580802, 0.182238438539939,
+     0.23646102308132802, 0.053202346685376004, 0.04937537541389601, 1.161022821147836, 525,
+     0.281253517308142, 0.210748652733824, 0.6654482514938741),
+    ("map_alignment", -0.044294498303672006, -0.070686098103617, -0.08906407734791301,
+     -0.11744478327652501, -0.026391599799945, 0.024696605411917, 1.141975819623549, 525,
+     0.28523521372430405, 0.204811833499831, 0.6698239838791571),
+    ("regret", 0.022138988061801, 0.036412726162841004, 0.042453535387671,
+     0.059833676049473004, 0.01427373810104, 0.012344580891601, 1.336973342557753, 525,
+     0.247568431398825, 0.252627691538831, 0.6365813273591),
+]  # fmt: skip
+
+
+def correlated_runs(
+    truths=6, runs=4, steps=11, effect=0.0, run_sd=0.3, noise_sd=0.02, truth_sd=0.2, seed=0
+):
+    """Two arms whose every run's curve is a run offset plus a small noise: rows of a run agree.
+
+    Arm ``rich`` is ``effect`` above arm ``comparison``; the other measures are noisy linear
+    copies of ``p_truth``.
+    """
+    rng = np.random.default_rng(seed)
+    truth_offset = rng.normal(0, truth_sd, truths)
+    frames = []
+    for a, arm in enumerate(("comparison", "rich")):
+        t = np.repeat(np.arange(truths), runs)
+        s = np.tile(np.arange(runs), truths)
+        offset = truth_offset[t] + rng.normal(0, run_sd, truths * runs) + a * effect
+        curve = (
+            offset[:, None]
+            + 0.01 * np.arange(steps)[None, :]
+            + rng.normal(0, noise_sd, (truths * runs, steps))
+        )
+        frames.append(
+            pd.DataFrame(
+                {
+                    "preset": "noisy",
+                    "arm": arm,
+                    "truth": np.repeat(t, steps),
+                    "seed": np.repeat(s, steps),
+                    "step": np.tile(np.arange(steps), truths * runs),
+                    "p_truth": curve.ravel(),
+                }
+            )
+        )
+    out = pd.concat(frames, ignore_index=True)
+    for measure, scale in (("close_mass", 2.0), ("map_alignment", -1.0), ("regret", 0.5)):
+        out[measure] = out["p_truth"] * scale + rng.normal(0, 0.01, len(out))
+    return out
+
+
+def test_paper_style_columns_are_unchanged():
+    stats = statistics.analyze(correlated_runs(effect=0.1, seed=3))
+    columns = [
+        "measure", "mean_a", "mean_b", "final_a", "final_b", "effect", "se", "F", "df2", "p",
+        "anova_F", "anova_p",
+    ]  # fmt: skip
+    expected = pd.DataFrame(PAPER_STYLE, columns=columns)
+    pd.testing.assert_frame_equal(
+        stats[columns], expected, check_dtype=False, check_exact=False, rtol=1e-9
+    )
+    assert (stats.n == 528).all() and (stats.df1 == 1).all() and (stats.anova_df2 == 5).all()
+    assert (stats.runs == 48).all() and (stats.df_runs == 46).all()
+
+
+def test_run_level_test_holds_its_size_where_the_row_level_one_does_not():
+    repetitions = 40
+    row_hits = run_hits = 0
+    for repetition in range(repetitions):
+        table = correlated_runs(seed=100 + repetition)  # the arms do not differ
+        row_hits += statistics.mixed_model(table, "p_truth", "comparison", "rich")["p"] < 0.05
+        run_hits += statistics.run_model(table, "p_truth", "comparison", "rich")["p_runs"] < 0.05
+    assert row_hits / repetitions > 0.4  # the paper-style F is wrongly significant
+    assert run_hits / repetitions <= 0.125  # about 5 %
+
+
+def test_run_level_test_detects_a_real_effect():
+    table = correlated_runs(effect=0.5, seed=7)
+    result = statistics.run_model(table, "p_truth", "comparison", "rich")
+    row_level = statistics.mixed_model(table, "p_truth", "comparison", "rich")
+    assert result["p_runs"] < 1e-3
+    assert result["runs"] == 48 and result["df_runs"] == 46
+    assert result["F_runs"] < row_level["F"]  # the same effect, an honest standard error
+    assert result["se_runs"] > row_level["se"]
+
+
+def test_run_means_has_one_row_per_run():
+    table = correlated_runs(truths=3, runs=2, steps=5, seed=1)
+    means = statistics.run_means(table, "regret", "comparison", "rich")
+    assert len(means) == 2 * 3 * 2
+    first = table[(table.arm == "rich") & (table.truth == 1) & (table.seed == 0)]
+    row = means[(means.arm == "rich") & (means.truth == 1) & (means.seed == 0)]
+    assert row["regret"].item() == pytest.approx(first["regret"].mean())
+    assert row["treatment"].item() == 1.0
+
+
+def test_constant_measure_gives_nan_not_an_error():
+    table = correlated_runs(truths=3, runs=2, steps=5, seed=1).assign(regret=0.0)
+    result = statistics.run_model(table, "regret", "comparison", "rich")
+    assert np.isnan(result["F_runs"]) and np.isnan(result["p_runs"])
+
+
+def test_markdown_names_both_tests():
+    stats = statistics.analyze(correlated_runs(seed=2))
+    text = statistics.to_markdown(stats)
+    assert "mixed model (rows)" in text and "per-run model" in text
+    assert "F(1,46)" in text and statistics.NOTE in text
+    assert statistics.NOTE not in statistics.to_markdown(stats, note=False)

@@ -80,3 +80,20 @@ def test_anatomy_scores_each_query_under_the_belief_it_was_asked_with(small_arti
         )
         assert row.volume_removal == pytest.approx(noise + disagreement, abs=1e-12)
     assert "| rich |" in diagnostics.anatomy_markdown(anatomy)
+
+
+def test_the_anatomy_keeps_the_lowest_seeds_of_every_truth():
+    table = pd.DataFrame(
+        [
+            {"arm": arm, "truth": truth, "seed": seed, "step": step}
+            for arm in ("a", "b")
+            for truth in range(4)
+            for seed in range(10, 16)
+            for step in range(3)
+        ]
+    )
+    kept = diagnostics.anatomy_runs(table, max_runs=8)  # 8 runs over 4 truths: 2 seeds each
+    runs = kept.groupby(["arm", "truth"])["seed"].unique()
+    assert all(sorted(seeds) == [10, 11] for seeds in runs)
+    assert len(kept) == 2 * 4 * 2 * 3  # every step of the kept runs
+    assert diagnostics.anatomy_runs(table, max_runs=1000).equals(table)

@@ -120,24 +120,45 @@ def asked_profile(table: pd.DataFrame, domain: DrivingDomain) -> pd.DataFrame:
     return profile
 
 
-def objective_anatomy(table: pd.DataFrame, arms: list[Arm], domain: DrivingDomain) -> pd.DataFrame:
+ANATOMY_MAX_RUNS = 200
+"""Runs per arm the anatomy table scores at most (every step of each is replayed and scored)."""
+
+
+def anatomy_runs(table: pd.DataFrame, max_runs: int = ANATOMY_MAX_RUNS) -> pd.DataFrame:
+    """The rows of at most ``max_runs`` runs per arm: the lowest seeds of every ground truth.
+
+    With ``T`` ground truths an arm keeps the runs of its ``ceil(max_runs / T)`` lowest seeds
+    of each truth, so every truth stays represented (all runs when there are few enough).
+    """
+    seeds = table.groupby(["arm", "truth"])["seed"].rank(method="dense")
+    per_truth = table.groupby("arm")["truth"].transform("nunique")
+    return table[seeds <= np.ceil(max_runs / per_truth)]
+
+
+def objective_anatomy(
+    table: pd.DataFrame, arms: list[Arm], domain: DrivingDomain, max_runs: int = ANATOMY_MAX_RUNS
+) -> pd.DataFrame:
     """Each arm's asked queries split into eq. 7's noise and disagreement, with their information.
 
     Every run's belief is rebuilt step by step from its stored answers (eq. 2, uniform prior,
     the arm's learner model), and the query asked at step ``t`` is scored under the belief
     after ``t - 1`` answers, the one the learner chose it with
-    (:func:`richpref.learning.anatomy.asked_anatomy`).
+    (:func:`richpref.learning.anatomy.asked_anatomy`). At most ``max_runs`` runs per arm are
+    scored (:func:`anatomy_runs`): at the paper's scale (2000 runs of 40 queries per arm) all
+    of them would take most of the analysis.
 
     Args:
         table: results rows (all steps of the runs), of the arms in ``arms`` and maybe others.
         arms: the arms to score (each one's learner model rebuilds its beliefs).
         domain: the driving domain the runs used.
+        max_runs: runs per arm at most (:func:`anatomy_runs`).
 
     Returns:
         One row per arm (the index), the means over runs and steps of ``noise``,
         ``disagreement``, ``volume_removal`` (their sum) and ``information`` (nats).
     """
     rows = {}
+    table = anatomy_runs(table, max_runs)
     for arm in arms:
         answered = table[(table.arm == arm.name) & (table.step > 0)]
         answered = answered.sort_values(["truth", "seed", "step"])
@@ -176,6 +197,7 @@ def objective_anatomy(table: pd.DataFrame, arms: list[Arm], domain: DrivingDomai
             "disagreement": disagreement,
             "volume_removal": noise + disagreement,
             "information": information,
+            "runs": num_runs,
         }
     return pd.DataFrame.from_dict(rows, orient="index")
 
@@ -183,13 +205,13 @@ def objective_anatomy(table: pd.DataFrame, arms: list[Arm], domain: DrivingDomai
 def anatomy_markdown(anatomy: pd.DataFrame) -> str:
     """A Markdown table of :func:`objective_anatomy`."""
     lines = [
-        "| arm | noise | disagreement | volume removed (sum) | information (nats) |",
-        "|---|---|---|---|---|",
+        "| arm | noise | disagreement | volume removed (sum) | information (nats) | runs |",
+        "|---|---|---|---|---|---|",
     ]
     for arm, row in anatomy.iterrows():
         lines.append(
             f"| {arm} | {row.noise:.3f} | {row.disagreement:.3f} | {row.volume_removal:.3f} "
-            f"| {row.information:.3f} |"
+            f"| {row.information:.3f} | {int(row.runs)} |"
         )
     return "\n".join(lines) + "\n"
 

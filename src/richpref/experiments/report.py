@@ -166,7 +166,9 @@ def _anatomy_section(spec, table: pd.DataFrame, domain) -> list[str]:
         "hypotheses, E_b[1 - Σ_a P(a|θ)²], and disagreement between hypotheses, "
         "Σ_a Var_b P(a|θ), with the mutual information between the answer and θ, all under "
         "the learner's belief when it asked the query (rebuilt from the stored answers) and "
-        "averaged over runs and steps. Only disagreement and information tell hypotheses "
+        "averaged over runs and steps (at most "
+        f"{diagnostics.ANATOMY_MAX_RUNS} runs per arm: the lowest seeds of every ground "
+        "truth). Only disagreement and information tell hypotheses "
         "apart: an arm whose volume removed is mostly noise is choosing queries the user "
         "answers at random. Comparison arms have 2 answers, rich arms 14, so compare the "
         "parts within a query type; information is comparable across them.",

@@ -206,9 +206,10 @@ def _paper_stats() -> pd.DataFrame:
     """``docs/paper-scale/stats.md`` back as a stats table."""
     rows = []
     for line in (PAPER_SCALE / "stats.md").read_text().splitlines()[2:]:
-        preset, measure, a, b, ma, mb, fa, fb, mixed, _ = (
-            c.strip() for c in line.strip("|").split(" | ")
-        )
+        if not line.startswith("| "):  # the note under the table
+            continue
+        cells = [c.strip() for c in line.strip("|").split(" | ")]
+        preset, measure, a, b, ma, mb, fa, fb, mixed = cells[:9]  # then per-run, RM ANOVA
         df2, f, p = re.fullmatch(r"F\(1,(\d+)\) = ([\d.na/]+), p (.+)", mixed).groups()
         rows.append(
             {"preset": preset, "measure": measure, "arm_a": a, "arm_b": b, "mean_a": float(ma)}

@@ -79,23 +79,37 @@ def mixed_model(table: pd.DataFrame, measure: str, arm_a: str, arm_b: str) -> di
     Returns:
         ``effect`` (coefficient of arm b), ``se``, ``F`` = z^2, ``df1`` = 1, ``df2``, ``p``.
     """
-    import statsmodels.formula.api as smf
-
     data = _pair(table, arm_a, arm_b)
     n = len(data)
     if data[measure].std() == 0 or data["truth"].nunique() < 2:
         return {"effect": 0.0, "se": math.nan, "F": math.nan, "df1": 1, "df2": n - 3, "p": math.nan}
+    effect, se, p = _treatment_fit(f"{measure} ~ treatment + step", data)
+    z = effect / se if se > 0 else math.inf
+    p = p if np.isfinite(p) else math.nan
+    return {"effect": effect, "se": se, "F": z * z, "df1": 1, "df2": n - 3, "p": p}
+
+
+def _treatment_fit(formula: str, data: pd.DataFrame) -> tuple[float, float, float]:
+    """``formula`` as a linear mixed model with the ground truth as random intercept.
+
+    Returns:
+        The ``treatment`` coefficient, its standard error and its p-value (REML, falling back
+        to ML with Powell's method where REML fails).
+    """
+    import statsmodels.formula.api as smf
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # convergence chatter on degenerate (oracle) data
-        model = smf.mixedlm(f"{measure} ~ treatment + step", data, groups=data["truth"])
+        model = smf.mixedlm(formula, data, groups=data["truth"])
         try:
             fit = model.fit(reml=True, method=["lbfgs", "powell"])
         except (np.linalg.LinAlgError, ValueError):
             fit = model.fit(reml=False, method=["powell"])
-    effect, se = float(fit.params["treatment"]), float(fit.bse["treatment"])
-    z = effect / se if se > 0 else math.inf
-    p = float(fit.pvalues["treatment"]) if np.isfinite(fit.pvalues["treatment"]) else math.nan
-    return {"effect": effect, "se": se, "F": z * z, "df1": 1, "df2": n - 3, "p": p}
+    return (
+        float(fit.params["treatment"]),
+        float(fit.bse["treatment"]),
+        float(fit.pvalues["treatment"]),
+    )
 
 
 def run_means(table: pd.DataFrame, measure: str, arm_a: str, arm_b: str) -> pd.DataFrame:
@@ -122,7 +136,6 @@ def run_model(table: pd.DataFrame, measure: str, arm_a: str, arm_b: str) -> dict
         ``runs`` (number of runs), ``se_runs``, ``F_runs`` = z^2, ``df_runs`` = runs - 2 and
         ``p_runs`` from ``F(1, df_runs)`` (NaN when the measure does not vary).
     """
-    import statsmodels.formula.api as smf
     from scipy.stats import f as f_dist
 
     data = run_means(table, measure, arm_a, arm_b)
@@ -130,14 +143,7 @@ def run_model(table: pd.DataFrame, measure: str, arm_a: str, arm_b: str) -> dict
     nan = {"runs": runs, "se_runs": math.nan, "F_runs": math.nan, "df_runs": runs - 2}
     if data[measure].std() == 0 or data["truth"].nunique() < 2 or runs < 4:
         return {**nan, "p_runs": math.nan}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # convergence chatter on degenerate (oracle) data
-        model = smf.mixedlm(f"{measure} ~ treatment", data, groups=data["truth"])
-        try:
-            fit = model.fit(reml=True, method=["lbfgs", "powell"])
-        except (np.linalg.LinAlgError, ValueError):
-            fit = model.fit(reml=False, method=["powell"])
-    effect, se = float(fit.params["treatment"]), float(fit.bse["treatment"])
+    effect, se, _ = _treatment_fit(f"{measure} ~ treatment", data)
     if not (np.isfinite(se) and se > 0):
         return {**nan, "p_runs": math.nan}
     F = (effect / se) ** 2

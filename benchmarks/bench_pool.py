@@ -5,7 +5,12 @@ environments x 19 plausible rewards, 2000 hypotheses x 40 test situations), opti
 second, the time to save and load the artifact, and the optimality gap of the default
 optimiser against a long, many-restart reference solve on a sample of regret problems.
 
-Usage: ``python benchmarks/bench_pool.py [--out DIR] [--gap-sample 200]``.
+The reference solve: 32 starts chosen from 4096 random sequences, 100 L-BFGS iterations
+each, every one converged by projected Newton with no tolerance (60 iterations). The same
+sample is also solved by the optimiser as it was before convergence was added (best 4 of
+512, 20 L-BFGS iterations, no Newton stage), so the two gaps come from one run.
+
+Usage: ``python benchmarks/bench_pool.py [--out DIR] [--gap-sample 256]``.
 """
 
 from __future__ import annotations
@@ -26,10 +31,20 @@ from richpref.driving.optimizer import optimize_trajectories
 from richpref.driving.pool import DomainConfig, build_domain
 
 
+def _quantiles(gap: np.ndarray) -> dict[str, float]:
+    """Median, 90th and 99th percentile and maximum of a gap (reference minus ours)."""
+    return {
+        "median": float(np.median(gap)),
+        "p90": float(np.quantile(gap, 0.9)),
+        "p99": float(np.quantile(gap, 0.99)),
+        "max": float(gap.max()),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=None, help="keep the artifact here")
-    parser.add_argument("--gap-sample", type=int, default=200)
+    parser.add_argument("--gap-sample", type=int, default=256)
     args = parser.parse_args()
     config = DomainConfig()
     marks: dict[str, float] = {}
@@ -57,19 +72,24 @@ def main() -> None:
     s = rng.integers(num_s, size=args.gap_sample)
     thetas = domain.hypotheses[h] / domain.scale
     test = domain.test
+    situations = (thetas, test.starts[s], test.other_states[s], config.world)
     reference = optimize_trajectories(
-        thetas,
-        test.starts[s],
-        test.other_states[s],
-        config.world,
+        *situations,
         num_restarts=32,
         num_samples=4096,
         iterations=100,
+        polish_restarts=32,
+        polish_steps=60,
+        tolerance=0.0,
         seed=123,
     )
+    fixed = optimize_trajectories(
+        *situations, num_restarts=4, num_samples=512, iterations=20, polish_steps=0, seed=7
+    )
     ours = np.einsum("pd,pd->p", thetas, domain.test_features[h, s] * domain.scale * domain.norm)
-    gap = reference.reward - ours
     scale = np.abs(reference.reward).mean()
+    gap = (reference.reward - ours) / scale
+    fixed_gap = (reference.reward - fixed.reward) / scale
     report = {
         "date": time.strftime("%Y-%m-%d"),
         "machine": f"{platform.machine()} {platform.python_version()}",
@@ -81,11 +101,12 @@ def main() -> None:
         "save_s": save_s,
         "load_s": load_s,
         "artifact_mib": sum(f.stat().st_size for f in target.iterdir()) / 2**20,
-        "gap_median": float(np.median(gap)),
-        "gap_p90": float(np.quantile(gap, 0.9)),
-        "gap_max": float(gap.max()),
-        "ours_better_or_equal_fraction": float(np.mean(gap <= 1e-6)),
+        "gap_sample": int(args.gap_sample),
         "reference_mean_abs_reward": float(scale),
+        "relative_gap": _quantiles(gap),
+        "within_1e-4_fraction": float(np.mean(gap <= 1e-4)),
+        "fixed_iterations_relative_gap": _quantiles(fixed_gap),
+        "fixed_iterations_within_1e-4_fraction": float(np.mean(fixed_gap <= 1e-4)),
         "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
     }
     print(json.dumps(report, indent=2))

@@ -172,3 +172,17 @@ def test_world_validates():
         World(horizon=0)
     with pytest.raises(ValueError, match="dt"):
         World(dt=-0.1)
+
+
+def test_authors_reverse_feature_is_their_exp_of_the_backward_step():
+    """exp(-min(dy, 0)^2) per step (their world.py:205-207): 1 forward, less backwards."""
+    world = World(reverse_feature="authors")
+    state = jnp.array([0.0, 0.1, math.pi / 2, 1.0])
+    forward = state_features(state, jnp.array([0.0, 0.0, math.pi / 2, 1.0]), FAR_AWAY, world)
+    assert forward[IDX["reverse"]] == pytest.approx(1.0)
+    back = state_features(state, jnp.array([0.0, 0.4, math.pi / 2, 1.0]), FAR_AWAY, world)
+    assert back[IDX["reverse"]] == pytest.approx(math.exp(-(0.3**2)), rel=1e-5)
+    ours = state_features(state, jnp.array([0.0, 0.4, math.pi / 2, 1.0]), FAR_AWAY, WORLD)
+    np.testing.assert_allclose(np.delete(back, IDX["reverse"]), np.delete(ours, IDX["reverse"]))
+    with pytest.raises(ValueError, match="reverse_feature"):
+        World(reverse_feature="squared")

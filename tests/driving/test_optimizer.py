@@ -7,7 +7,7 @@ import pytest
 
 from richpref.driving.dynamics import rollout
 from richpref.driving.features import trajectory_features
-from richpref.driving.optimizer import maneuvers, optimize_trajectories
+from richpref.driving.optimizer import converge, maneuvers, optimize_trajectories
 from richpref.driving.world import World
 
 WORLD = World()
@@ -100,3 +100,81 @@ def test_rejects_bad_shapes(problems):
     theta, starts, others = problems
     with pytest.raises(ValueError, match="others"):
         optimize_trajectories(theta, starts, others[:, :3], WORLD)
+
+
+def _scipy_bounded(theta, start, other, controls):
+    """scipy's L-BFGS-B in the controls, with the box as bounds, run to convergence."""
+    from scipy.optimize import minimize
+
+    def fun(u):
+        value, grad = _value_and_grad(
+            jnp.asarray(u, jnp.float32), jnp.asarray(theta, jnp.float32), start, other
+        )
+        return float(value), np.asarray(grad, np.float64)
+
+    high = np.tile([WORLD.steer_bound, WORLD.accel_bound], WORLD.horizon)
+    result = minimize(
+        fun,
+        np.asarray(controls, np.float64).ravel(),
+        jac=True,
+        method="L-BFGS-B",
+        bounds=list(zip(-high, high, strict=True)),
+        options={"maxiter": 5000, "gtol": 1e-10, "ftol": 1e-15},
+    )
+    return -result.fun
+
+
+@jax.jit
+def _value_and_grad(u, theta, start, other):
+    def loss(u):
+        feats = trajectory_features(start, u.reshape(WORLD.horizon, 2), other, WORLD)
+        return -jnp.dot(theta, feats)
+
+    return jax.value_and_grad(loss)(u)
+
+
+def test_converged_points_are_as_good_as_scipy_l_bfgs_b_from_them(problems, solution):
+    """A bounded quasi-Newton solve to convergence, started at our answer, gains nothing."""
+    theta, starts, others = problems
+    for p in range(NUM):
+        reference = _scipy_bounded(theta[p], starts[p], others[p], solution.controls[p])
+        assert solution.reward[p] >= reference - 1e-5 * max(1.0, abs(reference)), p
+
+
+def test_polishing_never_loses_and_converges(problems, solution):
+    theta, starts, others = problems
+    explored = optimize_trajectories(*problems, WORLD, seed=3, polish_steps=0)
+    every = optimize_trajectories(*problems, WORLD, seed=3, polish_restarts=8)
+    assert np.all(solution.reward >= explored.reward - 1e-5)
+    assert np.all(every.reward >= solution.reward - 1e-5)  # polishing more starts never loses
+    assert np.mean(solution.reward > explored.reward + 1e-6) > 0.5  # L-BFGS alone stops short
+    _, loss, steps = converge(
+        explored.controls, theta.astype(np.float32), starts.astype(np.float32), others, WORLD
+    )
+    # Nearly every problem met the tolerance; the rest creep along a plateau of the Gaussian
+    # features (the scipy test above shows they lose nothing measurable).
+    assert np.mean(steps < 30) >= 0.9, steps
+    np.testing.assert_allclose(-loss, solution.reward, rtol=1e-4, atol=1e-4)
+
+
+def test_converge_holds_controls_at_an_active_bound():
+    """Reward for speed only, starting below the target speed: full throttle at every step.
+
+    With ``dv = dt (u2 - v)`` and ``v < 1`` the speed never overshoots the target at
+    ``u2 = accel_bound = 1``, so the optimum has every acceleration exactly at its bound, where
+    the tanh parametrisation can only creep towards it.
+    """
+    theta = np.zeros((1, 7), np.float32)
+    theta[0, 4] = 1.0
+    start = np.array([[0.0, 0.0, math.pi / 2, 0.9]], np.float32)
+    other = np.tile([[[0.26, 5.0, math.pi / 2, 0.0]]], (1, WORLD.horizon, 1)).astype(np.float32)
+    controls, _, steps = converge(np.zeros((1, 5, 2)), theta, start, other, WORLD)
+    assert steps[0] < 30
+    np.testing.assert_array_equal(controls[0, :, 1], np.full(5, WORLD.accel_bound, np.float32))
+
+
+def test_rejects_bad_polish_settings(problems):
+    with pytest.raises(ValueError, match="polish_restarts"):
+        optimize_trajectories(*problems, WORLD, num_restarts=2, polish_restarts=3)
+    with pytest.raises(ValueError, match="tolerance"):
+        optimize_trajectories(*problems, WORLD, tolerance=-1.0)

@@ -167,3 +167,31 @@ def test_pool_asks_each_comparison_once(domain):
         states = domain.train_features[env]
         assert not any(np.array_equal(states[a], states[b]) for a, b in pairs)
     assert np.all(domain.delta_norm > domain.config.min_delta_norm)
+
+
+@pytest.mark.slow
+def test_authors_units_scale_differences_by_their_fixed_scales_and_clip():
+    """units="authors": raw rewards, raw differences / st, then k / max(1, |k|)."""
+    from richpref.authors import AUTHORS_DELTA_SCALES
+
+    config = dataclasses.replace(
+        SMALL,
+        units="authors",
+        delta_normalization="clip",
+        min_delta_norm=0.0,
+        world=dataclasses.replace(SMALL.world, reverse_feature="authors"),
+    )
+    domain = build_domain(config)
+    np.testing.assert_array_equal(domain.scale, np.ones(7))
+    st = np.array(AUTHORS_DELTA_SCALES)
+    env, (a, b) = domain.query_env, domain.query_pair.T
+    k = (domain.train_features[env, a] - domain.train_features[env, b]) / st
+    norms = np.linalg.norm(k, axis=1)
+    np.testing.assert_allclose(domain.delta_norm, norms, rtol=1e-12)
+    np.testing.assert_allclose(domain.delta_phi, k / np.maximum(1.0, norms)[:, None], rtol=1e-12)
+    # Regret tables in raw units: each hypothesis' reward is theta . Phi_raw.
+    assert domain.norm == 1.0
+    with pytest.raises(ValueError, match="units"):
+        DomainConfig(units="pixels")
+    with pytest.raises(ValueError, match="min_delta_norm"):
+        DomainConfig(min_delta_norm=-0.1)

@@ -12,7 +12,9 @@ same time step, and ``N(d) = exp(-d^2 / (2 sigma^2))`` with ``sigma`` a quarter 
 6. ``right_lane``: ``N(x - 0.13)``: high in the lane on the driver's right (x = +0.13).
 7. ``reverse``: ``max(0, -(y_t - y_{t-1}))^2 / dt^2``: the squared backward speed along the road;
    zero when moving forward. (The authors' form was nearly constant; this one is clear, smooth
-   and zero for forward motion.)
+   and zero for forward motion.) With ``World.reverse_feature = "authors"`` it is instead the
+   authors' code's ``exp(-min(y_t - y_{t-1}, 0)^2)`` (their ``world.py:205-207``): 1 per step
+   when moving forward, slightly less when reversing; only for reproducing their reading.
 
 All features are summed over the ``horizon`` states after the start.
 """
@@ -56,8 +58,11 @@ def state_features(
     )
     speed_feature = _gaussian(speed - world.target_speed, world.speed_scale)
     right = _gaussian(x - world.right_lane, world.lane_sigma)
-    backward = jnp.maximum(0.0, previous[1] - y) / world.dt
-    return jnp.stack([lanes, fences, road, cars, speed_feature, right, backward**2])
+    if world.reverse_feature == "authors":
+        reverse = jnp.exp(-(jnp.minimum(y - previous[1], 0.0) ** 2))
+    else:
+        reverse = (jnp.maximum(0.0, previous[1] - y) / world.dt) ** 2
+    return jnp.stack([lanes, fences, road, cars, speed_feature, right, reverse])
 
 
 def trajectory_features(

@@ -18,6 +18,13 @@ The authors then "scaled delta_phi to norm <= 1", which admits several readings,
   across queries, but the median difference is ~0.1 and beta_c = 1.6 answers are nearly
   random.
 
+The authors' own reading (``units="authors"``, for reproducing their code, not the default):
+trajectories are optimised on the raw features (``scale`` is all ones, so regret tables are in
+raw units, as in their test sets) and each query's raw difference is divided by their fixed
+per-feature scales :data:`~richpref.authors.AUTHORS_DELTA_SCALES` before normalisation; with
+``delta_normalization="clip"``, ``min_delta_norm=0`` and ``World(reverse_feature="authors")``
+this is their ``k / max(1, |k|)`` (:data:`AUTHORS_DOMAIN` in ``experiments.presets``).
+
 Regret tables are in ``Phi / scale / norm`` units (``norm`` = 1 except for ``"max"``, where it
 is the largest norm). ``scale``, ``norm`` and each query's scaled norm ``delta_norm`` are
 stored with the artifact.
@@ -49,6 +56,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from richpref.authors import AUTHORS_DELTA_SCALES
 from richpref.driving.dynamics import rollout
 from richpref.driving.features import trajectory_features
 from richpref.driving.hypotheses import HYPOTHESIS_SETS, HypothesisSet, choose_ground_truths
@@ -62,6 +70,9 @@ FORWARD_TOL = 1e-3
 Progress = Callable[[str, int, int], None]
 """``progress(stage, done, total)``: called as work completes."""
 
+Units = Literal["random-controls", "authors"]
+"""Which scales rewards and query differences use (module docstring)."""
+
 DeltaNormalization = Literal["unit", "clip", "max"]
 """How each query's scaled difference is brought to norm at most one (module docstring)."""
 
@@ -74,12 +85,20 @@ _NORMALIZATIONS = {  # norms (P,) -> (each query's divisor (P,), the regret tabl
 
 @dataclass(frozen=True)
 class OptimizerConfig:
-    """Settings of :func:`~richpref.driving.optimizer.optimize_trajectories`."""
+    """Settings of :func:`~richpref.driving.optimizer.optimize_trajectories` (see there).
 
-    num_restarts: int = 4
+    The defaults: the best 8 of the maneuvers and 512 random sequences explored by 10 L-BFGS
+    iterations each, the best of them converged by projected Newton to a relative tolerance
+    of 1e-6 (at most 30 iterations). ``benchmarks/bench_pool.py`` measures the optimality gap.
+    """
+
+    num_restarts: int = 8
     num_samples: int = 512
-    iterations: int = 20
+    iterations: int = 10
     linesearch_steps: int = 10
+    polish_restarts: int = 1
+    polish_steps: int = 30
+    tolerance: float = 1e-6
 
 
 @dataclass(frozen=True)
@@ -100,6 +119,11 @@ class DomainConfig:
         min_delta_norm: pairs whose scaled difference ``|(Phi_A - Phi_B) / scale|`` is at most
             this are dropped as negligible (0.1: a tenth of one feature's spread). Without
             it, near-identical pairs would become full-strength queries once normalised.
+            0 keeps every pair of distinct trajectories (the authors' learning scripts).
+        units: ``"random-controls"`` (rewards and differences in units of each feature's
+            spread over random controls; ours) or ``"authors"`` (rewards on raw features,
+            differences divided by :data:`~richpref.authors.AUTHORS_DELTA_SCALES`); see the
+            module docstring.
         delta_normalization: ``"unit"`` (each query's difference divided by its norm),
             ``"clip"`` (by ``max(1, norm)``) or ``"max"`` (all by the largest norm); see the
             module docstring.
@@ -119,6 +143,7 @@ class DomainConfig:
     min_plausible_fraction: float = 0.9
     num_truths: int = 20
     min_delta_norm: float = 0.1
+    units: Units = "random-controls"
     delta_normalization: DeltaNormalization = "unit"
     scale_samples: int = 1000
     max_plausible_candidates: int = 2000
@@ -144,7 +169,13 @@ class DomainConfig:
             raise ValueError(f"num_plausible must be an integer >= 2, got {self.num_plausible!r}.")
         if not 0 < self.min_plausible_fraction <= 1:
             raise ValueError("min_plausible_fraction must be in (0, 1].")
-        choices = {"delta_normalization": DeltaNormalization, "hypotheses": HypothesisSet}
+        if not self.min_delta_norm >= 0:
+            raise ValueError(f"min_delta_norm must be >= 0, got {self.min_delta_norm!r}.")
+        choices = {
+            "delta_normalization": DeltaNormalization,
+            "hypotheses": HypothesisSet,
+            "units": Units,
+        }
         for name, kind in choices.items():
             allowed, value = get_args(kind), getattr(self, name)
             if value not in allowed:
@@ -163,7 +194,8 @@ class DrivingDomain:
 
     Attributes:
         config: how it was built.
-        scale: per-feature scale, ``(7,)``; rewards are ``theta . Phi / scale``.
+        scale: per-feature scale, ``(7,)``; rewards are ``theta . Phi / scale`` (all ones for
+            ``units="authors"``).
         norm: the constant regret tables (and, for ``"max"``, ``delta_phi``) are divided by.
         hypotheses: ``(H, 7)``, unit norm.
         truths: ground-truth indices into ``hypotheses``, ``(num_truths,)``.
@@ -175,8 +207,9 @@ class DrivingDomain:
         query_env: environment of each query, ``(P,)``.
         query_pair: the two plausible-reward indices (A, B) of each query, ``(P, 2)``.
         delta_phi: ``(P, 7)``, in scaled units with norms at most one.
-        delta_norm: each query's norm of ``(Phi_A - Phi_B) / scale`` before normalisation,
-            ``(P,)``.
+        delta_norm: each query's norm of ``(Phi_A - Phi_B) / scale`` (divided by
+            :data:`~richpref.authors.AUTHORS_DELTA_SCALES` for ``units="authors"``) before
+            normalisation, ``(P,)``.
         test_features: every hypothesis' optimal trajectory's features in every test
             situation, ``(H, S, 7)``, as ``Phi / scale / norm``.
         test_controls: those trajectories' controls, ``(H, S, T, 2)``.
@@ -255,6 +288,9 @@ def _solve(thetas, envs: Environments, index, config: DomainConfig, seed: int) -
         num_samples=config.optimizer.num_samples,
         iterations=config.optimizer.iterations,
         linesearch_steps=config.optimizer.linesearch_steps,
+        polish_restarts=config.optimizer.polish_restarts,
+        polish_steps=config.optimizer.polish_steps,
+        tolerance=config.optimizer.tolerance,
         seed=seed,
     )
 
@@ -313,12 +349,16 @@ def build_domain(
     train = generate_environments(config.num_train_envs, world, seed=streams[0])
     test_envs = generate_environments(config.num_test_envs, world, seed=streams[1])
     test = with_start_states(test_envs, config.test_starts_per_env, world, seed=streams[2])
-    scale = feature_scales(train, world, config.scale_samples, streams[3])
+    if config.units == "authors":
+        scale, delta_scale = np.ones(len(AUTHORS_DELTA_SCALES)), np.array(AUTHORS_DELTA_SCALES)
+    else:
+        scale = feature_scales(train, world, config.scale_samples, streams[3])
+        delta_scale = scale
     hypotheses = HYPOTHESIS_SETS[config.hypotheses](config.num_hypotheses, seed=streams[4])
     truths = choose_ground_truths(len(hypotheses), config.num_truths, seed=streams[5])
 
     plausible, controls, features = _plausible_rewards(hypotheses, train, scale, config, report)
-    query_env, query_pair, delta = _pairs(features, scale, config.min_delta_norm)
+    query_env, query_pair, delta = _pairs(features, delta_scale, config.min_delta_norm)
     delta_norm = np.linalg.norm(delta, axis=1)
     divisor, norm = _NORMALIZATIONS[config.delta_normalization](delta_norm)
     delta_phi = delta / divisor[:, None]

@@ -11,6 +11,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal, get_args
+
+ReverseFeature = Literal["backward-speed", "authors"]
+"""The form of the ``reverse`` feature (see :mod:`richpref.driving.features`)."""
 
 FEATURE_NAMES = (
     "lanes",
@@ -61,6 +65,8 @@ class World:
         target_speed: speed at which the speed feature peaks.
         speed_scale: width of the speed Gaussian.
         start_x, start_y, start_heading, start_speed: ranges of the user car's start state.
+        reverse_feature: ``"backward-speed"`` (ours, the default) or ``"authors"`` (the
+            authors' code's ``exp(-min(dy, 0)^2)``, for their reading of the paper).
     """
 
     dt: float = 0.2
@@ -82,8 +88,14 @@ class World:
     start_y: tuple[float, float] = (-0.1, 0.2)
     start_heading: tuple[float, float] = (0.4 * math.pi, 0.6 * math.pi)
     start_speed: tuple[float, float] = (0.0, 1.0)
+    reverse_feature: ReverseFeature = "backward-speed"
 
     def __post_init__(self) -> None:
+        if self.reverse_feature not in get_args(ReverseFeature):
+            raise ValueError(
+                "World.reverse_feature must be 'backward-speed' or 'authors', got "
+                f"{self.reverse_feature!r}."
+            )
         for name in ("dt", "steer_bound", "accel_bound", "lane_width", "lane_sigma"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"World.{name} must be positive, got {getattr(self, name)}.")

@@ -313,7 +313,11 @@ def _check_choice(value: str, choices, name: str) -> str:
 
 @app.command()
 def simulate(
-    preset: str = typer.Argument(..., help="oracle, noisy, noisy_fig4, beta_sweep or skip."),
+    preset: str = typer.Argument(
+        ...,
+        help="oracle, noisy, noisy_fig4, noisy_fig4_caption, beta_sweep, skip, or the authors' "
+        "reading: authors_oracle, authors_noisy, authors_beta_sweep, authors_skip.",
+    ),
     scale: str = typer.Option("quick", "--scale", help="quick or paper."),
     executor: str = typer.Option("process", "--executor", help="inline, process or dask."),
     workers: int | None = typer.Option(None, "--workers", min=1, help="Default: all cores."),

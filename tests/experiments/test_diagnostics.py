@@ -97,3 +97,29 @@ def test_the_anatomy_keeps_the_lowest_seeds_of_every_truth():
     assert all(sorted(seeds) == [10, 11] for seeds in runs)
     assert len(kept) == 2 * 4 * 2 * 3  # every step of the kept runs
     assert diagnostics.anatomy_runs(table, max_runs=1000).equals(table)
+
+
+def test_regret_clip_counts_negative_losses_by_brute_force(small_domain):
+    domain = small_domain
+    clip = diagnostics.regret_clip(domain)
+    losses = []
+    for t in domain.truths:
+        theta = domain.hypotheses[t]
+        for h in range(domain.hypotheses.shape[0]):
+            for s in range(domain.test_features.shape[1]):
+                own = float(theta @ domain.test_features[t, s])
+                losses.append(own - float(theta @ domain.test_features[h, s]))
+    losses = np.array(losses)
+    assert clip["triples"] == losses.size
+    assert clip["clipped"] == pytest.approx(np.mean(losses < 0))
+    assert clip["mean_loss"] == pytest.approx(losses.mean())
+    assert clip["clipped"] == 0.0  # best_known: every truth's trajectory is its best known
+    # A table without the repair: swap a truth's trajectories for another hypothesis' worst.
+    import dataclasses
+
+    t = int(domain.truths[0])
+    features = domain.test_features.copy()
+    worst = np.argmin(np.einsum("d,hsd->hs", domain.hypotheses[t], features), axis=0)
+    features[t] = features[worst, np.arange(features.shape[1])]
+    broken = diagnostics.regret_clip(dataclasses.replace(domain, test_features=features), [t])
+    assert broken["clipped"] > 0 and broken["min_loss"] < 0

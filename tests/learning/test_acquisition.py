@@ -258,6 +258,7 @@ def test_get_acquisition():
         "information_gain",
         "random",
         "disagreement",
+        "authors_code_skip_volume_removal",
     ]
     assert all(ACQUISITIONS[name].name == name for name in ACQUISITIONS)
 

@@ -31,12 +31,18 @@ import numpy as np
 import pandas as pd
 from scipy.stats import spearmanr
 
+from richpref.authors import (
+    AUTHORS_BETA_C_COMPARISON,
+    AUTHORS_BETA_C_RICH,
+    AUTHORS_BETA_F,
+    AUTHORS_ORACLE_BETA,
+    AUTHORS_SWEEP_BETA_F_USER,
+)
 from richpref.experiments.statistics import HIGHER_IS_BETTER, format_p
 from richpref.paper import (
     FIG4_BETA_C_COMPARISON,
     FIG4_BETA_C_RICH,
     NOISY_BETA_F,
-    PILOT_BETA_C_COMPARISON,
     PILOT_BETA_C_RICH,
 )
 
@@ -127,6 +133,79 @@ _NOISY_SELECTION = (
     "asked-query profile and regret by feature"
 )
 
+_AUTHORS_CLAIMS: tuple[PaperClaim, ...] = (
+    *(
+        PaperClaim(
+            f"authors-oracle-{measure}",
+            f"Authors' reading: with oracle answers (model beta = {AUTHORS_ORACLE_BETA:g}), "
+            f"rich queries {_WORDS[measure]} than comparison-only queries.",
+            paper,
+            "authors_oracle",
+            ("comparison", "rich"),
+            (measure,),
+            _direction(measure),
+            alpha,
+            paper_values=(("F", value), ("df2", 778.0)),
+        )
+        for measure, (paper, value, alpha) in _ORACLE_PAPER.items()
+    ),
+    *(
+        PaperClaim(
+            f"authors-noisy-{measure}",
+            f"Authors' reading: with noisy users (comparison-only beta_c = "
+            f"{AUTHORS_BETA_C_COMPARISON:g}; rich {AUTHORS_BETA_C_RICH:g}, beta_f = "
+            f"{AUTHORS_BETA_F:g}), rich queries {_WORDS[measure]} than comparison-only queries.",
+            _NOISY_PAPER,
+            "authors_noisy",
+            ("comparison", "rich"),
+            (measure,),
+            _direction(measure),
+            1e-4,
+            paper_values=(("F at least", 335.0), ("df2", 1e5)),
+        )
+        for measure in _WORDS
+    ),
+    PaperClaim(
+        "authors-sweep-interpolates",
+        "Authors' reading: as the simulated beta_f rises (beta_c = 100, model beta_f = 2.5), "
+        "rich-query performance interpolates between comparison-only and oracle performance.",
+        "Fig. 5: monotone improvement from the comparison-only level to the oracle level",
+        "authors_beta_sweep",
+        (
+            "comparison",
+            *(f"rich-betaf_s={b:g}" for b in AUTHORS_SWEEP_BETA_F_USER),
+            "rich-oracle",
+        ),
+        ("close_mass", "p_truth"),
+        "between",
+        parameter="beta_f_s",
+    ),
+    PaperClaim(
+        "authors-skip-helps",
+        "Authors' reading: allowing users to say 'I don't know' helps (more mass near theta_GT).",
+        "close-theta mass 0.8 vs 0.6 after 40 queries (one truth)",
+        "authors_skip",
+        ("no-skip", "skip-allowed"),
+        ("close_mass",),
+        "higher",
+        0.05,
+        paper_values=(("close_mass no-skip", 0.6), ("close_mass skip-allowed", 0.8)),
+    ),
+    PaperClaim(
+        "authors-skip-modeling-hurts",
+        "Authors' reading: modelling skips with the authors' code's objective hurts compared "
+        "with allowing but not modelling them.",
+        "close-theta mass 0.23 vs 0.9 (one truth)",
+        "authors_skip",
+        ("skip-allowed", "skip-modeled"),
+        ("close_mass",),
+        "lower",
+        0.05,
+        paper_values=(("close_mass skip-allowed", 0.9), ("close_mass skip-modeled", 0.23)),
+    ),
+)
+"""The same claims under the authors' code's reading (domain, betas, user and objective)."""
+
 CLAIMS: tuple[PaperClaim, ...] = (
     *(
         PaperClaim(
@@ -179,22 +258,35 @@ CLAIMS: tuple[PaperClaim, ...] = (
     ),
     PaperClaim(
         "fig4-converges-faster",
-        "With the Fig. 4 caption's noise, rich queries concentrate the belief near theta_GT "
-        "faster than comparison-only queries.",
+        "With Fig. 4's noise as the authors' code sets it (comparison-only beta_c = "
+        f"{AUTHORS_BETA_C_COMPARISON:g}; rich beta_c = {AUTHORS_BETA_C_RICH:g}, beta_f = "
+        f"{AUTHORS_BETA_F:g}), rich queries concentrate the belief near theta_GT faster than "
+        "comparison-only queries.",
         "Fig. 4 scatter (qualitative)",
         "noisy_fig4",
         ("comparison", "rich"),
         ("close_mass",),
         "higher",
         0.05,
-        # The caption (beta_c = 5 comparison-only, 2 rich) reverses the text's pilot values
-        # (1.6 and 5.65); the authors' code has comparison-only beta = 2, rich beta_c = 5.
+    ),
+    PaperClaim(
+        "fig4-caption-converges-faster",
+        "The same with Fig. 4's caption read literally (comparison-only beta_c = "
+        f"{FIG4_BETA_C_COMPARISON:g}, rich beta_c = {FIG4_BETA_C_RICH:g}).",
+        "Fig. 4 scatter (qualitative)",
+        "noisy_fig4_caption",
+        ("comparison", "rich"),
+        ("close_mass",),
+        "higher",
+        0.05,
+        # The caption's superscripts are swapped relative to the text's pilot values
+        # (1.6 and 5.65) and the authors' code (2 and 5).
         cause="authors' setting",
         shown_by=(
-            "richpref simulate noisy_fig4 --scale paper (caption: comparison beta_c = "
+            "richpref simulate noisy_fig4_caption --scale paper (caption: comparison beta_c = "
             f"{FIG4_BETA_C_COMPARISON:g}, rich {FIG4_BETA_C_RICH:g}) against richpref simulate "
-            f"noisy --scale paper (text: {PILOT_BETA_C_COMPARISON:g}, {PILOT_BETA_C_RICH:g}): "
-            "arms comparison, rich"
+            f"noisy_fig4 --scale paper (code: {AUTHORS_BETA_C_COMPARISON:g}, "
+            f"{AUTHORS_BETA_C_RICH:g}): arms comparison, rich"
         ),
     ),
     PaperClaim(
@@ -265,6 +357,7 @@ CLAIMS: tuple[PaperClaim, ...] = (
         cause="undetermined",
         shown_by="richpref simulate skip --scale paper: arms skip-allowed, skip-modeled",
     ),
+    *_AUTHORS_CLAIMS,
 )
 """Every claim :func:`evaluate` checks, in report order."""
 

@@ -5,6 +5,7 @@ any step can be rebuilt exactly from its answers (eq. 2 with a uniform prior) wi
 simulating again. :func:`regret_by_feature` uses that to split each arm's final regret into
 the seven features' contributions and to count sign errors of the MAP weights;
 :func:`objective_anatomy` to score each asked query under the belief it was asked with.
+:func:`regret_clip` checks how often regret's clip at zero could change a value.
 """
 
 from __future__ import annotations
@@ -98,6 +99,36 @@ def regret_by_feature(table: pd.DataFrame, arms: list[Arm], domain: DrivingDomai
                 }
             )
     return pd.DataFrame(rows)
+
+
+def regret_clip(domain: DrivingDomain, truths: np.ndarray | None = None) -> dict[str, float]:
+    """How often the clip at zero in :func:`richpref.learning.metrics.regret` is active.
+
+    Regret clips each test situation's loss ``theta_GT . (Phi_s(theta_GT) - Phi_s(theta_hat))``
+    at zero. Whatever the MAP ``theta_hat`` of a run, it is one of the hypotheses, so checking
+    every (truth, hypothesis, situation) triple bounds how often any run's clip can act.
+
+    Args:
+        domain: the driving domain (its regret tables).
+        truths: ground-truth hypothesis indices (default: the domain's).
+
+    Returns:
+        ``triples`` (how many were checked), ``clipped`` (the share with a negative loss),
+        ``min_loss`` (the most negative, 0 if none) and ``mean_loss`` (over all triples, in the
+        regret tables' units).
+    """
+    truths = domain.truths if truths is None else np.asarray(truths)
+    theta = domain.hypotheses[truths]  # (T, d)
+    features = domain.test_features  # (H, S, d)
+    own = np.einsum("td,tsd->ts", theta, features[truths])  # (T, S)
+    other = np.einsum("td,hsd->ths", theta, features)  # (T, H, S)
+    loss = own[:, None, :] - other
+    return {
+        "triples": float(loss.size),
+        "clipped": float(np.mean(loss < 0)),
+        "min_loss": float(min(loss.min(), 0.0)),
+        "mean_loss": float(loss.mean()),
+    }
 
 
 def asked_profile(table: pd.DataFrame, domain: DrivingDomain) -> pd.DataFrame:

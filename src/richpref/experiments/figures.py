@@ -137,15 +137,16 @@ def preset_figures(
     arms = sorted(table["arm"].unique())
     extras = ("-information_gain", "-random", "-disagreement")
     main = [a for a in arms if not any(extra in a for extra in extras)]
-    if preset == "beta_sweep":
+    if preset.endswith("beta_sweep"):
         written.append(save(sweep_figure(table), out / f"{preset}_sweep")[0])
         main = [a for a in main if not a.startswith("rich-betaf_s=")] + [
-            a for a in arms if a in ("rich-betaf_s=0", "rich-betaf_s=2.5")
+            a for a in arms if a in ("rich-betaf_s=0", "rich-betaf_s=2.5", "rich-betaf_s=0.01")
         ]
     written.append(save(measures_figure(table, main, preset), out / f"{preset}_measures")[0])
     if len(main) != len(arms):
         written.append(save(measures_figure(table, arms, preset), out / f"{preset}_all_arms")[0])
-    if not beliefs.empty and preset in ("noisy", "noisy_fig4", "skip", "oracle"):
+    scattered = ("oracle", "noisy", "noisy_fig4", "noisy_fig4_caption", "skip")
+    if not beliefs.empty and preset.removeprefix("authors_") in scattered:
         scatter_arms = [a for a in main if a in set(beliefs["arm"])]
         written.append(save(scatter_figure(beliefs, scatter_arms), out / f"{preset}_scatter")[0])
     return written

@@ -13,7 +13,17 @@ import hashlib
 import json
 import math
 from dataclasses import dataclass, field
+from typing import Literal, get_args
 
+from richpref.authors import (
+    AUTHORS_BETA_C_COMPARISON,
+    AUTHORS_BETA_C_RICH,
+    AUTHORS_BETA_F,
+    AUTHORS_EPSILON,
+    AUTHORS_ORACLE_BETA,
+    AUTHORS_SWEEP_BETA_C,
+    AUTHORS_SWEEP_BETA_F_USER,
+)
 from richpref.driving.pool import DomainConfig, OptimizerConfig
 from richpref.learning import ObservationModel
 from richpref.paper import (
@@ -28,6 +38,15 @@ from richpref.paper import (
 INF = math.inf
 SCALES = ("quick", "paper")
 
+Reading = Literal["ours", "authors"]
+"""Which driving domain a preset runs on: ours (:func:`domain_config`) or the authors' code's
+units, scales and reverse feature (:func:`authors_domain`)."""
+READINGS: tuple[str, ...] = get_args(Reading)
+
+SkipRule = Literal["eq8", "authors-code"]
+"""How a simulated user decides to say "I don't know": eq. 8, or the authors' code's test
+(:func:`richpref.experiments.users.authors_code_skips`), which never fires at their settings."""
+
 
 @dataclass(frozen=True)
 class Arm:
@@ -38,12 +57,26 @@ class Arm:
         user: the simulated user's model (``math.inf`` betas: an oracle).
         learner: the learner's model of the user.
         acquisition: the selection objective (see :class:`richpref.learning.Learner`).
+        user_skip_rule: ``"eq8"`` (the default) or ``"authors-code"``: how the simulated
+            user decides to skip (:data:`SkipRule`); only for users with an ``epsilon``.
     """
 
     name: str
     user: ObservationModel
     learner: ObservationModel
     acquisition: str = "volume_removal"
+    user_skip_rule: SkipRule = "eq8"
+
+    def __post_init__(self) -> None:
+        if self.user_skip_rule not in get_args(SkipRule):
+            raise ValueError(
+                f"user_skip_rule must be 'eq8' or 'authors-code', got {self.user_skip_rule!r}."
+            )
+        if self.user_skip_rule != "eq8" and self.user.epsilon is None:
+            raise ValueError(
+                f"arm {self.name!r}: user_skip_rule={self.user_skip_rule!r} needs a user "
+                "model with an epsilon (a rich ObservationModel with epsilon=...)."
+            )
 
     @property
     def query_type(self) -> str:
@@ -58,6 +91,8 @@ class Arm:
             out[f"beta_f_{who}"] = model.beta_f if model.is_rich else math.nan
             out[f"epsilon_{who}"] = math.nan if model.epsilon is None else model.epsilon
             out[f"feature_score_{who}"] = model.feature_score
+        if self.user_skip_rule != "eq8":  # only when set: the default arms keep their seeds
+            out["user_skip_rule"] = self.user_skip_rule
         return out
 
 
@@ -78,12 +113,21 @@ class Scale:
 
 @dataclass(frozen=True)
 class Preset:
-    """A named experiment: arms, and their sizes at each scale."""
+    """A named experiment: arms, their sizes at each scale, and the domain it runs on.
+
+    Attributes:
+        name: the preset's name (``authors_*`` for the authors' code's reading).
+        description: one sentence for manifests and reports.
+        arms: the conditions, all run on the same truths and seeds.
+        scales: sizes by scale name.
+        reading: ``"ours"`` or ``"authors"``: the driving domain (:data:`Reading`).
+    """
 
     name: str
     description: str
     arms: tuple[Arm, ...]
     scales: dict[str, Scale] = field(hash=False)
+    reading: Reading = "ours"
 
     def scale(self, scale: str) -> Scale:
         """The sizes at ``scale``.
@@ -124,6 +168,10 @@ def _presets() -> dict[str, Preset]:
     oracle_c, oracle_r = _comparison(INF), _rich(INF, INF)
     noisy_c, noisy_r = _comparison(beta_c1), _rich(beta_c2, beta_f)
     fig4_c, fig4_r = _comparison(FIG4_BETA_C_COMPARISON), _rich(FIG4_BETA_C_RICH, beta_f)
+    code_c = _comparison(AUTHORS_BETA_C_COMPARISON)
+    code_r = _rich(AUTHORS_BETA_C_RICH, AUTHORS_BETA_F)
+    code_skip = _rich(AUTHORS_BETA_C_RICH, AUTHORS_BETA_F, AUTHORS_EPSILON)
+    big = AUTHORS_ORACLE_BETA
     skipping = _rich(beta_c2, beta_f, PILOT_EPSILON)
     sweep = (0.0, 0.5, 1.0, 2.5, 5.0, 10.0, INF)
     presets = [
@@ -155,12 +203,21 @@ def _presets() -> dict[str, Preset]:
         ),
         Preset(
             "noisy_fig4",
-            "The noisy scatter figure's caption values (Fig. 4): beta^c1 = "
+            "The noisy scatter figure (Fig. 4) with the betas the authors' code runs: "
+            f"comparison-only beta_c = {AUTHORS_BETA_C_COMPARISON:g}, rich beta_c = "
+            f"{AUTHORS_BETA_C_RICH:g}, beta_f = {AUTHORS_BETA_F:g} (the caption's '5 and 2' "
+            "with the code's assignment).",
+            (_same("comparison", code_c), _same("rich", code_r)),
+            {"quick": Scale(6, 4, 30), "paper": Scale(20, 50, 40)},
+        ),
+        Preset(
+            "noisy_fig4_caption",
+            "Fig. 4's caption read literally: beta^c1 = "
             f"{FIG4_BETA_C_COMPARISON:g} for comparison-only and beta^c2 = {FIG4_BETA_C_RICH:g} "
-            f"for rich queries, beta_f = {beta_f:g}; taken literally from the caption, "
-            "which reverses the pilot's ordering of the two beta_c.",
+            f"for rich queries, beta_f = {beta_f:g} (the text's definition of c1 and c2; "
+            "the reverse of the pilot's ordering and of the authors' code).",
             (_same("comparison", fig4_c), _same("rich", fig4_r)),
-            {"quick": Scale(6, 4, 30), "paper": Scale(20, 100, 40)},
+            {"quick": Scale(6, 4, 30), "paper": Scale(20, 50, 40)},
         ),
         Preset(
             "beta_sweep",
@@ -185,6 +242,84 @@ def _presets() -> dict[str, Preset]:
                 Arm("skip-modeled", skipping, skipping, "skip_volume_removal"),
             ),
             {"quick": Scale(6, 4, 30), "paper": Scale(20, 25, 40)},
+        ),
+        # The authors' code's reading: their domain units and betas (richpref.authors).
+        Preset(
+            "authors_oracle",
+            "The authors' reading of the oracle runs: noise-free answers (argmax), the model's "
+            f"beta_c = beta_f = {big:g} (not an exact oracle), on the authors' domain.",
+            (
+                Arm("comparison", oracle_c, _comparison(big)),
+                Arm("rich", oracle_r, _rich(big, big)),
+                Arm("comparison-information_gain", oracle_c, _comparison(big), "information_gain"),
+                Arm("rich-information_gain", oracle_r, _rich(big, big), "information_gain"),
+            ),
+            {"quick": Scale(6, 1, 30), "paper": Scale(20, 1, 40)},
+            reading="authors",
+        ),
+        Preset(
+            "authors_noisy",
+            "The authors' reading of the noisy runs (Figs. 3-4): comparison-only beta_c = "
+            f"{AUTHORS_BETA_C_COMPARISON:g}; rich beta_c = {AUTHORS_BETA_C_RICH:g}, beta_f = "
+            f"{AUTHORS_BETA_F:g}; user = model; on the authors' domain.",
+            (
+                _same("comparison", code_c),
+                _same("rich", code_r),
+                _same("comparison-information_gain", code_c, "information_gain"),
+                _same("rich-information_gain", code_r, "information_gain"),
+            ),
+            {"quick": Scale(6, 4, 30), "paper": Scale(20, 20, 40)},
+            reading="authors",
+        ),
+        Preset(
+            "authors_beta_sweep",
+            "The authors' reading of the beta_f sweep (Fig. 5): beta_c = "
+            f"{AUTHORS_SWEEP_BETA_C:g} for user and model, the model's beta_f = "
+            f"{AUTHORS_BETA_F:g}, the user's beta_f over the values their code lists; "
+            "comparison-only (beta_c = 100) and oracle answers with the model's betas = 100 for "
+            "reference; on the authors' domain.",
+            (
+                _same("comparison", _comparison(AUTHORS_SWEEP_BETA_C)),
+                *(
+                    Arm(
+                        f"rich-betaf_s={b:g}",
+                        _rich(AUTHORS_SWEEP_BETA_C, b),
+                        _rich(AUTHORS_SWEEP_BETA_C, AUTHORS_BETA_F),
+                    )
+                    for b in AUTHORS_SWEEP_BETA_F_USER
+                ),
+                Arm("rich-oracle", oracle_r, _rich(big, big)),
+            ),
+            {"quick": Scale(6, 3, 30), "paper": Scale(20, 10, 40)},
+            reading="authors",
+        ),
+        Preset(
+            "authors_skip",
+            "The authors' reading of 'I don't know' (Figs. 6-7): beta_c = "
+            f"{AUTHORS_BETA_C_RICH:g}, beta_f = {AUTHORS_BETA_F:g}, epsilon = "
+            f"{AUTHORS_EPSILON:g}; users skip by the authors' code's test (which never fires "
+            "at these settings); the learner models skips with the authors' code's objective "
+            "or with eq. 10; on the authors' domain.",
+            (
+                _same("no-skip", code_r),
+                Arm("skip-allowed", code_skip, code_r, user_skip_rule="authors-code"),
+                Arm(
+                    "skip-modeled",
+                    code_skip,
+                    code_skip,
+                    "authors_code_skip_volume_removal",
+                    user_skip_rule="authors-code",
+                ),
+                Arm(
+                    "skip-modeled-eq10",
+                    code_skip,
+                    code_skip,
+                    "skip_volume_removal",
+                    user_skip_rule="authors-code",
+                ),
+            ),
+            {"quick": Scale(6, 4, 30), "paper": Scale(20, 20, 40)},
+            reading="authors",
         ),
     ]
     return {p.name: p for p in presets}
@@ -218,11 +353,44 @@ QUICK_DOMAIN = DomainConfig(
 """The small driving domain of the ``quick`` scale (about 2000 queries, builds in ~20 s)."""
 
 
-def domain_config(scale: str) -> DomainConfig:
-    """The driving domain of a scale: :data:`QUICK_DOMAIN` or the paper-sized default."""
+def authors_domain(base: DomainConfig) -> DomainConfig:
+    """``base`` in the authors' code's units: their reading of "scaled delta_phi to norm <= 1".
+
+    Rewards on raw features, differences divided by their fixed scales and then by
+    ``max(1, |k|)``, their ``reverse`` feature (:mod:`richpref.driving.pool`,
+    :mod:`richpref.driving.features`). Their learning scripts filter no query by size, but
+    their pool generator keeps a pair only if ``|theta_0 . k| > 0.2`` for one fixed
+    ``theta_0`` of theirs (``trajoptimize.py:92``); we keep pairs with ``|k| > 0.2``, the
+    weakest filter theirs implies (``|theta_0 . k| <= |k|``). Without any filter a tenth of
+    the pool has ``|k| < 0.002``, and volume removal asks only such queries (every hypothesis
+    predicts every answer at chance, which maximises eq. 7) and never moves the belief.
+    Plausible rewards need
+    only 75 % of the training environments: on raw features the best candidates reach about
+    85 %, not 90 % (the authors chose their 19 by hand).
+    """
+    return dataclasses.replace(
+        base,
+        units="authors",
+        delta_normalization="clip",
+        min_delta_norm=0.2,
+        min_plausible_fraction=0.75,
+        world=dataclasses.replace(base.world, reverse_feature="authors"),
+    )
+
+
+def domain_config(scale: str, reading: str = "ours") -> DomainConfig:
+    """The driving domain of a scale: :data:`QUICK_DOMAIN` or the paper-sized default.
+
+    Args:
+        scale: ``"quick"`` or ``"paper"``.
+        reading: ``"ours"`` or ``"authors"`` (:func:`authors_domain` of the same sizes).
+    """
     if scale not in SCALES:
         raise ValueError(f"unknown scale {scale!r}; choose one of {SCALES}.")
-    return QUICK_DOMAIN if scale == "quick" else DomainConfig()
+    if reading not in READINGS:
+        raise ValueError(f"unknown reading {reading!r}; choose one of {READINGS}.")
+    base = QUICK_DOMAIN if scale == "quick" else DomainConfig()
+    return authors_domain(base) if reading == "authors" else base
 
 
 def stable_hash(data: object) -> str:

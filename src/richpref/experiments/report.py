@@ -133,11 +133,18 @@ def _regret_diagnosis(preset: str, table: pd.DataFrame, info: dict) -> list[str]
     """The regret-by-feature table of the preset's volume-removal arms (noisy users only)."""
     spec = PRESETS.get(preset)
     artifact_dir = info.get("artifact")
-    if preset != "noisy" or spec is None or not artifact_dir or not Path(artifact_dir).exists():
+    diagnosed = ("noisy", "authors_noisy")
+    if (
+        preset not in diagnosed
+        or spec is None
+        or not artifact_dir
+        or not Path(artifact_dir).exists()
+    ):
         return []
     arms = [a for a in spec.arms if a.acquisition == "volume_removal" and a.name in set(table.arm)]
     domain = artifact.load(artifact_dir)
     diagnosis = diagnostics.regret_by_feature(table, arms, domain)
+    clip = diagnostics.regret_clip(domain, np.unique(table.truth.to_numpy()))
     return [
         "### What each arm asks",
         "",
@@ -153,6 +160,14 @@ def _regret_diagnosis(preset: str, table: pd.DataFrame, info: dict) -> list[str]
         "sign and the mean absolute weight error (beliefs rebuilt from the stored answers).",
         "",
         diagnostics.to_markdown(diagnosis),
+        "",
+        "Regret's clip at zero: over every (ground truth, hypothesis, test situation) triple "
+        f"of this domain ({clip['triples']:.0f}), the truth's own trajectory loses to another "
+        f"hypothesis' in {clip['clipped']:.2%} (most negative loss {clip['min_loss']:.3g}), so "
+        "the clip is active in at most that share of any run's situations and the unclipped "
+        "regret equals the clipped one wherever it is 0 % (each hypothesis' trajectory is the "
+        "best the optimiser found for it among all hypotheses', `best_known`).",
+        "",
     ]
 
 

@@ -122,7 +122,9 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
     ]
     user_seeds, learner_seeds = zip(*(stream.spawn(2) for stream in streams), strict=True)
     users = [
-        SimulatedUser(arm.user, domain.hypotheses[t], np.random.default_rng(seed))
+        SimulatedUser(
+            arm.user, domain.hypotheses[t], np.random.default_rng(seed), arm.user_skip_rule
+        )
         for t, seed in zip(truths, user_seeds, strict=True)
     ]
     common = {"num_runs": len(truths), "seed": list(learner_seeds)}

@@ -18,10 +18,14 @@ from richpref.experiments.storage import ResultStore
 
 
 def load_domain(
-    scale: str, artifacts: str | Path, progress=None, config: DomainConfig | None = None
+    scale: str,
+    artifacts: str | Path,
+    progress=None,
+    config: DomainConfig | None = None,
+    reading: str = "ours",
 ) -> tuple[DrivingDomain, Path]:
-    """Loads (building if needed) the driving artifact of a scale, or of ``config``."""
-    config = config or domain_config(scale)
+    """Loads (building if needed) the driving artifact of a scale and reading, or of ``config``."""
+    config = config or domain_config(scale, reading)
     domain, directory, _ = artifact.load_or_build(config, artifacts, progress)
     return domain, directory
 
@@ -47,7 +51,8 @@ def simulate(
         scale: ``"quick"`` or ``"paper"``.
         out: the output directory (results, manifest).
         artifacts: where driving artifacts live (default ``OUT/artifacts``).
-        domain: a driving domain config instead of the scale's default.
+        domain: a driving domain config instead of the scale's default (for every preset,
+            those of the authors' reading included).
         executor: ``"inline"``, ``"process"`` or ``"dask"`` (see
             :func:`~richpref.experiments.executors.run_tasks`).
         workers: processes or local Dask workers (default: all cores).
@@ -62,7 +67,9 @@ def simulate(
     spec = get_preset(preset)
     sizes = spec.scale(scale)
     out = Path(out)
-    domain, directory = load_domain(scale, artifacts or out / "artifacts", domain_progress, domain)
+    domain, directory = load_domain(
+        scale, artifacts or out / "artifacts", domain_progress, domain, spec.reading
+    )
     tasks = make_tasks(spec, sizes, domain, directory, runs_per_task=runs_per_task)
     store = ResultStore(out)
     store.write_manifest(
@@ -70,6 +77,7 @@ def simulate(
             f"preset:{preset}": {
                 "scale": scale,
                 "description": spec.description,
+                "reading": spec.reading,
                 "arms": [arm.describe() for arm in spec.arms],
                 "num_truths": sizes.num_truths,
                 "seeds_per_truth": sizes.seeds_per_truth,

@@ -215,6 +215,7 @@ def default_pairs(arms: list[str]) -> list[tuple[str, str]]:
         ("rich", "rich-disagreement"),
         ("no-skip", "skip-allowed"),
         ("skip-allowed", "skip-modeled"),
+        ("skip-allowed", "skip-modeled-eq10"),
         ("comparison", "rich-oracle"),
     ]
     pairs = [(a, b) for a, b in candidates if a in arms and b in arms]

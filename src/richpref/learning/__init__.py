@@ -8,6 +8,7 @@ from richpref.learning import anatomy, belief
 from richpref.learning.acquisition import (
     ACQUISITIONS,
     Acquisition,
+    AuthorsCodeSkipVolumeRemoval,
     Disagreement,
     InformationGain,
     RandomSelection,
@@ -50,6 +51,7 @@ __all__ = [
     "Acquisition",
     "Anatomy",
     "AnswerTable",
+    "AuthorsCodeSkipVolumeRemoval",
     "BetaEstimate",
     "Disagreement",
     "ImpossibleObservationError",

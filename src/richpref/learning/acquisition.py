@@ -1,5 +1,8 @@
 r"""Active query selection objectives (eqs. 6, 7, 9, 10, information gain, random, disagreement).
 
+Also the authors' code's skip-aware objective (:class:`AuthorsCodeSkipVolumeRemoval`), only for
+reproducing their runs: it is not the paper's eq. 9-10, and it is used only when named.
+
 Every objective here is linear in the belief up to a cheap final step: it needs only belief
 expectations of per-hypothesis quantities ("moments"),
 
@@ -21,7 +24,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from richpref.learning.observation import ObservationModel, answer_probabilities
+from richpref.learning.observation import ObservationModel, answer_probabilities, answer_table
 
 
 def _entropy_terms(p: np.ndarray) -> np.ndarray:
@@ -185,6 +188,86 @@ class SkipAwareVolumeRemoval(Acquisition):
         return np.sum(skipped * (1.0 - p_choice_bar), axis=-1) + np.sum(
             answered * (1.0 - p_bar), axis=-1
         )
+
+
+@dataclass(frozen=True)
+class AuthorsCodeSkipVolumeRemoval(Acquisition):
+    r"""The authors' code's skip-aware objective (``cirlf_eps.py:118-135``), not eqs. 9-10.
+
+    For reproducing the authors' "I don't know" runs only; :class:`SkipAwareVolumeRemoval` is
+    the paper's eq. 10. With ``z_c(theta) = P(c | theta, q)`` (eq. 3), ``d`` features and the
+    authors' model skip indicator ``delta(theta)``,
+
+    .. math::
+
+        \mathbb{E}_b[\delta z_A]\, \mathbb{E}_b[\delta z_B]
+        + \sum_c \mathbb{E}_b[(1 - \delta) z_c]\, \mathbb{E}_b[(1 - \delta)(d - z_c)] .
+
+    ``delta(theta) = 1`` iff every feature probability ``P(f | theta, q)`` (eq. 4, the model's
+    own softmax) satisfies ``1/d - epsilon < P <= 1/d + epsilon``: the lower bound is strict,
+    unlike eq. 8's. Their code sums ``1 - z_c f_n`` over the features, and ``sum_n f_n = 1``
+    makes that ``d - z_c``: the feature probabilities drop out of the non-skip term, which is
+    therefore neither eq. 9's ``V(q, c, f)`` nor eq. 10's weighting of skipping against
+    answering (see ``docs/authors-code.md``, section 4). For the ``"signed"`` feature score
+    ``delta`` depends on the choice and each ``z_c`` is paired with its own ``delta_c``; their
+    code uses the magnitude score, where it does not. Needs a rich model with ``epsilon``.
+    Moments: ``delta z_A``, ``delta z_B``, ``(1 - delta) z_A``, ``(1 - delta) z_B``, ``(1 -
+    delta)(d - z_A)``, ``(1 - delta)(d - z_B)``, shape ``(num_hypotheses, num_queries, 6)``;
+    scores ``(..., num_queries)``.
+
+    Examples:
+        Query 1's feature answers are nearly uniform for both hypotheses (``delta = 1``), so
+        only ``E[z_A] E[z_B]`` is left; query 0's are not (``delta = 0``), so its score is
+        ``sum_c E[z_c] E[d - z_c]``. Eq. 10 ranks the two queries the other way round.
+
+        >>> import numpy as np
+        >>> from richpref.learning import ObservationModel, score_queries
+        >>> hypotheses = np.array([[0.6, 0.8], [0.8, -0.6]])
+        >>> pool = np.array([[2.0, 0.5], [0.1, -0.1]])
+        >>> model = ObservationModel("rich", beta_c=2.0, beta_f=2.0, epsilon=0.1)
+        >>> belief = np.array([0.5, 0.5])
+        >>> name = "authors_code_skip_volume_removal"
+        >>> score_queries(name, model, hypotheses, pool, belief).round(4)
+        array([1.1024, 0.2491])
+        >>> score_queries("skip_volume_removal", model, hypotheses, pool, belief).round(4)
+        array([0.291 , 0.4982])
+
+    References:
+        Basu, Singhal & Dragan, *Learning from Richer Human Guidance*, HRI 2018, eqs. 8-10
+        (what this is not); their code, ``Chandrayee/Learning-from-Richer-Guidance`` at commit
+        ``25d9ef2``, ``cirlf_eps.py:118-135`` (``delta`` at 128-131); ``docs/authors-code.md``.
+    """
+
+    name: ClassVar[str] = "authors_code_skip_volume_removal"
+
+    def check(self, model: ObservationModel) -> None:
+        """See :meth:`Acquisition.check`."""
+        if not model.is_rich or model.epsilon is None:
+            raise ValueError(
+                "authors_code_skip_volume_removal (the authors' code's skip objective) needs a "
+                "rich model with epsilon set (ObservationModel(query='rich', epsilon=...))."
+            )
+
+    def num_moments(self, model: ObservationModel, num_features: int) -> int:
+        """See :meth:`Acquisition.num_moments`."""
+        return 6
+
+    def moments(self, model, hypotheses, delta_phi):
+        """See :meth:`Acquisition.moments`."""
+        table = answer_table(model, hypotheses[:, None, :], delta_phi[None, :, :])
+        z = np.exp(table.log_choice)  # (H, Q, 2)
+        p = np.exp(table.log_feature)  # (H, Q, C, d)
+        num_features = p.shape[-1]
+        centre = 1.0 / num_features
+        inside = (p > centre - model.epsilon) & (p <= centre + model.epsilon)
+        delta = np.broadcast_to(np.all(inside, axis=-1), z.shape).astype(np.float64)  # (H, Q, 2)
+        kept = 1.0 - delta
+        return np.concatenate([delta * z, kept * z, kept * (num_features - z)], axis=-1)
+
+    def score(self, model, expected):
+        """See :meth:`Acquisition.score`."""
+        skipped = expected[..., 0] * expected[..., 1]
+        return skipped + np.sum(expected[..., 2:4] * expected[..., 4:6], axis=-1)
 
 
 @dataclass(frozen=True)
@@ -359,6 +442,7 @@ ACQUISITIONS: dict[str, type[Acquisition]] = {
         InformationGain,
         RandomSelection,
         Disagreement,
+        AuthorsCodeSkipVolumeRemoval,
     )
 }
 

@@ -57,7 +57,9 @@ class Learner:
         delta_phi: the pool's feature differences, shape ``(num_queries, num_features)``.
         model: the learner's model of the user (beta_m, epsilon_m).
         acquisition: ``"volume_removal"`` (eq. 7), ``"skip_volume_removal"`` (eq. 10),
-            ``"information_gain"``, ``"random"`` (any key of
+            ``"information_gain"``, ``"random"``, ``"disagreement"`` (eq. 7's disagreement
+            part), ``"authors_code_skip_volume_removal"`` (the authors' code's skip objective,
+            not eq. 10) (any key of
             :data:`~richpref.learning.acquisition.ACQUISITIONS`), or an
             :class:`~richpref.learning.acquisition.Acquisition`.
         num_runs: ``None`` for one run (scalars in and out), or the size of a batch of runs

@@ -209,12 +209,16 @@ def _paper_stats() -> pd.DataFrame:
         if not line.startswith("| "):  # the note under the table
             continue
         cells = [c.strip() for c in line.strip("|").split(" | ")]
-        preset, measure, a, b, ma, mb, fa, fb, mixed = cells[:9]  # then per-run, RM ANOVA
-        df2, f, p = re.fullmatch(r"F\(1,(\d+)\) = ([\d.na/]+), p (.+)", mixed).groups()
+        preset, measure, a, b, ma, mb, fa, fb, mixed, per_run = cells[:10]  # then RM ANOVA
+        test = re.compile(r"F\(1,(\d+)\) = ([\d.na/]+), p (.+)")
+        df2, f, p = test.fullmatch(mixed).groups()
+        runs = test.fullmatch(per_run)
+        df_runs, f_runs, p_runs = runs.groups() if runs else ("0", "nan", "n/a")
         rows.append(
             {"preset": preset, "measure": measure, "arm_a": a, "arm_b": b, "mean_a": float(ma)}
             | {"mean_b": float(mb), "final_a": float(fa), "final_b": float(fb)}
             | {"F": float(f), "df2": int(df2), "p": _p(p)}
+            | {"F_runs": float(f_runs), "df_runs": int(df_runs), "p_runs": _p(p_runs)}
         )
     return pd.DataFrame(rows)
 
@@ -223,7 +227,7 @@ def test_paper_scale_verdicts_are_the_committed_ones():
     """The committed paper-scale statistics, judged again, give the committed claims."""
     stats = _paper_stats()
     # Balanced design: each arm's row mean is its curve average per truth first.
-    sweep = stats[stats.preset == "beta_sweep"]
+    sweep = stats[stats.preset.str.endswith("beta_sweep")]  # ours and the authors' reading
     curves = pd.concat(
         [
             sweep[["preset", "arm_a", "measure", "mean_a"]].set_axis(
@@ -254,3 +258,20 @@ def test_markdown_has_cause_and_shown_by():
     assert "**no** | method property | richpref simulate noisy" in text
     columns = ["id", "claim", "paper", "measured", "reproduces", "cause", "shown_by"]
     assert list(table.columns) == columns
+
+
+def test_measured_text_shows_the_per_run_test_and_where_it_disagrees():
+    claim = BY_ID["noisy-p_truth"]
+    both = _pair(claim, 0.1, 0.2, 1e-5, F_runs=30.0, df_runs=3998, p_runs=1e-6)
+    text = claims.judge(claim, both, NO_CURVES).measured
+    assert "per run F(1,3998) = 30.00, p < .0001" in text and "only" not in text
+    rows_only = _pair(claim, 0.1, 0.2, 1e-5, F_runs=2.0, df_runs=3998, p_runs=0.2)
+    judged = claims.judge(claim, rows_only, NO_CURVES)
+    assert judged.reproduces == "yes"  # the verdict uses the paper's (rows) test
+    assert judged.measured.endswith("(significant at 0.0001 under the rows model only)")
+    runs_only = _pair(claim, 0.1, 0.2, 0.01, F_runs=40.0, df_runs=3998, p_runs=1e-6)
+    judged = claims.judge(claim, runs_only, NO_CURVES)
+    assert judged.reproduces == "partly"
+    assert judged.measured.endswith("under the per-run model only)")
+    wrong_way = _pair(claim, 0.2, 0.1, 1e-5, F_runs=2.0, df_runs=3998, p_runs=0.2)
+    assert "only" not in claims.judge(claim, wrong_way, NO_CURVES).measured

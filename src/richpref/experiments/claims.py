@@ -11,7 +11,10 @@ The judging rules:
 
 * ``higher`` / ``lower`` (two arms a, b): the stats row of (preset, a, b, measure) gives the
   direction (``mean_b`` above / below ``mean_a``; ``final_b`` vs ``final_a`` when judged at
-  the final query count) and the mixed model's p. Right direction and p < alpha: **yes**;
+  the final query count) and the mixed model's p: the paper's own test, over (run, query
+  count) rows. The per-run model's p (runs as the units: honest about the rows' dependence)
+  is shown beside it in the measured text; where the two disagree on significance the text
+  says so. Right direction and p < alpha: **yes**;
   right direction only: **partly**; wrong direction (or equal): **no**.
 * ``increasing`` (a sweep of arms, in order): each arm's measure averaged over the learning
   curve (per truth first); Spearman rho over the sweep > 0.5 and last > first: **yes**, else
@@ -417,6 +420,12 @@ def _pairwise(claim: PaperClaim, stats: pd.DataFrame, measure: str) -> tuple[str
     )
     right = value_b > value_a if claim.direction == "higher" else value_b < value_a
     significant = bool(np.isfinite(row.p) and row.p < claim.alpha)
+    f_runs = getattr(row, "F_runs", np.nan)
+    if np.isfinite(f_runs):
+        measured += f"; per run F(1,{row.df_runs}) = {f_runs:.2f}, p {format_p(row.p_runs)}"
+        if right and significant != bool(row.p_runs < claim.alpha):
+            only = "rows" if significant else "per-run"
+            measured += f" (significant at {claim.alpha:g} under the {only} model only)"
     return ("yes" if right and significant else ("partly" if right else "no")), measured
 
 

@@ -365,15 +365,16 @@ def authors_domain(base: DomainConfig) -> DomainConfig:
     the pool has ``|k| < 0.002``, and volume removal asks only such queries (every hypothesis
     predicts every answer at chance, which maximises eq. 7) and never moves the belief.
     Plausible rewards need
-    only 75 % of the training environments: on raw features the best candidates reach about
-    85 %, not 90 % (the authors chose their 19 by hand).
+    only 65 % of the training environments: on raw features, of 1000 candidates of the paper
+    domain's 40 environments the best reaches 78 %, 148 reach 65 % and 6 reach 75 % (the
+    authors chose their 19 by hand).
     """
     return dataclasses.replace(
         base,
         units="authors",
         delta_normalization="clip",
         min_delta_norm=0.2,
-        min_plausible_fraction=0.75,
+        min_plausible_fraction=0.65,
         world=dataclasses.replace(base.world, reverse_feature="authors"),
     )
 

@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import numpy as np
@@ -156,3 +157,65 @@ def test_too_many_queries_for_the_pool_is_a_clear_error(small_artifact, noisy_pr
     scale = dataclasses.replace(TINY_SCALE, num_queries=domain.delta_phi.shape[0] + 1)
     with pytest.raises(ValueError, match="pool has only"):
         make_tasks(noisy_preset, scale, domain, directory)
+
+
+def test_the_authors_reading_presets_and_domain():
+    """Their betas, their domain, their user and objective; our presets untouched by them."""
+    from richpref import authors
+    from richpref.experiments.presets import Arm, domain_config
+    from richpref.experiments.runner import arm_hash
+    from richpref.learning import ObservationModel
+
+    assert domain_config("paper").units == "random-controls"
+    for scale in ("quick", "paper"):
+        theirs, ours = domain_config(scale, "authors"), domain_config(scale)
+        assert theirs.units == "authors" and theirs.delta_normalization == "clip"
+        assert theirs.world.reverse_feature == "authors" and theirs.min_delta_norm == 0.2
+        assert theirs.num_train_envs == ours.num_train_envs  # the same sizes
+    with pytest.raises(ValueError, match="reading"):
+        domain_config("quick", "theirs")
+    readings = {name: preset.reading for name, preset in PRESETS.items()}
+    assert {n for n, r in readings.items() if r == "authors"} == {
+        "authors_oracle",
+        "authors_noisy",
+        "authors_beta_sweep",
+        "authors_skip",
+    }
+    noisy = {arm.name: arm for arm in get_preset("authors_noisy").arms}
+    assert noisy["comparison"].user.beta_c == authors.AUTHORS_BETA_C_COMPARISON == 2.0
+    assert (noisy["rich"].user.beta_c, noisy["rich"].user.beta_f) == (5.0, 2.5)
+    fig4 = {arm.name: arm for arm in get_preset("noisy_fig4").arms}  # the code's assignment
+    caption = {arm.name: arm for arm in get_preset("noisy_fig4_caption").arms}
+    assert (fig4["comparison"].user.beta_c, fig4["rich"].user.beta_c) == (2.0, 5.0)
+    assert (caption["comparison"].user.beta_c, caption["rich"].user.beta_c) == (5.0, 2.0)
+    oracle = {arm.name: arm for arm in get_preset("authors_oracle").arms}
+    assert oracle["rich"].user.beta_c == math.inf and oracle["rich"].learner.beta_f == 100.0
+    sweep = get_preset("authors_beta_sweep").arms
+    users = [a.user.beta_f for a in sweep if a.name.startswith("rich-betaf_s=")]
+    assert tuple(users) == authors.AUTHORS_SWEEP_BETA_F_USER
+    assert all(a.learner.beta_c == 100.0 for a in sweep if a.name.startswith("rich-betaf"))
+    skip = {arm.name: arm for arm in get_preset("authors_skip").arms}
+    assert skip["skip-modeled"].acquisition == "authors_code_skip_volume_removal"
+    assert skip["skip-modeled-eq10"].acquisition == "skip_volume_removal"
+    assert skip["skip-allowed"].user_skip_rule == "authors-code"
+    assert skip["skip-allowed"].describe()["user_skip_rule"] == "authors-code"
+    # The default rule adds nothing to an arm's description, so its seeds are unchanged.
+    plain = get_preset("skip").arms[1]
+    assert "user_skip_rule" not in plain.describe()
+    assert arm_hash(plain) == arm_hash(dataclasses.replace(plain, user_skip_rule="eq8"))
+    with pytest.raises(ValueError, match="needs a user model with an epsilon"):
+        Arm("x", ObservationModel("rich"), ObservationModel("rich"), user_skip_rule="authors-code")
+    with pytest.raises(ValueError, match="user_skip_rule"):
+        Arm("x", ObservationModel("rich"), ObservationModel("rich"), user_skip_rule="never")
+
+
+def test_an_authors_code_user_never_skips_in_a_run(small_artifact):
+    """The arms of authors_skip run end to end; their users' skip test never fires."""
+    domain, directory = small_artifact
+    preset = get_preset("authors_skip")
+    tasks = make_tasks(preset, TINY_SCALE, domain, directory)
+    results = pd.concat([execute(task).measures for task in tasks])
+    assert set(results.arm) == {arm.name for arm in preset.arms}
+    assert results.skips.max() == 0
+    by_rule = (results.user_skip_rule == "authors-code").to_numpy()
+    np.testing.assert_array_equal(by_rule, (results.arm != "no-skip").to_numpy())

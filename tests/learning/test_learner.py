@@ -489,3 +489,21 @@ def test_near_ties_in_float32_scores_are_decided_exactly():
     # and the lowest index wins.
     fake = np.array([[exact[0], exact[0] + 1e-7, exact[2] - 1.0]])
     assert learner._best_queries(fake)[0] == 0
+
+
+@pytest.mark.parametrize("acquisition", ["volume_removal", "information_gain"])
+def test_exact_scores_leave_out_only_negligible_weights(acquisition):
+    """Weights below 1e-18 of the largest move an exact score by far less than a tie."""
+    from richpref.learning.scoring import NEGLIGIBLE_WEIGHT, PoolScorer
+
+    rng = np.random.default_rng(8)
+    hyps = unit_rows(rng, 40, 4)
+    pool = rng.normal(size=(25, 4))
+    model = ObservationModel("rich", beta_c=100.0, beta_f=100.0)
+    scorer = PoolScorer(hyps, pool, model, acquisition, dtype=np.float64)
+    belief = np.exp(-rng.uniform(0, 120, size=40))  # a sharp belief: most weights < 1e-18
+    belief /= belief.sum()
+    assert np.mean(belief <= NEGLIGIBLE_WEIGHT * belief.max()) > 0.5
+    full = np.einsum("h,hqk->qk", belief, scorer.acquisition.moments(model, hyps, pool))
+    expected = scorer.acquisition.score(model, full)
+    np.testing.assert_allclose(scorer.exact_scores(belief, np.arange(25)), expected, atol=1e-14)

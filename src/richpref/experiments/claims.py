@@ -130,6 +130,20 @@ def _direction(measure: str) -> str:
     return "higher" if HIGHER_IS_BETTER[measure] else "lower"
 
 
+_ORACLE_REGRET = (
+    "richpref simulate oracle --scale paper: arms comparison, rich (20 runs each; see "
+    "BENCHMARKS.md for the optimiser change)"
+)
+_SKIP_RULE = (
+    "richpref simulate skip --scale paper: arms no-skip, skip-allowed (a user skips exactly "
+    "when every feature probability is within epsilon of uniform, i.e. when the feature "
+    "answer would say almost nothing)"
+)
+_AUTHORS_NOISY = (
+    "richpref simulate authors_noisy --scale paper: arm rich-information_gain beats "
+    "comparison on every measure in the same domain; the report's asked-query profile"
+)
+
 _NOISY_SELECTION = (
     "richpref simulate noisy --scale paper, then richpref analyze: arms comparison-betac=5.65, "
     "rich-random and rich-information_gain beat rich (volume removal); the report's "
@@ -149,6 +163,15 @@ _AUTHORS_CLAIMS: tuple[PaperClaim, ...] = (
             _direction(measure),
             alpha,
             paper_values=(("F", value), ("df2", 778.0)),
+            # Right direction, weaker than the paper's p: a model beta of 100 is not an
+            # oracle (our exact-oracle arms reproduce close mass at p < .0001).
+            cause="authors' setting" if measure in ("close_mass", "regret") else None,
+            shown_by=(
+                "richpref simulate authors_oracle --scale paper against richpref simulate "
+                "oracle --scale paper: arms comparison, rich"
+            )
+            if measure in ("close_mass", "regret")
+            else None,
         )
         for measure, (paper, value, alpha) in _ORACLE_PAPER.items()
     ),
@@ -165,6 +188,9 @@ _AUTHORS_CLAIMS: tuple[PaperClaim, ...] = (
             _direction(measure),
             1e-4,
             paper_values=(("F at least", 335.0), ("df2", 1e5)),
+            # Rich volume removal asks noise-dominated queries here too.
+            cause="method property",
+            shown_by=_AUTHORS_NOISY,
         )
         for measure in _WORDS
     ),
@@ -182,6 +208,14 @@ _AUTHORS_CLAIMS: tuple[PaperClaim, ...] = (
         ("close_mass", "p_truth"),
         "between",
         parameter="beta_f_s",
+        # With near-noise-free comparisons (beta_c = 100) every rich arm stays below
+        # comparison-only: the learner's beta_f = 2.5 feature model and volume removal's
+        # query choice cost more than the feature answers bring.
+        cause="method property",
+        shown_by=(
+            "richpref simulate authors_beta_sweep --scale paper: arms comparison, "
+            "rich-betaf_s=40, rich-oracle"
+        ),
     ),
     PaperClaim(
         "authors-skip-helps",
@@ -205,6 +239,13 @@ _AUTHORS_CLAIMS: tuple[PaperClaim, ...] = (
         "lower",
         0.05,
         paper_values=(("close_mass skip-allowed", 0.9), ("close_mass skip-modeled", 0.23)),
+        # Their user never skips and their objective does not follow eq. 9-10, yet modelling
+        # skips helps here as it does with ours: neither explains the paper's result.
+        cause="undetermined",
+        shown_by=(
+            "richpref simulate authors_skip --scale paper: arms skip-allowed, skip-modeled, "
+            "skip-modeled-eq10 (skip rates in the report)"
+        ),
     ),
 )
 """The same claims under the authors' code's reading (domain, betas, user and objective)."""
@@ -221,6 +262,11 @@ CLAIMS: tuple[PaperClaim, ...] = (
             _direction(measure),
             alpha,
             paper_values=(("F", value), ("df2", 778.0)),
+            # With the converged optimiser the regret gap (0.129 vs 0.105 averaged over the
+            # curve) is within noise for 20 runs; with the old 20-iteration optimiser it was
+            # significant, partly from the optimiser's own gaps.
+            cause="undetermined" if measure == "regret" else None,
+            shown_by=_ORACLE_REGRET if measure == "regret" else None,
         )
         for measure, (paper, value, alpha) in _ORACLE_PAPER.items()
     ),
@@ -325,6 +371,8 @@ CLAIMS: tuple[PaperClaim, ...] = (
         "higher",
         0.05,
         paper_values=(("close_mass no-skip", 0.6), ("close_mass skip-allowed", 0.8)),
+        cause="method property",
+        shown_by=_SKIP_RULE,
     ),
     PaperClaim(
         "skip-allowed-p-truth",
@@ -336,8 +384,8 @@ CLAIMS: tuple[PaperClaim, ...] = (
         "higher",
         0.05,
         paper_values=(("p_truth no-skip", 0.012), ("p_truth skip-allowed", 0.016)),
-        cause="undetermined",
-        shown_by="richpref simulate skip --scale paper: arms no-skip, skip-allowed",
+        cause="method property",
+        shown_by=_SKIP_RULE,
     ),
     PaperClaim(
         "skip-modeling-hurts",

@@ -290,7 +290,10 @@ def _presets() -> dict[str, Preset]:
                 ),
                 Arm("rich-oracle", oracle_r, _rich(big, big)),
             ),
-            {"quick": Scale(6, 3, 30), "paper": Scale(20, 10, 40)},
+            # 2 seeds per truth at paper scale: with beta = 100 models the belief collapses
+            # without reaching exact zeros, so every step re-scores the whole pool in float64
+            # (near-ties); 100-run tasks took about 5 minutes each.
+            {"quick": Scale(6, 3, 30), "paper": Scale(20, 2, 40)},
             reading="authors",
         ),
         Preset(

@@ -25,6 +25,12 @@ DEFAULT_MEMORY_BUDGET = 4 * 2**30
 CHUNK_BYTES = 64 * 2**20
 """Target size of one float64 chunk of moments computed on the fly."""
 _GATHER_FRACTION = 1 / 3
+NEGLIGIBLE_WEIGHT = 1e-18
+""":meth:`PoolScorer.exact_scores` leaves out hypotheses whose probability is at most this
+times the largest: together they move a score by at most ~1e-18 x num_hypotheses of the
+largest weight's share, far inside the 1e-12 within which the learner treats exact scores as
+tied. With sharp but finite betas (100) the belief collapses without exact zeros, and every
+query then ties near zero: re-scoring them over all hypotheses cost ~0.3 s per step."""
 
 
 class PoolScorer:
@@ -128,7 +134,8 @@ class PoolScorer:
         Returns:
             Shape ``(k,)``.
         """
-        rows = np.flatnonzero(belief_probs > 0)  # exact zeros contribute exactly nothing
+        # Exact zeros contribute exactly nothing; negligible weights nothing measurable.
+        rows = np.flatnonzero(belief_probs > NEGLIGIBLE_WEIGHT * belief_probs.max())
         weights = belief_probs[rows]
         k = self.num_moments
         if self._table is not None:

@@ -4,7 +4,9 @@ Every import is resolved to the richpref module it reaches, whatever its form (`
 richpref.x``, ``from richpref import x``, ``from . import y``, ``from ..x import y``, inside a
 function or an ``if TYPE_CHECKING:`` block alike), and the layer of that module must be one
 the importing layer may use (:data:`LAYERS`). ``paths`` (the output-path checks) sits at the
-bottom beside ``paper``, for every layer but the learning core, which does no I/O.
+bottom beside ``paper``, for every layer but the learning core, which does no I/O. ``authors``
+(the authors' code's constants, for reproducing their reading) sits there too, for the domain
+and everything above it: the learning core implements the paper's equations, not their code.
 """
 
 import ast
@@ -18,12 +20,13 @@ LAYERS = {
     "__init__": set(),  # richpref/__init__.py runs before every module: it imports none
     "paper": set(),  # the paper's constants, for every layer
     "paths": set(),  # checks of output paths: I/O, so not for the learning core
+    "authors": set(),  # the authors' code's constants, for their reading
     "learning": {"paper"},
     "toy": {"paper", "learning"},
-    "driving": {"paper", "paths", "learning"},
-    "experiments": {"paper", "paths", "learning", "toy", "driving"},
-    "study": {"paper", "paths", "learning", "toy", "driving", "experiments"},
-    "cli": {"paper", "paths", "learning", "toy", "driving", "experiments", "study"},
+    "driving": {"paper", "authors", "paths", "learning"},
+    "experiments": {"paper", "authors", "paths", "learning", "toy", "driving"},
+    "study": {"paper", "authors", "paths", "learning", "toy", "driving", "experiments"},
+    "cli": {"paper", "authors", "paths", "learning", "toy", "driving", "experiments", "study"},
 }
 """Each layer (a subpackage or top-level module of richpref) and the layers it may import."""
 IO_MODULES = {"os", "io", "pathlib", "json", "pickle", "logging", "sys", "shutil", "subprocess"}

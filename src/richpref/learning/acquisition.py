@@ -34,6 +34,15 @@ def _entropy_terms(p: np.ndarray) -> np.ndarray:
         return np.where(p > 0, -p * np.log(np.where(p > 0, p, 1.0)), 0.0)
 
 
+def _require_epsilon(model: ObservationModel, objective: str) -> None:
+    """Raises ``ValueError`` unless ``model`` is rich with an ``epsilon`` (skip objectives)."""
+    if not model.is_rich or model.epsilon is None:
+        raise ValueError(
+            f"{objective} needs a rich model with epsilon set "
+            "(ObservationModel(query='rich', epsilon=...))."
+        )
+
+
 def _flat(p: np.ndarray) -> np.ndarray:
     """``(num_hypotheses, num_queries, ...)`` to ``(num_hypotheses, num_queries, -1)``."""
     return p.reshape(p.shape[0], p.shape[1], -1)
@@ -161,11 +170,7 @@ class SkipAwareVolumeRemoval(Acquisition):
 
     def check(self, model: ObservationModel) -> None:
         """See :meth:`Acquisition.check`."""
-        if not model.is_rich or model.epsilon is None:
-            raise ValueError(
-                "skip_volume_removal (eq. 10) needs a rich model with epsilon set "
-                "(ObservationModel(query='rich', epsilon=...))."
-            )
+        _require_epsilon(model, "skip_volume_removal (eq. 10)")
 
     def num_moments(self, model: ObservationModel, num_features: int) -> int:
         """See :meth:`Acquisition.num_moments`."""
@@ -242,11 +247,9 @@ class AuthorsCodeSkipVolumeRemoval(Acquisition):
 
     def check(self, model: ObservationModel) -> None:
         """See :meth:`Acquisition.check`."""
-        if not model.is_rich or model.epsilon is None:
-            raise ValueError(
-                "authors_code_skip_volume_removal (the authors' code's skip objective) needs a "
-                "rich model with epsilon set (ObservationModel(query='rich', epsilon=...))."
-            )
+        _require_epsilon(
+            model, "authors_code_skip_volume_removal (the authors' code's skip objective)"
+        )
 
     def num_moments(self, model: ObservationModel, num_features: int) -> int:
         """See :meth:`Acquisition.num_moments`."""

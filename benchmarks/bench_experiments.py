@@ -17,6 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from _machine import machine
 from richpref.experiments import presets
 from richpref.experiments.executors import run_tasks
 from richpref.experiments.runner import make_tasks
@@ -32,6 +33,7 @@ def main() -> None:
     parser.add_argument("--arms", choices=["vr", "all"], default="vr")
     parser.add_argument("--runs-per-task", type=int, default=100)
     args = parser.parse_args()
+    print(json.dumps(machine()), flush=True)
     domain, directory = load_domain("paper", args.artifacts)
     preset = presets.get_preset("noisy")
     if args.arms == "vr":

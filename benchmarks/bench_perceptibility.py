@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from _machine import machine
 from richpref.driving.perceptibility import (
     DomainPaths,
     PerceptibilityCriterion,
@@ -44,6 +45,7 @@ def main() -> None:
     parser.add_argument("--scales", nargs="+", default=["quick", "paper"])
     parser.add_argument("--participants", type=int, default=0)
     args = parser.parse_args()
+    print(json.dumps(machine()), flush=True)
     report = {}
     for scale in args.scales:
         domain, _ = load_domain(scale, args.artifacts)

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from _machine import machine
 from richpref.driving import artifact
 from richpref.driving.optimizer import optimize_trajectories
 from richpref.driving.pool import DomainConfig, build_domain
@@ -46,6 +47,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None, help="keep the artifact here")
     parser.add_argument("--gap-sample", type=int, default=256)
     args = parser.parse_args()
+    print(json.dumps(machine()), flush=True)
     config = DomainConfig()
     marks: dict[str, float] = {}
     start = time.perf_counter()

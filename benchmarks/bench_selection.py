@@ -9,11 +9,16 @@ Each case runs in its own subprocess so that its thread count and peak memory ar
   after 10 answers; plus the straightforward per-query Python loop (the authors' structure: a
   loop over queries, choices and features, vectorised over hypotheses) on a sample of queries,
   its scores compared with the fast ones, and the ratio.
-* ``batch``: 100 runs advanced together (select + answer + observe), all cores.
-* ``large``: 20000 hypotheses; the 7 GiB table does not fit the default 4 GiB budget, so
-  moments are recomputed in chunks at every step: one exact step at the prior, then 20 steps
-  with pruning of hypotheses below 1e-12 of the MAP's probability.
-* ``large_cached``: 20000 hypotheses with a 12 GiB budget, so the table is cached.
+  Beside it, in the same process, the bare float32 matrix-vector product over the table
+  (``sgemv``), the bound a step cannot beat.
+* ``batch``: 100 runs advanced together (select + answer + observe), all cores; beside it the
+  bare ``(Q K, H) @ (H, 100)`` float32 product (the GEMM bound) of the same shapes.
+* ``stream``: 8000 hypotheses x 4775 queries; one selection step with the table cached and
+  one with the budget forced just below the table's size, so that the moments are streamed
+  through the compiled kernel (and once through the NumPy kernel), all cores.
+* ``large``: 20000 hypotheses x 4775 queries with the default settings (the budget follows
+  the free memory): table build and selection steps; then one streamed step
+  (``memory_budget=0``).
 
 Usage: ``python benchmarks/bench_selection.py [--repeats 7] [--case NAME ...]``.
 """
@@ -27,6 +32,8 @@ import platform
 import subprocess
 import sys
 import time
+
+from _machine import machine
 
 
 def _problem(num_hypotheses: int, num_queries: int = 6840, num_features: int = 7, seed: int = 0):
@@ -97,6 +104,8 @@ def case_single(repeats: int) -> dict:
         learner.observe(choice, feature)
     later_step = _median_time(learner.select, repeats)
     observe = _median_time(lambda: learner.observe(0, 3, query_index=5), repeats)
+    weights = learner.probabilities.astype(np.float32)
+    sgemv = _median_time(lambda: scorer._table @ weights, repeats)
 
     probs = learner.probabilities
     sample = np.arange(0, delta_phi.shape[0], delta_phi.shape[0] // 300)
@@ -112,6 +121,9 @@ def case_single(repeats: int) -> dict:
         "table_gib": scorer.table_bytes / 2**30,
         "select_prior_ms": prior_step * 1e3,
         "select_after_10_ms": later_step * 1e3,
+        "sgemv_ms": sgemv * 1e3,
+        "select_over_sgemv": later_step / sgemv,
+        "near_tie_window": scorer.near_tie,
         "observe_ms": observe * 1e3,
         "loop_select_s_extrapolated": loop_time,
         "loop_queries_timed": int(sample.size),
@@ -144,64 +156,88 @@ def case_batch(repeats: int, num_runs: int = 100) -> dict:
         learner.observe(choices, features)
         times.append(time.perf_counter() - start)
     step = float(np.median(times))
+    select = _median_time(learner.select, repeats)
+    weights = learner.probabilities.astype(np.float32)
+    gemm = _median_time(lambda: scorer._table @ weights.T, repeats)
     return {
         "num_runs": num_runs,
         "step_s": step,
         "per_run_ms": step / num_runs * 1e3,
-        "select_only_ms_per_run": _median_time(learner.select, repeats) / num_runs * 1e3,
+        "select_s": select,
+        "select_only_ms_per_run": select / num_runs * 1e3,
+        "gemm_s": gemm,
+        "select_over_gemm": select / gemm,
+        "step_over_gemm": step / gemm,
     }
 
 
-def case_large(repeats: int) -> dict:
+def case_stream(repeats: int, num_hypotheses: int = 8000, num_queries: int = 4775) -> dict:
     import numpy as np
 
-    from richpref.experiments.users import make_users
     from richpref.learning import Learner, PoolScorer
 
-    hypotheses, delta_phi = _problem(20000)
+    hypotheses, delta_phi = _problem(num_hypotheses, num_queries)
     model = _model()
-    exact = PoolScorer(hypotheses, delta_phi, model, "volume_removal")
-    out = {"cached": exact.cached, "dense_table_gib": exact.table_bytes / 2**30}
-    out["select_prior_s"] = _median_time(Learner(None, None, model, scorer=exact).select, 1)
-    pruned = PoolScorer(hypotheses, delta_phi, model, "volume_removal", prune_tol=1e-12)
-    learner = Learner(None, None, model, scorer=pruned)
-    users = make_users(model, hypotheses[[7]], seed=1)
-    step_times, active = [], []
-    for _ in range(20):
-        start = time.perf_counter()
-        query = learner.select()
-        step_times.append(time.perf_counter() - start)
-        learner.observe(*users[0].answer(delta_phi[query]))
-        probs = learner.probabilities
-        active.append(int(np.sum(probs > 1e-12 * probs.max())))
-    out["pruned_select_s_by_step"] = [round(t, 3) for t in step_times]
-    out["active_hypotheses_by_step"] = active
-    out["pruned_total_s_20_steps"] = float(sum(step_times))
+    start = time.perf_counter()
+    cached = PoolScorer(hypotheses, delta_phi, model, "volume_removal", memory_budget=2**40)
+    build = time.perf_counter() - start
+    below = cached.table_bytes - 1
+    out = {"table_gib": cached.table_bytes / 2**30, "table_build_s": build}
+    cached_step = _median_time(Learner(None, None, model, scorer=cached).select, repeats)
+    del cached
+    scorers = {
+        kernel: PoolScorer(
+            hypotheses, delta_phi, model, "volume_removal", memory_budget=below, kernel=kernel
+        )
+        for kernel in ("jax", "numpy")
+    }
+    jax_learner = Learner(None, None, model, scorer=scorers["jax"])
+    jax_learner.select()  # compiles the kernel
+    jax_step = _median_time(jax_learner.select, repeats)
+    numpy_step = _median_time(Learner(None, None, model, scorer=scorers["numpy"]).select, 1)
+    probs = np.full((1, num_hypotheses), 1.0 / num_hypotheses)
+    same = np.argmax(scorers["jax"].scores(probs)) == np.argmax(scorers["numpy"].scores(probs))
+    out.update(
+        cached_select_s=cached_step,
+        streamed_select_s=jax_step,
+        streamed_over_cached=jax_step / cached_step,
+        numpy_streamed_select_s=numpy_step,
+        numpy_over_cached=numpy_step / cached_step,
+        streamed_near_tie_window=scorers["jax"].near_tie,
+        same_best_query=bool(same),
+    )
     return out
 
 
-def case_large_cached(repeats: int) -> dict:
+def case_large(repeats: int, num_queries: int = 4775) -> dict:
     from richpref.learning import Learner, PoolScorer
 
-    hypotheses, delta_phi = _problem(20000)
+    hypotheses, delta_phi = _problem(20000, num_queries)
     model = _model()
     start = time.perf_counter()
-    scorer = PoolScorer(hypotheses, delta_phi, model, "volume_removal", memory_budget=12 * 2**30)
+    scorer = PoolScorer(hypotheses, delta_phi, model, "volume_removal")
     build = time.perf_counter() - start
-    learner = Learner(None, None, model, scorer=scorer)
-    return {
-        "cached": scorer.cached,
+    out = {
+        "memory_budget_gib": scorer.memory_budget / 2**30,
         "table_gib": scorer.table_bytes / 2**30,
+        "cached": scorer.cached,
         "table_build_s": build,
-        "select_prior_s": _median_time(learner.select, repeats),
+        "select_s": _median_time(Learner(None, None, model, scorer=scorer).select, repeats),
     }
+    del scorer
+    streamed = Learner(hypotheses, delta_phi, model, memory_budget=0)
+    start = time.perf_counter()
+    streamed.select()
+    out["streamed_first_select_s"] = time.perf_counter() - start  # with the kernel's compilation
+    out["streamed_select_s"] = _median_time(streamed.select, 1)
+    return out
 
 
 CASES = {
     "single": (case_single, "1"),
     "batch": (case_batch, None),
+    "stream": (case_stream, None),
     "large": (case_large, None),
-    "large_cached": (case_large_cached, None),
 }
 
 
@@ -227,11 +263,8 @@ def main() -> None:
     if args.inner:
         print(json.dumps(_run_case(args.inner, args.repeats)))
         return
-    report = {
-        "date": time.strftime("%Y-%m-%d"),
-        "machine": f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores",
-        "python": platform.python_version(),
-    }
+    report = {"date": time.strftime("%Y-%m-%d"), **machine(), "python": platform.python_version()}
+    print(json.dumps(report), flush=True)
     for name in args.case or list(CASES):
         out = subprocess.run(
             [sys.executable, __file__, "--inner", name, "--repeats", str(args.repeats)],

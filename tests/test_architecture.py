@@ -7,6 +7,8 @@ the importing layer may use (:data:`LAYERS`). ``paths`` (the output-path checks)
 bottom beside ``paper``, for every layer but the learning core, which does no I/O. ``authors``
 (the authors' code's constants, for reproducing their reading) sits there too, for the domain
 and everything above it: the learning core implements the paper's equations, not their code.
+``resources`` (how much memory a selection table may take) is a bottom layer for every layer,
+the learning core included: it reads the machine, so the core need not import ``os``.
 """
 
 import ast
@@ -21,12 +23,32 @@ LAYERS = {
     "paper": set(),  # the paper's constants, for every layer
     "paths": set(),  # checks of output paths: I/O, so not for the learning core
     "authors": set(),  # the authors' code's constants, for their reading
-    "learning": {"paper"},
-    "toy": {"paper", "learning"},
-    "driving": {"paper", "authors", "paths", "learning"},
-    "experiments": {"paper", "authors", "paths", "learning", "toy", "driving"},
-    "study": {"paper", "authors", "paths", "learning", "toy", "driving", "experiments"},
-    "cli": {"paper", "authors", "paths", "learning", "toy", "driving", "experiments", "study"},
+    "resources": set(),  # the memory the machine has to spare, for every layer
+    "learning": {"paper", "resources"},
+    "toy": {"paper", "resources", "learning"},
+    "driving": {"paper", "resources", "authors", "paths", "learning"},
+    "experiments": {"paper", "resources", "authors", "paths", "learning", "toy", "driving"},
+    "study": {
+        "paper",
+        "resources",
+        "authors",
+        "paths",
+        "learning",
+        "toy",
+        "driving",
+        "experiments",
+    },
+    "cli": {
+        "paper",
+        "resources",
+        "authors",
+        "paths",
+        "learning",
+        "toy",
+        "driving",
+        "experiments",
+        "study",
+    },
 }
 """Each layer (a subpackage or top-level module of richpref) and the layers it may import."""
 IO_MODULES = {"os", "io", "pathlib", "json", "pickle", "logging", "sys", "shutil", "subprocess"}

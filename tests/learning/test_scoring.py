@@ -10,7 +10,7 @@ import pytest
 from richpref.learning import ObservationModel, PoolScorer, scoring
 
 from . import reference as ref
-from .conftest import make_problem
+from .conftest import MODELS, make_problem
 
 NAMES = ["volume_removal", "skip_volume_removal", "information_gain"]
 MODEL = ObservationModel("rich", beta_c=2.0, beta_f=1.5, feature_score="signed", epsilon=0.08)
@@ -86,7 +86,7 @@ def test_tiny_memory_budget_recomputes_in_chunks(medium, name, dtype, monkeypatc
 
 
 @pytest.mark.parametrize("name", NAMES)
-@pytest.mark.parametrize("memory_budget", [scoring.DEFAULT_MEMORY_BUDGET, 0])
+@pytest.mark.parametrize("memory_budget", [None, 0])
 @pytest.mark.parametrize("live", [50, 15, 3])  # dense product, and the gather path (<= 1/3)
 def test_pruning_exact_zero_mass_changes_nothing(medium, name, memory_budget, live):
     p, _ = medium
@@ -174,3 +174,101 @@ def test_scorer_rejects_bad_input():
         scorer.scores(p.belief[None, :5])
     with pytest.raises(ValueError, match="at least one query"):
         PoolScorer(p.hypotheses, p.delta_phi[:0], model)
+
+
+# ---------------------------------------------------------------- the compiled streaming path
+
+COMPILED = ["volume_removal", "information_gain", "disagreement"]
+
+
+@pytest.mark.parametrize("name", COMPILED)
+@pytest.mark.parametrize(
+    "model",
+    [
+        *(MODELS[k] for k in ("comparison", "rich-magnitude", "rich-paper", "rich-signed")),
+        ObservationModel("rich", beta_c=100.0, beta_f=100.0),  # sharp: the authors' 100
+        MODELS["rich-uniform-feature"],
+    ],
+    ids=["comparison", "magnitude", "paper", "signed", "sharp", "uniform-feature"],
+)
+def test_compiled_stream_agrees_with_the_float64_kernel(medium, name, model):
+    p, beliefs = medium
+    stream = PoolScorer(p.hypotheses, p.delta_phi, model, name, memory_budget=0, kernel="jax")
+    assert not stream.cached and stream.kernel == "jax"
+    exact = PoolScorer(p.hypotheses, p.delta_phi, model, name, dtype=np.float64)
+    np.testing.assert_allclose(stream.scores(beliefs), exact.scores(beliefs), rtol=0, atol=2e-6)
+    np.testing.assert_allclose(
+        stream.expected_moments(beliefs), exact.expected_moments(beliefs), rtol=0, atol=2e-6
+    )
+    # the near-tie window covers what was measured, with the margin
+    assert stream.near_tie >= scoring.NEAR_TIE
+
+
+def test_compiled_stream_pads_hypotheses_and_queries_without_changing_scores():
+    model = ObservationModel("rich", beta_c=3.0, beta_f=2.0)
+    p = make_problem(3, 300, 4, 37)  # 300 hypotheses -> 512 padded; 37 queries -> 48
+    beliefs = np.random.default_rng(4).dirichlet(np.ones(300), size=3)
+    beliefs[:, 100:] = 0.0  # pruned: only 100 hypotheses active
+    beliefs /= beliefs.sum(axis=1, keepdims=True)
+    stream = PoolScorer(p.hypotheses, p.delta_phi, model, memory_budget=0, kernel="jax")
+    exact = PoolScorer(p.hypotheses, p.delta_phi, model, dtype=np.float64)
+    np.testing.assert_allclose(stream.scores(beliefs), exact.scores(beliefs), rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", COMPILED)
+def test_streaming_learner_chooses_what_the_cached_learner_chooses(name):
+    from richpref.learning import Learner
+    from richpref.learning.observation import sample_answer
+
+    model = ObservationModel("rich", beta_c=4.0, beta_f=2.0)
+    p = make_problem(11, 150, 5, 120)
+    cached = Learner(p.hypotheses, p.delta_phi, model, name, num_runs=3)
+    stream = Learner(p.hypotheses, p.delta_phi, model, name, num_runs=3, memory_budget=0)
+    assert cached._scorer.cached and stream._scorer.kernel == "jax"
+    rng = np.random.default_rng(12)
+    truths = p.hypotheses[[3, 50, 99]]
+    for _ in range(12):
+        queries = cached.select()
+        np.testing.assert_array_equal(stream.select(), queries)
+        choices, features = sample_answer(model, truths, p.delta_phi[queries], rng)
+        cached.observe(choices, features)
+        stream.observe(choices, features)
+    np.testing.assert_array_equal(stream.log_belief, cached.log_belief)
+
+
+def test_kernel_choice():
+    p = make_problem(1, 10, 3, 8)
+    rich = ObservationModel("rich", beta_c=2.0, beta_f=1.0)
+    skip = ObservationModel("rich", beta_c=2.0, beta_f=1.0, epsilon=0.05)
+    oracle = ObservationModel("comparison", beta_c=math.inf)
+    auto = {
+        (rich, "volume_removal"): "jax",
+        (skip, "skip_volume_removal"): "numpy",  # eq. 8's threshold: float32 would flip it
+        (skip, "authors_code_skip_volume_removal"): "numpy",
+        (oracle, "information_gain"): "numpy",  # indicators: exact in the NumPy kernel
+    }
+    for (model, name), kernel in auto.items():
+        assert PoolScorer(p.hypotheses, p.delta_phi, model, name).kernel == kernel
+    forced = PoolScorer(p.hypotheses, p.delta_phi, rich, kernel="numpy", memory_budget=0)
+    assert forced.kernel == "numpy"
+    with pytest.raises(ValueError, match="kernel must be"):
+        PoolScorer(p.hypotheses, p.delta_phi, rich, kernel="gpu")
+    with pytest.raises(ValueError, match="memory_budget must be"):
+        PoolScorer(p.hypotheses, p.delta_phi, rich, memory_budget=-1)
+
+
+def test_budget_follows_the_environment(monkeypatch):
+    from richpref import resources
+
+    p = make_problem(1, 10, 3, 8)
+    rich = ObservationModel("rich", beta_c=2.0, beta_f=1.0)
+    monkeypatch.setenv(resources.BUDGET_VARIABLE, "0")
+    assert not PoolScorer(p.hypotheses, p.delta_phi, rich).cached
+    monkeypatch.setenv(resources.BUDGET_VARIABLE, "1MiB")
+    scorer = PoolScorer(p.hypotheses, p.delta_phi, rich)
+    assert scorer.cached and scorer.memory_budget == 2**20
+    monkeypatch.setenv(resources.BUDGET_VARIABLE, "lots")
+    with pytest.raises(ValueError, match="RICHPREF_MEMORY_BUDGET: not a memory size"):
+        PoolScorer(p.hypotheses, p.delta_phi, rich)
+    # an explicit budget wins over the environment
+    assert PoolScorer(p.hypotheses, p.delta_phi, rich, memory_budget=10**9).cached

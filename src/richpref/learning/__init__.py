@@ -4,7 +4,7 @@ Everything here is pure array math on ``hypotheses`` ``(num_hypotheses, num_feat
 pool of feature differences ``delta_phi`` ``(num_queries, num_features)``; no files, no printing.
 """
 
-from richpref.learning import anatomy, belief
+from richpref.learning import anatomy, belief, particles
 from richpref.learning.acquisition import (
     ACQUISITIONS,
     Acquisition,
@@ -41,6 +41,14 @@ from richpref.learning.observation import (
     observation_log_likelihood,
     sample_answer,
 )
+from richpref.learning.particles import (
+    AnswerHistory,
+    ParticleBelief,
+    ParticleConfig,
+    ParticleLearner,
+    sample_sphere,
+    systematic_resample,
+)
 from richpref.learning.scoring import PoolScorer
 
 __all__ = [
@@ -50,6 +58,7 @@ __all__ = [
     "NO_FEATURE",
     "Acquisition",
     "Anatomy",
+    "AnswerHistory",
     "AnswerTable",
     "AuthorsCodeSkipVolumeRemoval",
     "BetaEstimate",
@@ -59,6 +68,9 @@ __all__ = [
     "Learner",
     "Observation",
     "ObservationModel",
+    "ParticleBelief",
+    "ParticleConfig",
+    "ParticleLearner",
     "PoolScorer",
     "RandomSelection",
     "SkipAwareVolumeRemoval",
@@ -77,8 +89,11 @@ __all__ = [
     "map_alignment",
     "objective_anatomy",
     "observation_log_likelihood",
+    "particles",
     "probability_of_truth",
     "regret",
     "sample_answer",
+    "sample_sphere",
     "score_queries",
+    "systematic_resample",
 ]

@@ -24,14 +24,15 @@ from typing import ClassVar
 
 import numpy as np
 
+from richpref.learning._math import errstate
 from richpref.learning.observation import ObservationModel, answer_probabilities, answer_table
 
 
-def _entropy_terms(p: np.ndarray) -> np.ndarray:
+def _entropy_terms(p: np.ndarray, xp=np) -> np.ndarray:
     """Elementwise ``-p log p`` with ``0 log 0 = 0``."""
-    p = np.clip(p, 0.0, None)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(p > 0, -p * np.log(np.where(p > 0, p, 1.0)), 0.0)
+    p = xp.clip(p, 0.0, None)
+    with errstate(xp, divide="ignore", invalid="ignore"):
+        return xp.where(p > 0, -p * xp.log(xp.where(p > 0, p, 1.0)), 0.0)
 
 
 def _require_epsilon(model: ObservationModel, objective: str) -> None:
@@ -68,9 +69,13 @@ class Acquisition:
         raise NotImplementedError
 
     def moments(
-        self, model: ObservationModel, hypotheses: np.ndarray, delta_phi: np.ndarray
+        self, model: ObservationModel, hypotheses: np.ndarray, delta_phi: np.ndarray, xp=np
     ) -> np.ndarray:
-        """Per-hypothesis moments, shape ``(num_hypotheses, num_queries, K)``, float64."""
+        """Per-hypothesis moments, shape ``(num_hypotheses, num_queries, K)``.
+
+        Float64 with NumPy; ``xp=jax.numpy`` traces the same code in float32 for
+        :class:`~richpref.learning.scoring.PoolScorer`'s compiled streaming path.
+        """
         raise NotImplementedError
 
     def score(self, model: ObservationModel, expected: np.ndarray) -> np.ndarray:
@@ -121,9 +126,9 @@ class VolumeRemoval(Acquisition):
         """See :meth:`Acquisition.num_moments`."""
         return 2 * model.num_answer_features(num_features)
 
-    def moments(self, model, hypotheses, delta_phi):
+    def moments(self, model, hypotheses, delta_phi, xp=np):
         """See :meth:`Acquisition.moments`."""
-        return _flat(answer_probabilities(model, hypotheses, delta_phi)[0])
+        return _flat(answer_probabilities(model, hypotheses, delta_phi, xp)[0])
 
     def score(self, model, expected):
         """See :meth:`Acquisition.score`."""
@@ -176,11 +181,11 @@ class SkipAwareVolumeRemoval(Acquisition):
         """See :meth:`Acquisition.num_moments`."""
         return 4 * num_features + 2
 
-    def moments(self, model, hypotheses, delta_phi):
+    def moments(self, model, hypotheses, delta_phi, xp=np):
         """See :meth:`Acquisition.moments`."""
-        p, skip = answer_probabilities(model, hypotheses, delta_phi)
+        p, skip = answer_probabilities(model, hypotheses, delta_phi, xp)
         answered = (1.0 - skip)[..., None] * p
-        return np.concatenate([_flat(p), _flat(answered), skip * p.sum(axis=-1)], axis=-1)
+        return xp.concatenate([_flat(p), _flat(answered), skip * p.sum(axis=-1)], axis=-1)
 
     def score(self, model, expected):
         """See :meth:`Acquisition.score`."""
@@ -255,17 +260,17 @@ class AuthorsCodeSkipVolumeRemoval(Acquisition):
         """See :meth:`Acquisition.num_moments`."""
         return 6
 
-    def moments(self, model, hypotheses, delta_phi):
+    def moments(self, model, hypotheses, delta_phi, xp=np):
         """See :meth:`Acquisition.moments`."""
-        table = answer_table(model, hypotheses[:, None, :], delta_phi[None, :, :])
-        z = np.exp(table.log_choice)  # (H, Q, 2)
-        p = np.exp(table.log_feature)  # (H, Q, C, d)
+        table = answer_table(model, hypotheses[:, None, :], delta_phi[None, :, :], xp)
+        z = xp.exp(table.log_choice)  # (H, Q, 2)
+        p = xp.exp(table.log_feature)  # (H, Q, C, d)
         num_features = p.shape[-1]
         centre = 1.0 / num_features
         inside = (p > centre - model.epsilon) & (p <= centre + model.epsilon)
-        delta = np.broadcast_to(np.all(inside, axis=-1), z.shape).astype(np.float64)  # (H, Q, 2)
+        delta = xp.broadcast_to(xp.all(inside, axis=-1), z.shape).astype(z.dtype)  # (H, Q, 2)
         kept = 1.0 - delta
-        return np.concatenate([delta * z, kept * z, kept * (num_features - z)], axis=-1)
+        return xp.concatenate([delta * z, kept * z, kept * (num_features - z)], axis=-1)
 
     def score(self, model, expected):
         """See :meth:`Acquisition.score`."""
@@ -316,17 +321,17 @@ class InformationGain(Acquisition):
         """See :meth:`Acquisition.num_moments`."""
         return self._num_answers(model, num_features) + 1
 
-    def moments(self, model, hypotheses, delta_phi):
+    def moments(self, model, hypotheses, delta_phi, xp=np):
         """See :meth:`Acquisition.moments`."""
-        p, skip = answer_probabilities(model, hypotheses, delta_phi)  # (H, Q, 2, F), (H, Q, 2)
+        p, skip = answer_probabilities(model, hypotheses, delta_phi, xp)  # (H,Q,2,F), (H,Q,2)
         if skip is not None:
-            answers = np.concatenate(
+            answers = xp.concatenate(
                 [_flat((1.0 - skip)[..., None] * p), skip * p.sum(axis=-1)], axis=-1
             )
         else:
             answers = _flat(p)
-        own_entropy = _entropy_terms(answers).sum(axis=-1, keepdims=True)
-        return np.concatenate([answers, own_entropy], axis=-1)
+        own_entropy = _entropy_terms(answers, xp).sum(axis=-1, keepdims=True)
+        return xp.concatenate([answers, own_entropy], axis=-1)
 
     def score(self, model, expected):
         """See :meth:`Acquisition.score`."""
@@ -384,10 +389,10 @@ class Disagreement(Acquisition):
         """See :meth:`Acquisition.num_moments`."""
         return 2 * model.num_answer_features(num_features) + 1
 
-    def moments(self, model, hypotheses, delta_phi):
+    def moments(self, model, hypotheses, delta_phi, xp=np):
         """See :meth:`Acquisition.moments`."""
-        p = _flat(answer_probabilities(model, hypotheses, delta_phi)[0])
-        return np.concatenate([p, np.sum(p * p, axis=-1, keepdims=True)], axis=-1)
+        p = _flat(answer_probabilities(model, hypotheses, delta_phi, xp)[0])
+        return xp.concatenate([p, xp.sum(p * p, axis=-1, keepdims=True)], axis=-1)
 
     def score(self, model, expected):
         """See :meth:`Acquisition.score`."""
@@ -428,9 +433,9 @@ class RandomSelection(Acquisition):
         """See :meth:`Acquisition.num_moments`."""
         return 0
 
-    def moments(self, model, hypotheses, delta_phi):
+    def moments(self, model, hypotheses, delta_phi, xp=np):
         """See :meth:`Acquisition.moments`."""
-        return np.zeros((hypotheses.shape[0], delta_phi.shape[0], 0))
+        return xp.zeros((hypotheses.shape[0], delta_phi.shape[0], 0))
 
     def score(self, model, expected):
         """See :meth:`Acquisition.score`."""

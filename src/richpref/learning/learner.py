@@ -30,11 +30,8 @@ from richpref.learning import belief as belief_lib
 from richpref.learning._validation import check_delta_phi, check_hypotheses, check_indices
 from richpref.learning.acquisition import Acquisition, get_acquisition
 from richpref.learning.observation import ObservationModel, check_answers
-from richpref.learning.scoring import DEFAULT_MEMORY_BUDGET, PoolScorer
+from richpref.learning.scoring import Kernel, PoolScorer
 
-NEAR_TIE = 1e-6
-"""Scores within this (relative) of a run's maximum are re-scored in float64 before choosing
-(float32 scores differ from float64 ones by at most ~3e-7 relative in the benchmarks)."""
 EXACT_TIE = 1e-12
 """Exactly re-scored candidates within this (relative) of the best are ties: lowest index wins."""
 
@@ -74,12 +71,14 @@ class Learner:
         dtype: precision of the selection tables (see :class:`PoolScorer`).
         memory_budget: see :class:`PoolScorer`.
         prune_tol: see :class:`PoolScorer`.
+        kernel: see :class:`PoolScorer`.
 
     Selection picks the highest-scoring query not yet asked in the run and never re-asks one
     (for an acquisition without scores, ``"random"``, a uniform draw among those). Scores of a
     batch come from one float32 matrix product whose rounding depends on the
     batch (about 1e-7); so that a run's choices do not, the candidates within
-    :data:`NEAR_TIE` of the maximum are re-scored in float64 in a fixed order and the lowest
+    the scorer's :attr:`~PoolScorer.near_tie` (at least :data:`~richpref.learning.scoring.
+    NEAR_TIE`, 1e-6) of the maximum are re-scored in float64 in a fixed order and the lowest
     index among exact ties (:data:`EXACT_TIE`) wins.
 
     Updates are :func:`~richpref.learning.belief.replay` of each step's answers and follow the
@@ -101,8 +100,9 @@ class Learner:
         seed: int | np.random.SeedSequence | Sequence | None = 0,
         scorer: PoolScorer | None = None,
         dtype: type[np.floating] = np.float32,
-        memory_budget: int = DEFAULT_MEMORY_BUDGET,
+        memory_budget: int | None = None,
         prune_tol: float = 0.0,
+        kernel: Kernel = "auto",
     ) -> None:
         if not isinstance(model, ObservationModel):
             raise TypeError(f"model must be an ObservationModel, got {type(model).__name__}.")
@@ -131,6 +131,7 @@ class Learner:
             dtype=dtype,
             memory_budget=memory_budget,
             prune_tol=prune_tol,
+            kernel=kernel,
         )
         self.acquisition: Acquisition = self._scorer.acquisition
         self._rngs = [np.random.default_rng(s) for s in _run_seeds(seed, runs)]
@@ -200,7 +201,8 @@ class Learner:
         probs = belief_lib.probabilities(self.log_belief)
         for run in range(scores.shape[0]):
             top = scores[run, best[run]]
-            candidates = np.flatnonzero(scores[run] >= top - NEAR_TIE * max(1.0, abs(top)))
+            window = self._scorer.near_tie * max(1.0, abs(top))
+            candidates = np.flatnonzero(scores[run] >= top - window)
             if candidates.size > 1:
                 exact = self._scorer.exact_scores(probs[run], candidates)
                 peak = exact.max()

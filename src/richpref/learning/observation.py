@@ -19,9 +19,8 @@ from dataclasses import dataclass
 from typing import Literal, NamedTuple, get_args
 
 import numpy as np
-from scipy.special import log_expit
 
-from richpref.learning._math import logsumexp
+from richpref.learning._math import as_float, errstate, log_expit, logsumexp
 from richpref.learning._validation import check_beta, check_literal
 
 CHOICE_A = 0
@@ -98,7 +97,7 @@ class ObservationModel:
 # ---------------------------------------------------------------- the pieces: eqs. 3 and 4
 
 
-def utility_differences(theta: np.ndarray, delta_phi: np.ndarray) -> np.ndarray:
+def utility_differences(theta: np.ndarray, delta_phi: np.ndarray, xp=np) -> np.ndarray:
     """Reward differences ``theta . delta_phi``, broadcast over the leading axes.
 
     Summed feature by feature, not by a matrix product: BLAS rounds a product differently for
@@ -107,40 +106,42 @@ def utility_differences(theta: np.ndarray, delta_phi: np.ndarray) -> np.ndarray:
     Args:
         theta: shape ``(..., num_features)``.
         delta_phi: shape ``(..., num_features)``, broadcastable against ``theta``.
+        xp: the array module (``numpy``, or ``jax.numpy`` when traced).
 
     Returns:
         The broadcast leading shape ``(...)``.
     """
     shape = np.broadcast_shapes(theta.shape[:-1], delta_phi.shape[:-1])
-    utility = np.zeros(shape)
+    utility = np.zeros(shape) if xp is np else xp.zeros(shape, theta.dtype)
     for i in range(theta.shape[-1]):
         utility += theta[..., i] * delta_phi[..., i]
     return utility
 
 
-def comparison_log_probabilities(utility_diff: np.ndarray, beta_c: float) -> np.ndarray:
+def comparison_log_probabilities(utility_diff: np.ndarray, beta_c: float, xp=np) -> np.ndarray:
     """Log P(c | theta, q) for both choices, eq. 3: P(c = A) = sigmoid(beta_c theta . delta_phi).
 
     Args:
         utility_diff: ``theta . delta_phi``, any shape ``(...)``.
         beta_c: rationality in [0, inf]; ``inf`` gives indicators with ties split evenly.
+        xp: the array module (``numpy``, or ``jax.numpy`` when traced).
 
     Returns:
         Shape ``(..., 2)``: ``[..., CHOICE_A]`` and ``[..., CHOICE_B]``.
     """
-    z = np.asarray(utility_diff, dtype=np.float64)
+    z = as_float(utility_diff, xp)
     if math.isinf(beta_c):
         log_half = math.log(0.5)
-        log_a = np.where(z > TIE_TOL, 0.0, np.where(z < -TIE_TOL, -np.inf, log_half))
-        log_b = np.where(z < -TIE_TOL, 0.0, np.where(z > TIE_TOL, -np.inf, log_half))
+        log_a = xp.where(z > TIE_TOL, 0.0, xp.where(z < -TIE_TOL, -np.inf, log_half))
+        log_b = xp.where(z < -TIE_TOL, 0.0, xp.where(z > TIE_TOL, -np.inf, log_half))
     else:
-        log_a = log_expit(beta_c * z)
-        log_b = log_expit(-beta_c * z)
-    return np.stack([log_a, log_b], axis=-1)
+        log_a = log_expit(beta_c * z, xp)
+        log_b = log_expit(-beta_c * z, xp)
+    return xp.stack([log_a, log_b], axis=-1)
 
 
 def feature_scores(
-    theta: np.ndarray, delta_phi: np.ndarray, kind: FeatureScore = "magnitude"
+    theta: np.ndarray, delta_phi: np.ndarray, kind: FeatureScore = "magnitude", xp=np
 ) -> np.ndarray:
     """The scores g_i(theta, q) of eq. 4, broadcast over the leading axes.
 
@@ -148,6 +149,7 @@ def feature_scores(
         theta: shape ``(..., num_features)``.
         delta_phi: shape ``(..., num_features)``, broadcastable against ``theta``.
         kind: ``"magnitude"``, ``"paper"`` or ``"signed"`` (see :class:`ObservationModel`).
+        xp: the array module (``numpy``, or ``jax.numpy`` when traced).
 
     Returns:
         Shape ``(..., C, num_features)``: the choice axis has ``C = 2`` entries (A, B) for
@@ -160,31 +162,32 @@ def feature_scores(
     check_literal("feature_score", kind, FEATURE_SCORES)
     contribution = theta * delta_phi
     if kind == "magnitude":
-        return np.abs(contribution)[..., None, :]
+        return xp.abs(contribution)[..., None, :]
     if kind == "paper":
-        return (theta * np.abs(delta_phi))[..., None, :]
-    return np.stack([contribution, -contribution], axis=-2)
+        return (theta * xp.abs(delta_phi))[..., None, :]
+    return xp.stack([contribution, -contribution], axis=-2)
 
 
-def feature_log_probabilities(scores: np.ndarray, beta_f: float) -> np.ndarray:
+def feature_log_probabilities(scores: np.ndarray, beta_f: float, xp=np) -> np.ndarray:
     """Log P(f | theta, q), eq. 4: a softmax of ``beta_f * scores`` over the feature axis.
 
     Args:
         scores: shape ``(..., num_features)``.
         beta_f: rationality in [0, inf]; ``inf`` is uniform over the maximisers (ties within
             :data:`TIE_TOL`).
+        xp: the array module (``numpy``, or ``jax.numpy`` when traced).
 
     Returns:
         Shape ``(..., num_features)``, log probabilities that sum to one on the last axis.
     """
-    scores = np.asarray(scores, dtype=np.float64)
+    scores = as_float(scores, xp)
     if math.isinf(beta_f):
         tied = scores >= scores.max(axis=-1, keepdims=True) - TIE_TOL
         counts = tied.sum(axis=-1, keepdims=True)
-        with np.errstate(divide="ignore"):
-            return np.where(tied, -np.log(counts), -np.inf)
+        with errstate(xp, divide="ignore"):
+            return xp.where(tied, -xp.log(counts), -np.inf)
     logits = beta_f * scores
-    return logits - logsumexp(logits, axis=-1, keepdims=True)
+    return logits - logsumexp(logits, axis=-1, keepdims=True, xp=xp)
 
 
 # ---------------------------------------------------------------- the kernel
@@ -216,7 +219,9 @@ class AnswerTable(NamedTuple):
         return self.log_choice[..., None] + self.log_feature
 
 
-def answer_table(model: ObservationModel, theta: np.ndarray, delta_phi: np.ndarray) -> AnswerTable:
+def answer_table(
+    model: ObservationModel, theta: np.ndarray, delta_phi: np.ndarray, xp=np
+) -> AnswerTable:
     """The single likelihood kernel: every answer's log-likelihood and the skip mask.
 
     Args:
@@ -225,21 +230,26 @@ def answer_table(model: ObservationModel, theta: np.ndarray, delta_phi: np.ndarr
         delta_phi: query differences, shape ``(..., num_features)``, broadcastable against
             ``theta`` (e.g. ``delta_phi[None, :, :]`` for a ``(num_hypotheses, num_queries)``
             table).
+        xp: the array module: ``numpy`` (float64), or ``jax.numpy`` when the kernel is traced
+            by ``jax.jit`` (float32; :class:`~richpref.learning.scoring.PoolScorer`'s
+            streaming path).
 
     Returns:
         The :class:`AnswerTable`; ``logsumexp`` of ``log_answer`` over its last two axes is 0.
     """
-    theta = np.asarray(theta, dtype=np.float64)
-    delta_phi = np.asarray(delta_phi, dtype=np.float64)
-    log_choice = comparison_log_probabilities(utility_differences(theta, delta_phi), model.beta_c)
+    theta = as_float(theta, xp)
+    delta_phi = as_float(delta_phi, xp)
+    utility = utility_differences(theta, delta_phi, xp)
+    log_choice = comparison_log_probabilities(utility, model.beta_c, xp)
     if not model.is_rich:
-        return AnswerTable(log_choice, np.broadcast_to(0.0, (*log_choice.shape[:-1], 1, 1)), None)
-    scores = feature_scores(theta, delta_phi, model.feature_score)
-    log_feature = feature_log_probabilities(scores, model.beta_f)
+        zeros = xp.zeros((), log_choice.dtype)
+        return AnswerTable(log_choice, xp.broadcast_to(zeros, (*log_choice.shape[:-1], 1, 1)), None)
+    scores = feature_scores(theta, delta_phi, model.feature_score, xp)
+    log_feature = feature_log_probabilities(scores, model.beta_f, xp)
     skip = None
     if model.epsilon is not None:
-        deviation = np.abs(np.exp(log_feature) - 1.0 / log_feature.shape[-1])
-        skip = np.all(deviation <= model.epsilon, axis=-1)
+        deviation = xp.abs(xp.exp(log_feature) - 1.0 / log_feature.shape[-1])
+        skip = xp.all(deviation <= model.epsilon, axis=-1)
     return AnswerTable(log_choice, log_feature, skip)
 
 
@@ -247,7 +257,7 @@ def answer_table(model: ObservationModel, theta: np.ndarray, delta_phi: np.ndarr
 
 
 def answer_probabilities(
-    model: ObservationModel, hypotheses: np.ndarray, delta_phi: np.ndarray
+    model: ObservationModel, hypotheses: np.ndarray, delta_phi: np.ndarray, xp=np
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """P(c, f | theta, q) (eq. 3 or 5) and P(skip | theta, q, c) (eq. 8): the selection moments.
 
@@ -255,17 +265,48 @@ def answer_probabilities(
         model: the observation model.
         hypotheses: shape ``(num_hypotheses, num_features)``.
         delta_phi: shape ``(num_queries, num_features)``.
+        xp: the array module (see :func:`answer_table`).
 
     Returns:
         ``(probabilities, skip)``: shapes ``(num_hypotheses, num_queries, 2, F)`` and
         ``(num_hypotheses, num_queries, 2)`` of zeros and ones (``None`` unless the model has
         an ``epsilon``).
     """
-    table = answer_table(model, hypotheses[:, None, :], delta_phi[None, :, :])
-    probabilities = np.exp(table.log_choice)[..., None] * np.exp(table.log_feature)
+    if xp is not np and model.epsilon is None and not _has_oracle(model):
+        return _direct_probabilities(model, hypotheses[:, None, :], delta_phi[None, :, :], xp), None
+    table = answer_table(model, hypotheses[:, None, :], delta_phi[None, :, :], xp)
+    probabilities = xp.exp(table.log_choice)[..., None] * xp.exp(table.log_feature)
     if table.skip is None:
         return probabilities, None
-    return probabilities, np.broadcast_to(table.skip, table.log_choice.shape).astype(np.float64)
+    skip = xp.broadcast_to(table.skip, table.log_choice.shape)
+    return probabilities, skip.astype(probabilities.dtype)
+
+
+def _has_oracle(model: ObservationModel) -> bool:
+    return math.isinf(model.beta_c) or (model.is_rich and math.isinf(model.beta_f))
+
+
+def _direct_probabilities(model: ObservationModel, theta, delta_phi, xp) -> np.ndarray:
+    """P(c, f | theta, q) of eqs. 3-5 formed in probability space, for float32 kernels.
+
+    The same equations as :func:`answer_table`, whose log-space values lose ~``|log p|``
+    ulps when exponentiated in float32 (3e-5 relative in information gain); here the sigmoid
+    is ``1 / (1 + e)`` or ``e / (1 + e)`` with ``e = exp(-beta_c |u|)`` and the softmax is
+    shifted by its maximum. Only for finite betas and traced modules (``jax.numpy``); the
+    tests check it against the float64 kernel.
+
+    Returns:
+        Shape ``(..., 2, F)``.
+    """
+    utility = utility_differences(theta, delta_phi, xp) * model.beta_c
+    small = xp.exp(-xp.abs(utility))
+    low, high = small / (1.0 + small), 1.0 / (1.0 + small)
+    p_choice = xp.stack([xp.where(utility >= 0, high, low), xp.where(utility >= 0, low, high)], -1)
+    if not model.is_rich:
+        return p_choice[..., None]
+    logits = model.beta_f * feature_scores(theta, delta_phi, model.feature_score, xp)
+    weights = xp.exp(logits - logits.max(axis=-1, keepdims=True))
+    return p_choice[..., None] * (weights / weights.sum(axis=-1, keepdims=True))
 
 
 def observation_log_likelihood(

@@ -23,7 +23,7 @@ def test_parse_bytes(text, expected):
 
 @pytest.mark.parametrize("text", ["", "lots", "-1GiB", "1 parsec", "GiB"])
 def test_parse_bytes_rejects_what_is_not_a_size(text):
-    with pytest.raises(ValueError, match="not a memory size.*8GiB"):
+    with pytest.raises(ValueError, match=r"not a memory size.*8GiB"):
         resources.parse_bytes(text)
 
 

@@ -11,7 +11,15 @@ from tests.study import perceptible_reference
 from tests.study.conftest import SMALL_STUDY
 
 from richpref.driving.world import CAR_LENGTH, CAR_WIDTH, FEATURE_NAMES
-from richpref.study import _credentials, _errors, _exports, _participants, answers, service
+from richpref.study import (
+    _credentials,
+    _errors,
+    _exports,
+    _learners,
+    _participants,
+    answers,
+    service,
+)
 from richpref.study.answers import PHASES
 from richpref.study.config import StudyConfig
 from richpref.study.service import (
@@ -337,7 +345,9 @@ def _defined_names(module) -> set[str]:
 
 
 @pytest.mark.parametrize(
-    "module", [_credentials, _errors, _exports, _participants, answers], ids=lambda m: m.__name__
+    "module",
+    [_credentials, _errors, _exports, _learners, _participants, answers],
+    ids=lambda m: m.__name__,
 )
 def test_the_service_re_exports_every_public_name_of_its_modules(module):
     names = _defined_names(module) - {"ADMIN_PASSWORD", "PHASES"}  # internal, and answers'

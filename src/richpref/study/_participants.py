@@ -2,10 +2,11 @@
 
 A participant goes through the phases training (each block's queries, in the participant's
 block order), validation, post (the questionnaire) and done. Their whole state lives in the
-database; nothing is kept in memory, so a restart loses nothing and any number of server
-threads or processes can serve anyone. The item a participant sees next is always a row
-written in the same transaction as the answer before it: every answer is committed before
-the next item is shown.
+database; nothing is kept in memory but what can be rebuilt from it (the learners a
+:class:`StudyContent` may cache, checked against the stored answers on every use), so a
+restart loses nothing and any number of server threads or processes can serve anyone. The
+item a participant sees next is always a row written in the same transaction as the answer
+before it: every answer is committed before the next item is shown.
 
 Answers are idempotent: resubmitting the answer already stored returns the current state
 and changes nothing; a different answer to an answered item, or an answer to an item that
@@ -54,10 +55,18 @@ from richpref.study.models import (
 class StudyContent(Protocol):
     """What participants are shown, as the state machine asks for it."""
 
-    def next_query(self, block: Block, answers: Sequence[Answer]) -> int:
-        """The pool index of the query ``block``'s learner asks after ``answers``."""
+    def next_query(
+        self, block: Block, answers: Sequence[Answer], participant: int | None = None
+    ) -> int:
+        """The pool index of the query ``block``'s learner asks after ``answers``.
 
-    def map_hypothesis(self, block: Block, answers: Sequence[Answer]) -> int:
+        ``answers`` are all of the block's, in order, as stored (with the one being
+        committed); ``participant`` (their id) lets the content keep the learner between calls.
+        """
+
+    def map_hypothesis(
+        self, block: Block, answers: Sequence[Answer], participant: int | None = None
+    ) -> int:
         """The most probable hypothesis of ``block``'s learner after ``answers``."""
 
     def validation_situations(self, rng: np.random.Generator) -> list[int]:
@@ -219,7 +228,7 @@ class Participants:
     def _new_query(
         self, participant: Participant, block: Block, position: int, answers: Sequence[Answer]
     ) -> TrainingQuery:
-        query = self._content.next_query(block, answers)
+        query = self._content.next_query(block, answers, participant.id)
         side = _rng(participant, BLOCKS.index(block), position).random() < 0.5
         return TrainingQuery(
             participant_id=participant.id,
@@ -233,7 +242,10 @@ class Participants:
         self, participant: Participant, answers: dict[Block, list[Answer]]
     ) -> list[ValidationItem]:
         """The validation situations, with each block's MAP reward's optimal trajectory."""
-        maps = {block: self._content.map_hypothesis(block, answers[block]) for block in BLOCKS}
+        maps = {
+            block: self._content.map_hypothesis(block, answers[block], participant.id)
+            for block in BLOCKS
+        }
         rng = _rng(participant, len(BLOCKS))
         order = self._content.validation_situations(rng)
         return [

@@ -11,15 +11,19 @@ researcher's exports. Each concern has its own private module, re-exported here:
   secrets shared by server processes;
 * :mod:`~richpref.study._exports`: the answers as tidy tables, the participants' overview,
   deletion;
+* :mod:`~richpref.study._learners`: the participants' learners kept between requests, a
+  bounded cache the database can always rebuild;
 * :mod:`~richpref.study._errors`: the requests the study refuses (the web app maps them to
   HTTP statuses);
 * :mod:`~richpref.study.answers`: blocks, phases, sides and a training answer, as plain
   values.
 
-Choosing the next query replays the block's answers into a fresh
-:class:`~richpref.learning.Learner` (cheap: one belief update per answer) and runs one
+Choosing the next query brings the participant's learner of the block up to date with the
+block's stored answers (the cached learner observes only the answers since the last request;
+on a miss, a fresh :class:`~richpref.learning.Learner` replays them all) and runs one
 selection step on the pool scorer the study shares across participants (the expensive
-moment table is built once at start-up).
+moment table is built once at start-up). Either way the belief is the one a replay of the
+stored answers gives, bit for bit.
 """
 
 from __future__ import annotations
@@ -55,6 +59,7 @@ from richpref.study._errors import (
     WrongItemError,
 )
 from richpref.study._exports import METHODS, delete_participant, export_tables, participants_table
+from richpref.study._learners import DEFAULT_CACHED_LEARNERS, CacheCounts, LearnerCache, Step
 from richpref.study._participants import (
     EXTERNAL_ID,
     Participants,
@@ -75,17 +80,21 @@ from richpref.study.models import Setting, TrainingQuery, ValidationItem
 
 __all__ = [
     "BLOCKS",
+    "DEFAULT_CACHED_LEARNERS",
     "EXTERNAL_ID",
     "METHODS",
     "SIDES",
     "UNKNOWN",
     "Answer",
     "Block",
+    "CacheCounts",
     "InvalidAnswerError",
+    "LearnerCache",
     "Participants",
     "Phase",
     "Registration",
     "Side",
+    "Step",
     "Study",
     "StudyContent",
     "StudyError",
@@ -124,6 +133,8 @@ class Study:
             against it afterwards.
         completion: how finished participants are sent back to a recruitment platform.
         progress: called with the name of each start-up stage before it runs.
+        cached_learners: how many (participant, block) learners to keep between requests
+            (:class:`LearnerCache`); 0 replays every block's answers on each request.
 
     Raises:
         StudyMismatchError: when the database holds another study.
@@ -138,6 +149,7 @@ class Study:
         *,
         completion: Completion | None = None,
         progress: Callable[[str], None] | None = None,
+        cached_learners: int = DEFAULT_CACHED_LEARNERS,
     ) -> None:
         self.domain = domain
         self.config = config or StudyConfig()
@@ -174,6 +186,9 @@ class Study:
                 self.config.model(block),
                 self.config.acquisition,
             )
+        self.learner_cache = LearnerCache(self._new_learner, cached_learners)
+        """The learners kept between requests (not part of the study's state: see
+        :mod:`~richpref.study._learners`)."""
         self._participants = Participants(sessions, self.config, self.completion, self)
 
     # ------------------------------------------------------------------- participants
@@ -231,7 +246,7 @@ class Study:
 
     # ---------------------------------------------------------------------- learners
     def learner(self, block: Block, answers: Sequence) -> Learner:
-        """A learner of ``block`` that has observed ``answers`` (in order).
+        """A new learner of ``block`` that has observed ``answers`` (in order): a replay.
 
         The learner's pool is the study's query set (:attr:`queries`): its query ``k`` is
         pool query ``queries[k]``.
@@ -243,25 +258,57 @@ class Study:
                 :class:`~richpref.study.answers.Answer` or
                 :class:`~richpref.study.models.TrainingQuery` rows.
         """
-        learner = Learner(
+        return self.learner_cache.replay(block, self.steps(answers))
+
+    def steps(self, answers: Sequence) -> tuple[Step, ...]:
+        """``answers`` (as :meth:`learner` takes them) as the learner observes them."""
+        return tuple(
+            (
+                self._position[int(row.query_index)],
+                row.choice,
+                None if row.feature in (None, NO_FEATURE) else row.feature,
+            )
+            for row in answers
+        )
+
+    def _new_learner(self, block: Block) -> Learner:
+        """A learner of ``block`` on the study's query set that has observed nothing."""
+        return Learner(
             None,
             None,
             self.config.model(block),
             self.config.acquisition,
             scorer=self.scorers[block],
         )
-        for row in answers:
-            feature = None if row.feature in (None, NO_FEATURE) else row.feature
-            learner.observe(row.choice, feature, query_index=self._position[int(row.query_index)])
-        return learner
 
-    def next_query(self, block: Block, answers: Sequence) -> int:
-        """The pool index of the query ``block``'s learner asks after ``answers``."""
-        return int(self.queries[self.learner(block, answers).select()])
+    def next_query(self, block: Block, answers: Sequence, participant: int | None = None) -> int:
+        """The pool index of the query ``block``'s learner asks after ``answers``.
 
-    def map_hypothesis(self, block: Block, answers: Sequence) -> int:
-        """The most probable hypothesis of ``block``'s learner after ``answers``."""
-        return int(np.argmax(self.learner(block, answers).probabilities))
+        Args:
+            block: ``"comparison"`` or ``"rich"``.
+            answers: every answer of the block so far, in order (as :meth:`learner` takes
+                them).
+            participant: whose answers they are; their learner is then kept between calls
+                (:attr:`learner_cache`). The result is the same either way.
+        """
+        # A random selection draws from the learner's stream, which a replay starts afresh.
+        keep = self.scorers[block].acquisition.uses_scores
+        steps = self.steps(answers)
+        with self.learner_cache.learner(participant, block, steps, keep=keep) as learner:
+            return int(self.queries[learner.select()])
+
+    def map_hypothesis(
+        self, block: Block, answers: Sequence, participant: int | None = None
+    ) -> int:
+        """The most probable hypothesis of ``block``'s learner after ``answers``.
+
+        Args:
+            block: ``"comparison"`` or ``"rich"``.
+            answers: every answer of the block, in order (as :meth:`learner` takes them).
+            participant: whose answers they are (see :meth:`next_query`).
+        """
+        with self.learner_cache.learner(participant, block, self.steps(answers)) as learner:
+            return int(np.argmax(learner.probabilities))
 
     def validation_situations(self, rng: np.random.Generator) -> list[int]:
         """The test situations in the order the validation phase shows them.

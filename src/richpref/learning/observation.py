@@ -290,23 +290,27 @@ def _direct_probabilities(model: ObservationModel, theta, delta_phi, xp) -> np.n
     """P(c, f | theta, q) of eqs. 3-5 formed in probability space, for float32 kernels.
 
     The same equations as :func:`answer_table`, whose log-space values lose ~``|log p|``
-    ulps when exponentiated in float32 (3e-5 relative in information gain); here the sigmoid
-    is ``1 / (1 + e)`` or ``e / (1 + e)`` with ``e = exp(-beta_c |u|)`` and the softmax is
-    shifted by its maximum. Only for finite betas and traced modules (``jax.numpy``); the
-    tests check it against the float64 kernel.
+    ulps when exponentiated in float32 (3e-5 relative in information gain); here each choice's
+    sigmoid is ``1 / (1 + exp(-z))`` (exact to an ulp at both ends, no NaN where ``exp``
+    overflows) and the softmax is shifted by its maximum. Only for finite betas and traced
+    modules (``jax.numpy``); the tests check it against the float64 kernel.
 
     Returns:
         Shape ``(..., 2, F)``.
     """
     utility = utility_differences(theta, delta_phi, xp) * model.beta_c
-    small = xp.exp(-xp.abs(utility))
-    low, high = small / (1.0 + small), 1.0 / (1.0 + small)
-    p_choice = xp.stack([xp.where(utility >= 0, high, low), xp.where(utility >= 0, low, high)], -1)
+    p_choice = xp.stack([1.0 / (1.0 + xp.exp(-utility)), 1.0 / (1.0 + xp.exp(utility))], -1)
     if not model.is_rich:
         return p_choice[..., None]
-    logits = model.beta_f * feature_scores(theta, delta_phi, model.feature_score, xp)
+    scores = feature_scores(theta, delta_phi, model.feature_score, xp)  # (..., C, F)
+    if scores.shape[-2] == 1:  # the same for both choices: XLA fuses (..., F) far better
+        scores = scores[..., 0, :]
+    logits = model.beta_f * scores
     weights = xp.exp(logits - logits.max(axis=-1, keepdims=True))
-    return p_choice[..., None] * (weights / weights.sum(axis=-1, keepdims=True))
+    p_feature = weights / weights.sum(axis=-1, keepdims=True)
+    if p_feature.ndim == p_choice.ndim:
+        p_feature = p_feature[..., None, :]
+    return p_choice[..., None] * p_feature
 
 
 def observation_log_likelihood(

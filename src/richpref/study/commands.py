@@ -12,6 +12,7 @@ import typer
 from rich.console import Console
 
 from richpref.driving.world import CAR_LENGTH
+from richpref.study._learners import DEFAULT_CACHED_LEARNERS
 
 study_app = typer.Typer(
     help="The user study web app: serve it, set the admin password, export and analyze.",
@@ -151,6 +152,14 @@ def serve(
         0, "--simulate", min=0, help="First fill the study with N simulated participants."
     ),
     run_server: bool = typer.Option(True, "--serve/--no-serve", help="Serve after --simulate."),
+    cached_learners: int = typer.Option(
+        DEFAULT_CACHED_LEARNERS,
+        "--cached-learners",
+        min=0,
+        help="Participants' learners each server process keeps between requests (~31 kB "
+        "each), so an answer costs the same whatever came before; 0 replays every block's "
+        "answers at each request. The database stays the only record either way.",
+    ),
 ) -> None:
     """Starts the study server (creating and migrating the database if needed)."""
     from richpref.driving import artifact
@@ -183,6 +192,7 @@ def serve(
         "study_config": config.to_json(),
         "completion": completion.to_dict(),
         "allowed_hosts": sorted({*LOOPBACK, host, *allowed_host}),
+        "cached_learners": cached_learners,
     }
     try:
         study = _make_study(domain, sessions, settings, stages)
@@ -237,6 +247,7 @@ def _make_study(domain, sessions, settings: dict, stages: _Stages):
         StudyConfig.from_json(settings["study_config"]),
         completion=Completion(**settings["completion"]),
         progress=stages,
+        cached_learners=settings.get("cached_learners", DEFAULT_CACHED_LEARNERS),
     )
 
 

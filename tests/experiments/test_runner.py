@@ -219,3 +219,40 @@ def test_an_authors_code_user_never_skips_in_a_run(small_artifact):
     assert results.skips.max() == 0
     by_rule = (results.user_skip_rule == "authors-code").to_numpy()
     np.testing.assert_array_equal(by_rule, (results.arm != "no-skip").to_numpy())
+
+
+def test_online_beta_arms_run_and_learn_beta(small_artifact):
+    """beta_online runs end to end; its online arms carry their grid, the fixed ones none."""
+    domain, directory = small_artifact
+    preset = get_preset("beta_online")
+    assert len(preset.arms) == 6
+    tasks = make_tasks(preset, TINY_SCALE, domain, directory)
+    results = pd.concat([execute(task).measures for task in tasks])
+    assert set(results.arm) == {arm.name for arm in preset.arms}
+    online = results.arm.str.endswith("-online").to_numpy()
+    assert (results.beta_factors[online] == "0.25,0.5,1,2,4").all()
+    assert results.beta_factors[~online].isna().all()
+    assert results[list(MEASURES)].notna().all().all()
+    start = results[results.step == 0]
+    np.testing.assert_allclose(start.p_truth, 1 / domain.hypotheses.shape[0])
+    asked = results[results.step > 0].groupby(["arm", "run"])["query"].nunique()
+    assert (asked == TINY_SCALE.num_queries).all()
+
+
+def test_beta_factors_are_validated_and_leave_other_arms_alone():
+    from richpref.experiments.presets import Arm
+    from richpref.experiments.runner import arm_hash
+    from richpref.learning import ObservationModel
+
+    noisy = ObservationModel("rich", beta_c=5.0, beta_f=2.0)
+    plain = Arm("x", noisy, noisy)
+    assert "beta_factors" not in plain.describe() and plain.beta_grid() is None
+    online = Arm("x", noisy, noisy, beta_factors=[0.5, 1, 2])
+    assert online.beta_factors == (0.5, 1.0, 2.0)
+    assert online.describe()["beta_factors"] == "0.5,1,2"
+    assert arm_hash(online) != arm_hash(plain)
+    np.testing.assert_allclose(online.beta_grid().betas[:, 0], [2.5, 5.0, 10.0])
+    with pytest.raises(ValueError, match=r"arm 'x': beta_factors: .*infinite beta"):
+        Arm("x", noisy, ObservationModel("rich", beta_c=math.inf, beta_f=2.0), beta_factors=(1,))
+    with pytest.raises(ValueError, match="arm 'x': beta_factors: factors must be positive"):
+        Arm("x", noisy, noisy, beta_factors=(0.0,))

@@ -25,7 +25,7 @@ from richpref.authors import (
     AUTHORS_SWEEP_BETA_F_USER,
 )
 from richpref.driving.pool import DomainConfig, OptimizerConfig
-from richpref.learning import ObservationModel
+from richpref.learning import BetaGrid, ObservationModel
 from richpref.paper import (
     FIG4_BETA_C_COMPARISON,
     FIG4_BETA_C_RICH,
@@ -37,6 +37,8 @@ from richpref.paper import (
 
 INF = math.inf
 SCALES = ("quick", "paper")
+BETA_FACTORS = (0.25, 0.5, 1.0, 2.0, 4.0)
+"""The grid of the online-beta learners of preset ``beta_online``: the pilot's betas times these."""
 
 Reading = Literal["ours", "authors"]
 """Which driving domain a preset runs on: ours (:func:`domain_config`) or the authors' code's
@@ -59,6 +61,9 @@ class Arm:
         acquisition: the selection objective (see :class:`richpref.learning.Learner`).
         user_skip_rule: ``"eq8"`` (the default) or ``"authors-code"``: how the simulated
             user decides to skip (:data:`SkipRule`); only for users with an ``epsilon``.
+        beta_factors: ``None`` for a learner whose betas are ``learner``'s, fixed; else the
+            learner learns beta online over ``learner``'s betas times these factors
+            (:meth:`richpref.learning.BetaGrid.around`, prior log-normal around the pilot).
     """
 
     name: str
@@ -66,6 +71,7 @@ class Arm:
     learner: ObservationModel
     acquisition: str = "volume_removal"
     user_skip_rule: SkipRule = "eq8"
+    beta_factors: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.user_skip_rule not in get_args(SkipRule):
@@ -77,6 +83,18 @@ class Arm:
                 f"arm {self.name!r}: user_skip_rule={self.user_skip_rule!r} needs a user "
                 "model with an epsilon (a rich ObservationModel with epsilon=...)."
             )
+        if self.beta_factors is not None:
+            object.__setattr__(self, "beta_factors", tuple(float(f) for f in self.beta_factors))
+            self.beta_grid()  # validates the factors and the learner's betas
+
+    def beta_grid(self) -> BetaGrid | None:
+        """The online learner's grid over beta, or ``None`` for fixed betas."""
+        if self.beta_factors is None:
+            return None
+        try:
+            return BetaGrid.around(self.learner, self.beta_factors)
+        except ValueError as error:
+            raise ValueError(f"arm {self.name!r}: beta_factors: {error}") from None
 
     @property
     def query_type(self) -> str:
@@ -93,6 +111,8 @@ class Arm:
             out[f"feature_score_{who}"] = model.feature_score
         if self.user_skip_rule != "eq8":  # only when set: the default arms keep their seeds
             out["user_skip_rule"] = self.user_skip_rule
+        if self.beta_factors is not None:  # likewise
+            out["beta_factors"] = ",".join(f"{f:g}" for f in self.beta_factors)
         return out
 
 
@@ -242,6 +262,25 @@ def _presets() -> dict[str, Preset]:
                 Arm("skip-modeled", skipping, skipping, "skip_volume_removal"),
             ),
             {"quick": Scale(6, 4, 30), "paper": Scale(20, 25, 40)},
+        ),
+        Preset(
+            "beta_online",
+            "Users noisier or more careful than the pilot (their betas 0.5x, 1x and 2x the "
+            f"pilot's rich beta_c = {beta_c2:g}, beta_f = {beta_f:g}): a learner with the "
+            "pilot's betas fixed vs one that learns beta online (a joint belief over "
+            f"beta = the pilot's x {{{', '.join(f'{f:g}' for f in BETA_FACTORS)}}}, "
+            "log-normal prior around the pilot's).",
+            tuple(
+                Arm(
+                    f"user-{factor:g}x-{kind}",
+                    _rich(beta_c2 * factor, beta_f * factor),
+                    noisy_r,
+                    beta_factors=None if kind == "fixed" else BETA_FACTORS,
+                )
+                for factor in (0.5, 1.0, 2.0)
+                for kind in ("fixed", "online")
+            ),
+            {"quick": Scale(6, 4, 40), "paper": Scale(20, 10, 40)},
         ),
         # The authors' code's reading: their domain units and betas (richpref.authors).
         Preset(

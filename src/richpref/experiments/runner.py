@@ -22,11 +22,11 @@ from richpref.driving import artifact
 from richpref.driving.pool import DrivingDomain
 from richpref.experiments.presets import Arm, stable_hash
 from richpref.experiments.users import SimulatedUser, answer_batch
-from richpref.learning import NO_FEATURE, Learner, PoolScorer, all_measures
+from richpref.learning import NO_FEATURE, Learner, OnlineBetaLearner, PoolScorer, all_measures
 from richpref.paper import MEASURES
 from richpref.toy import ToyDomain
 
-RESULTS_VERSION = 2
+RESULTS_VERSION = 3
 """Part of every task key: bump it when a code change alters results, so old shards are redone."""
 
 
@@ -93,7 +93,7 @@ def _domain(path: str) -> DrivingDomain:
     return artifact.load(path)
 
 
-@functools.lru_cache(maxsize=4)
+@functools.lru_cache(maxsize=6)  # an online-beta arm's five models, and one more
 def _scorer(path: str, arm_learner, acquisition: str) -> PoolScorer:
     domain = _domain(path)
     return PoolScorer(domain.hypotheses, domain.delta_phi, arm_learner, acquisition)
@@ -128,7 +128,15 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
         for t, seed in zip(truths, user_seeds, strict=True)
     ]
     common = {"num_runs": len(truths), "seed": list(learner_seeds)}
-    if arm.acquisition == "random" or not loaded:
+    grid = arm.beta_grid()
+    if grid is not None:
+        scorers = None
+        if arm.acquisition != "random" and loaded:
+            scorers = [_scorer(task.artifact, model, arm.acquisition) for model in grid.models]
+        learner = OnlineBetaLearner(
+            domain.hypotheses, domain.delta_phi, grid, arm.acquisition, scorers=scorers, **common
+        )
+    elif arm.acquisition == "random" or not loaded:
         learner = Learner(
             domain.hypotheses, domain.delta_phi, arm.learner, arm.acquisition, **common
         )

@@ -4,7 +4,7 @@ Everything here is pure array math on ``hypotheses`` ``(num_hypotheses, num_feat
 pool of feature differences ``delta_phi`` ``(num_queries, num_features)``; no files, no printing.
 """
 
-from richpref.learning import anatomy, belief, particles
+from richpref.learning import anatomy, belief, online_beta, particles
 from richpref.learning.acquisition import (
     ACQUISITIONS,
     Acquisition,
@@ -41,6 +41,7 @@ from richpref.learning.observation import (
     observation_log_likelihood,
     sample_answer,
 )
+from richpref.learning.online_beta import BetaGrid, OnlineBetaLearner
 from richpref.learning.particles import (
     AnswerHistory,
     ParticleBelief,
@@ -62,12 +63,14 @@ __all__ = [
     "AnswerTable",
     "AuthorsCodeSkipVolumeRemoval",
     "BetaEstimate",
+    "BetaGrid",
     "Disagreement",
     "ImpossibleObservationError",
     "InformationGain",
     "Learner",
     "Observation",
     "ObservationModel",
+    "OnlineBetaLearner",
     "ParticleBelief",
     "ParticleConfig",
     "ParticleLearner",
@@ -89,6 +92,7 @@ __all__ = [
     "map_alignment",
     "objective_anatomy",
     "observation_log_likelihood",
+    "online_beta",
     "particles",
     "probability_of_truth",
     "regret",

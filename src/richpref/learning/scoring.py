@@ -190,10 +190,22 @@ class PoolScorer:
         Returns:
             Shape ``(k,)``.
         """
+        expected = self.exact_expected_moments(belief_probs, queries)
+        return self.acquisition.score(self.model, expected)
+
+    def exact_expected_moments(self, belief_probs: np.ndarray, queries: np.ndarray) -> np.ndarray:
+        """The expectations behind :meth:`exact_scores`: ``(k, num_moments)``, float64.
+
+        ``belief_probs`` (shape ``(num_hypotheses,)``) need not sum to one: a mixture of
+        scorers (:class:`~richpref.learning.online_beta.OnlineBetaLearner`) adds the
+        expectations of its components' unnormalised slices.
+        """
+        k = self.num_moments
+        if not np.any(belief_probs > 0):
+            return np.zeros((queries.size, k))
         # Exact zeros contribute exactly nothing; negligible weights nothing measurable.
         rows = np.flatnonzero(belief_probs > NEGLIGIBLE_WEIGHT * belief_probs.max())
         weights = belief_probs[rows]
-        k = self.num_moments
         if self._table is not None:
             columns = (queries[:, None] * k + np.arange(k)).ravel()
             if rows.size > _GATHER_FRACTION * self.num_hypotheses:
@@ -209,15 +221,15 @@ class PoolScorer:
                 block = self._table[np.ix_(columns, rows)]
             # float32 moments, float64 products and sums, in einsum's fixed order.
             expected = np.einsum("ch,h->c", block, weights, dtype=np.float64)
-            return self.acquisition.score(self.model, expected.reshape(queries.size, k))
+            return expected.reshape(queries.size, k)
         out = []
         for start in range(0, queries.size, 128):
             chunk = queries[start : start + 128]
             moments = self.acquisition.moments(
                 self.model, self.hypotheses[rows], self.delta_phi[chunk]
             )
-            out.append(self.acquisition.score(self.model, np.einsum("h,hqk->qk", weights, moments)))
-        return np.concatenate(out) if out else np.empty(0)
+            out.append(np.einsum("h,hqk->qk", weights, moments))
+        return np.concatenate(out) if out else np.empty((0, k))
 
     def expected_moments(self, belief_probs: np.ndarray) -> np.ndarray:
         """Belief expectations of the moments, ``sum_theta b_r(theta) M[theta, q, k]``.

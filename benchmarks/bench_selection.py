@@ -172,7 +172,6 @@ def case_batch(repeats: int, num_runs: int = 100) -> dict:
 
 
 def case_stream(repeats: int, num_hypotheses: int = 8000, num_queries: int = 4775) -> dict:
-    import numpy as np
 
     from richpref.learning import Learner, PoolScorer
 
@@ -194,9 +193,10 @@ def case_stream(repeats: int, num_hypotheses: int = 8000, num_queries: int = 477
     jax_learner = Learner(None, None, model, scorer=scorers["jax"])
     jax_learner.select()  # compiles the kernel
     jax_step = _median_time(jax_learner.select, repeats)
-    numpy_step = _median_time(Learner(None, None, model, scorer=scorers["numpy"]).select, 1)
-    probs = np.full((1, num_hypotheses), 1.0 / num_hypotheses)
-    same = np.argmax(scorers["jax"].scores(probs)) == np.argmax(scorers["numpy"].scores(probs))
+    numpy_learner = Learner(None, None, model, scorer=scorers["numpy"])
+    numpy_step = _median_time(numpy_learner.select, 1)
+    # both re-score their near-ties exactly, so they must choose the same query
+    same = jax_learner.select() == numpy_learner.select()
     out.update(
         cached_select_s=cached_step,
         streamed_select_s=jax_step,
@@ -204,7 +204,7 @@ def case_stream(repeats: int, num_hypotheses: int = 8000, num_queries: int = 477
         numpy_streamed_select_s=numpy_step,
         numpy_over_cached=numpy_step / cached_step,
         streamed_near_tie_window=scorers["jax"].near_tie,
-        same_best_query=bool(same),
+        same_query_selected=bool(same),
     )
     return out
 

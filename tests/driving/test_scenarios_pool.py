@@ -120,6 +120,23 @@ def test_each_hypothesis_is_best_on_its_own_test_trajectory(domain):
     assert np.all(own[:, None, :] >= rewards - 1e-9)
 
 
+def test_optimal_test_features_of_rewards_off_the_grid(domain):
+    rng = np.random.default_rng(3)
+    thetas = rng.normal(size=(3, 7))
+    thetas /= np.linalg.norm(thetas, axis=1, keepdims=True)
+    features = domain.optimal_test_features(thetas)
+    assert features.shape == (3, 4, 7)
+    # never beaten, under its own reward, by a trajectory stored for a hypothesis
+    own = np.einsum("nd,nsd->ns", thetas, features)
+    stored = np.einsum("nd,hsd->nhs", thetas, domain.test_features)
+    assert np.all(own[:, None, :] >= stored - 1e-12)
+    # a hypothesis gets (up to the optimiser's restarts) its own stored trajectories' value
+    again = domain.optimal_test_features(domain.hypotheses[:2])
+    value = np.einsum("nd,nsd->ns", domain.hypotheses[:2], again)
+    stored_value = np.einsum("nd,nsd->ns", domain.hypotheses[:2], domain.test_features[:2])
+    np.testing.assert_allclose(value, stored_value, atol=1e-4)
+
+
 def test_best_known_picks_the_best_trajectory():
     thetas = np.array([[1.0, 0.0], [0.0, 1.0]])
     features = np.array([[[0.0, 1.0]], [[1.0, 0.0]]])  # each found the other's optimum

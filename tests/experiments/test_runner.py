@@ -256,3 +256,71 @@ def test_beta_factors_are_validated_and_leave_other_arms_alone():
         Arm("x", noisy, ObservationModel("rich", beta_c=math.inf, beta_f=2.0), beta_factors=(1,))
     with pytest.raises(ValueError, match="arm 'x': beta_factors: factors must be positive"):
         Arm("x", noisy, noisy, beta_factors=(0.0,))
+
+
+def test_truths_off_the_grid_with_grid_and_particle_beliefs(small_artifact):
+    """The sphere preset: truths no hypothesis equals, exact and particle beliefs."""
+    from richpref.experiments.runner import sphere_truths, truth_test_features
+
+    domain, directory = small_artifact
+    preset = get_preset("sphere")
+    tasks = make_tasks(preset, TINY_SCALE, domain, directory)
+    assert {t.truth_source for t in tasks} == {"sphere"}
+    grid_twin = dataclasses.replace(tasks[0], truth_source="hypotheses")
+    assert grid_twin.key != tasks[0].key
+    results = pd.concat([execute(task).measures for task in tasks])
+    assert set(results.arm) == {arm.name for arm in preset.arms}
+    assert results.p_truth.isna().all()  # no hypothesis is the truth
+    assert (results.truth_source == "sphere").all()
+    particles = results.arm.str.endswith("particles").to_numpy()
+    assert results.regret[particles].isna().all()
+    assert (results.regret[~particles] >= 0).all()
+    assert results[["close_mass", "map_alignment"]].notna().all().all()
+    asked = results[results.step > 0].groupby(["arm", "run"])["query"].nunique()
+    assert (asked == TINY_SCALE.num_queries).all()
+    # the truths are the same for every arm and task, and none is a hypothesis
+    truths = sphere_truths(range(TINY_SCALE.num_truths), domain.hypotheses.shape[1])
+    np.testing.assert_allclose(np.linalg.norm(truths, axis=1), 1.0)
+    assert (truths @ domain.hypotheses.T).max() < 1 - 1e-6
+    np.testing.assert_array_equal(truths, sphere_truths(range(TINY_SCALE.num_truths), 7))
+    # the truths' trajectories: never beaten under their own reward by a stored one
+    features = truth_test_features(domain, truths)
+    own = np.einsum("rd,rsd->rs", truths, features)
+    stored = np.einsum("rd,hsd->rhs", truths, domain.test_features)
+    assert np.all(own[:, None, :] >= stored - 1e-12)
+
+
+def test_grid_truth_measures_are_all_measures(small_artifact, noisy_preset):
+    """The runner's measures for truths of the grid are exactly all_measures'."""
+    from richpref.experiments.runner import _measures
+    from richpref.learning import all_measures
+
+    domain, _ = small_artifact
+    rng = np.random.default_rng(0)
+    probs = rng.dirichlet(np.ones(domain.hypotheses.shape[0]), size=3)
+    truths = domain.truths[:3]
+    expected = all_measures(probs, domain.hypotheses, truths, domain.test_features)
+    got = _measures(
+        probs,
+        domain.hypotheses,
+        domain.hypotheses[truths],
+        truths,
+        domain.test_features,
+        domain.test_features[truths],
+    )
+    for name in MEASURES:
+        np.testing.assert_array_equal(got[name], expected[name])
+
+
+def test_particle_arms_are_validated():
+    from richpref.experiments.presets import Arm, Preset, Scale
+    from richpref.learning import ObservationModel
+
+    noisy = ObservationModel("rich", beta_c=5.0, beta_f=2.0)
+    assert Arm("x", noisy, noisy, num_particles=300).describe()["num_particles"] == 300
+    assert "num_particles" not in Arm("x", noisy, noisy).describe()
+    for bad in (0, 2.5):
+        with pytest.raises(ValueError, match="num_particles must be a positive integer"):
+            Arm("x", noisy, noisy, num_particles=bad)
+    with pytest.raises(ValueError, match="truths must be 'hypotheses' or 'sphere'"):
+        Preset("p", "d", (Arm("x", noisy, noisy),), {"quick": Scale(1, 1)}, truths="cube")

@@ -237,6 +237,35 @@ class DrivingDomain:
         env, (a, b) = self.query_env[query], self.query_pair[query]
         return self.train_controls[env, a], self.train_controls[env, b]
 
+    def optimal_test_features(self, thetas: np.ndarray, seed: int = 0) -> np.ndarray:
+        """Features of the optimal trajectory of rewards that need not be hypotheses.
+
+        What :attr:`test_features` holds for the hypotheses, for any unit rewards (ground
+        truths off the grid, particles): each is optimised in every test situation with the
+        domain's optimiser, and where a trajectory stored for a hypothesis scores higher under
+        the reward, that one is kept (as :func:`best_known` does for the build), so regret
+        against these is never negative.
+
+        Args:
+            thetas: unit rewards, ``(N, 7)``, in the units of :attr:`hypotheses`.
+            seed: the optimiser's random restarts.
+
+        Returns:
+            ``(N, S, 7)``, as ``Phi / scale / norm``.
+        """
+        thetas = np.atleast_2d(np.asarray(thetas, dtype=np.float64))
+        num, num_s = thetas.shape[0], len(self.test)
+        index = np.tile(np.arange(num_s), num)
+        solution = _solve(
+            np.repeat(thetas, num_s, axis=0) / self.scale, self.test, index, self.config, seed
+        )
+        found = (solution.features / self.scale / self.norm).reshape(num, num_s, 7)
+        stored = np.einsum("nd,hsd->nhs", thetas, self.test_features)  # (N, H, S)
+        own = np.einsum("nd,nsd->ns", thetas, found)
+        better = stored.max(axis=1) > own + 1e-12
+        best = self.test_features[stored.argmax(axis=1), np.arange(num_s)[None, :]]
+        return np.where(better[..., None], best, found)
+
     def query_states(self, query: int) -> tuple[np.ndarray, np.ndarray]:
         """States of trajectories A and B of a query, each ``(T, 4)``."""
         starts = np.repeat(self.train.starts[self.query_env[query]][None], 2, axis=0)

@@ -37,6 +37,11 @@ from richpref.paper import (
 
 INF = math.inf
 SCALES = ("quick", "paper")
+TruthSource = Literal["hypotheses", "sphere"]
+"""Where a preset's ground truths come from: the grid's truths, or uniform on the sphere."""
+SPHERE_PARTICLES = 500
+"""Particles of preset ``sphere``'s particle arms: about the exact grid's time per step on the
+paper domain (``benchmarks/bench_particles.py``)."""
 BETA_FACTORS = (0.25, 0.5, 1.0, 2.0, 4.0)
 """The grid of the online-beta learners of preset ``beta_online``: the pilot's betas times these."""
 
@@ -64,6 +69,9 @@ class Arm:
         beta_factors: ``None`` for a learner whose betas are ``learner``'s, fixed; else the
             learner learns beta online over ``learner``'s betas times these factors
             (:meth:`richpref.learning.BetaGrid.around`, prior log-normal around the pilot).
+        num_particles: ``None`` for the exact belief over the domain's hypotheses; else a
+            :class:`~richpref.learning.ParticleLearner` with this many particles on the
+            sphere (regret is then not measured: it would need the optimiser at every step).
     """
 
     name: str
@@ -72,6 +80,7 @@ class Arm:
     acquisition: str = "volume_removal"
     user_skip_rule: SkipRule = "eq8"
     beta_factors: tuple[float, ...] | None = None
+    num_particles: int | None = None
 
     def __post_init__(self) -> None:
         if self.user_skip_rule not in get_args(SkipRule):
@@ -86,6 +95,14 @@ class Arm:
         if self.beta_factors is not None:
             object.__setattr__(self, "beta_factors", tuple(float(f) for f in self.beta_factors))
             self.beta_grid()  # validates the factors and the learner's betas
+        if self.num_particles is not None:
+            if int(self.num_particles) != self.num_particles or self.num_particles < 1:
+                raise ValueError(
+                    f"arm {self.name!r}: num_particles must be a positive integer or None, "
+                    f"got {self.num_particles!r}."
+                )
+            if self.beta_factors is not None:
+                raise ValueError(f"arm {self.name!r}: particles with online beta: not built.")
 
     def beta_grid(self) -> BetaGrid | None:
         """The online learner's grid over beta, or ``None`` for fixed betas."""
@@ -113,6 +130,8 @@ class Arm:
             out["user_skip_rule"] = self.user_skip_rule
         if self.beta_factors is not None:  # likewise
             out["beta_factors"] = ",".join(f"{f:g}" for f in self.beta_factors)
+        if self.num_particles is not None:
+            out["num_particles"] = int(self.num_particles)
         return out
 
 
@@ -141,6 +160,9 @@ class Preset:
         arms: the conditions, all run on the same truths and seeds.
         scales: sizes by scale name.
         reading: ``"ours"`` or ``"authors"``: the driving domain (:data:`Reading`).
+        truths: ``"hypotheses"``: the domain's ground truths, hypotheses of the grid (the
+            paper's design); ``"sphere"``: ground truths drawn uniformly on the unit sphere,
+            which no hypothesis equals (P(theta_GT) is then not measured).
     """
 
     name: str
@@ -148,6 +170,14 @@ class Preset:
     arms: tuple[Arm, ...]
     scales: dict[str, Scale] = field(hash=False)
     reading: Reading = "ours"
+    truths: TruthSource = "hypotheses"
+
+    def __post_init__(self) -> None:
+        if self.truths not in get_args(TruthSource):
+            raise ValueError(
+                f"preset {self.name!r}: truths must be 'hypotheses' or 'sphere', "
+                f"got {self.truths!r}."
+            )
 
     def scale(self, scale: str) -> Scale:
         """The sizes at ``scale``.
@@ -281,6 +311,23 @@ def _presets() -> dict[str, Preset]:
                 for kind in ("fixed", "online")
             ),
             {"quick": Scale(6, 4, 40), "paper": Scale(20, 10, 40)},
+        ),
+        Preset(
+            "sphere",
+            "Ground truths off the grid (uniform on the sphere), rich queries: the exact "
+            f"belief over the grid's hypotheses vs {SPHERE_PARTICLES} particles (about the "
+            "grid's time per step), for oracle users and for noisy ones at the pilot's betas. "
+            "The oracle users' learners model beta = "
+            f"{big:g}: with the truth off the grid, an exact-oracle belief over a finite grid "
+            "soon has no hypothesis left that agrees with every answer.",
+            (
+                Arm("oracle-grid", oracle_r, _rich(big, big)),
+                Arm("oracle-particles", oracle_r, _rich(big, big), num_particles=SPHERE_PARTICLES),
+                _same("noisy-grid", noisy_r),
+                Arm("noisy-particles", noisy_r, noisy_r, num_particles=SPHERE_PARTICLES),
+            ),
+            {"quick": Scale(6, 1, 30), "paper": Scale(20, 1, 40)},
+            truths="sphere",
         ),
         # The authors' code's reading: their domain units and betas (richpref.authors).
         Preset(

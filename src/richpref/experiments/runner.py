@@ -22,7 +22,8 @@ from richpref.driving import artifact
 from richpref.driving.pool import DrivingDomain
 from richpref.experiments.presets import Arm, stable_hash
 from richpref.experiments.users import SimulatedUser, answer_batch
-from richpref.learning import NO_FEATURE, Learner, OnlineBetaLearner, PoolScorer, all_measures
+from richpref.learning import NO_FEATURE, Learner, OnlineBetaLearner, ParticleLearner, PoolScorer
+from richpref.learning.metrics import close_mass, map_alignment, probability_of_truth, regret
 from richpref.paper import MEASURES
 from richpref.toy import ToyDomain
 
@@ -42,6 +43,9 @@ class Task:
         num_queries: answers per run.
         artifact: the driving artifact directory.
         domain_hash: the artifact's config hash (part of the task's key).
+        truth_source: ``"hypotheses"`` (``truths`` index the domain's hypotheses) or
+            ``"sphere"`` (``truths`` number ground truths drawn on the sphere,
+            :func:`sphere_truths`).
     """
 
     preset: str
@@ -51,21 +55,23 @@ class Task:
     num_queries: int
     artifact: str
     domain_hash: str
+    truth_source: str = "hypotheses"
 
     @property
     def key(self) -> str:
         """A hash of everything that determines the task's results."""
-        return stable_hash(
-            {
-                "preset": self.preset,
-                "arm": self.arm.describe(),
-                "truths": list(self.truths),
-                "seeds": list(self.seeds),
-                "num_queries": self.num_queries,
-                "domain": self.domain_hash,
-                "version": RESULTS_VERSION,
-            }
-        )[:24]
+        fields = {
+            "preset": self.preset,
+            "arm": self.arm.describe(),
+            "truths": list(self.truths),
+            "seeds": list(self.seeds),
+            "num_queries": self.num_queries,
+            "domain": self.domain_hash,
+            "version": RESULTS_VERSION,
+        }
+        if self.truth_source != "hypotheses":
+            fields["truth_source"] = self.truth_source
+        return stable_hash(fields)[:24]
 
 
 def arm_hash(arm: Arm) -> int:
@@ -99,6 +105,55 @@ def _scorer(path: str, arm_learner, acquisition: str) -> PoolScorer:
     return PoolScorer(domain.hypotheses, domain.delta_phi, arm_learner, acquisition)
 
 
+SPHERE_SEED = 20180305
+"""Seeds the ground truths drawn on the sphere (with each truth's number): the same for every
+preset, domain and run, so every arm of a preset meets the same truths."""
+
+
+def sphere_truths(ids, num_features: int) -> np.ndarray:
+    """Ground truths uniform on the unit sphere, one per number in ``ids``, ``(len(ids), d)``."""
+    rows = [np.random.default_rng([SPHERE_SEED, int(i)]).normal(size=num_features) for i in ids]
+    rows = np.array(rows).reshape(len(rows), num_features)
+    return rows / np.linalg.norm(rows, axis=1, keepdims=True)
+
+
+def truth_test_features(domain, truths: np.ndarray) -> np.ndarray:
+    """Phi of each truth's optimal trajectory in each test situation, ``(R, S, d)``.
+
+    A driving domain optimises them (:meth:`DrivingDomain.optimal_test_features`); a toy
+    domain, whose trajectories are a fixed set of candidates, takes each truth's best of the
+    candidates its hypotheses chose.
+    """
+    if hasattr(domain, "optimal_test_features"):
+        return domain.optimal_test_features(truths)
+    rewards = np.einsum("rd,hsd->rhs", truths, domain.test_features)
+    situations = np.arange(domain.test_features.shape[1])[None, :]
+    return domain.test_features[rewards.argmax(axis=1), situations]
+
+
+def _measures(probs, hypotheses, truths, truth_index, test_features, truth_features) -> dict:
+    """The four measures of beliefs ``(R, H)`` over ``hypotheses`` for truths ``(R, d)``.
+
+    What :func:`~richpref.learning.all_measures` gives for truths of the grid; P(theta_GT)
+    is NaN for truths off it (``truth_index`` None), regret NaN without ``test_features``.
+    """
+    out = {
+        "p_truth": (
+            np.full(len(truths), np.nan)
+            if truth_index is None
+            else probability_of_truth(probs, truth_index)
+        ),
+        "close_mass": close_mass(probs, hypotheses, truths),
+        "map_alignment": map_alignment(probs, hypotheses, truths),
+        "regret": (
+            np.full(len(truths), np.nan)
+            if test_features is None
+            else regret(probs, test_features, truths, truth_features)
+        ),
+    }
+    return out
+
+
 def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> TaskResult:
     """Runs a task and returns its tidy results.
 
@@ -115,6 +170,13 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
     domain = _domain(task.artifact) if loaded else domain
     arm = task.arm
     truths = np.asarray(task.truths, dtype=np.int64)
+    on_grid = task.truth_source == "hypotheses"
+    vectors = (
+        domain.hypotheses[truths] if on_grid else sphere_truths(truths, domain.hypotheses.shape[1])
+    )
+    truth_features = (
+        domain.test_features[truths] if on_grid else truth_test_features(domain, vectors)
+    )
     entropy = arm_hash(arm)
     streams = [
         np.random.SeedSequence([s, int(t), entropy])
@@ -122,11 +184,11 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
     ]
     user_seeds, learner_seeds = zip(*(stream.spawn(2) for stream in streams), strict=True)
     users = [
-        SimulatedUser(
-            arm.user, domain.hypotheses[t], np.random.default_rng(seed), arm.user_skip_rule
-        )
-        for t, seed in zip(truths, user_seeds, strict=True)
+        SimulatedUser(arm.user, theta, np.random.default_rng(seed), arm.user_skip_rule)
+        for theta, seed in zip(vectors, user_seeds, strict=True)
     ]
+    if arm.num_particles is not None:
+        return _execute_particles(task, domain, users, vectors, learner_seeds)
     common = {"num_runs": len(truths), "seed": list(learner_seeds)}
     grid = arm.beta_grid()
     if grid is not None:
@@ -151,8 +213,13 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
     features = np.full((steps, num_runs), NO_FEATURE)
 
     def record(step: int) -> None:
-        values = all_measures(
-            learner.probabilities, domain.hypotheses, truths, domain.test_features
+        values = _measures(
+            learner.probabilities,
+            domain.hypotheses,
+            vectors,
+            truths if on_grid else None,
+            domain.test_features,
+            truth_features,
         )
         for name in MEASURES:
             measures[name][step] = values[name]
@@ -167,6 +234,14 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
         queries[step], choices[step], features[step] = asked, choice, feature
         record(step)
 
+    beliefs = _final_beliefs(task, learner.probabilities, domain.hypotheses, vectors)
+    return TaskResult(_table(task, domain, measures, queries, choices, features), beliefs)
+
+
+def _table(task: Task, domain, measures, queries, choices, features) -> pd.DataFrame:
+    """The tidy measures table of a task: one row per run and query count."""
+    arm, truths = task.arm, np.asarray(task.truths)
+    steps, num_runs = queries.shape
     skips = (
         np.cumsum((features == NO_FEATURE) & (queries >= 0), axis=0) if arm.learner.is_rich else 0
     )
@@ -185,14 +260,72 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
     )
     for name, value in {"preset": task.preset, "task": task.key, **arm.describe()}.items():
         table[name] = value
-    table["truth_rank"] = table["truth"].map({int(t): i for i, t in enumerate(domain.truths)})
-    return TaskResult(table, _final_beliefs(task, domain, learner.probabilities, truths))
+    if task.truth_source == "hypotheses":
+        ranks = {int(t): i for i, t in enumerate(domain.truths)}
+        table["truth_rank"] = table["truth"].map(ranks)
+    else:
+        table["truth_rank"] = table["truth"]
+        table["truth_source"] = task.truth_source
+    return table
 
 
-def _final_beliefs(task: Task, domain, probs: np.ndarray, truths) -> pd.DataFrame:
-    keep = np.flatnonzero(np.asarray(task.seeds) == 0)
-    num_h = domain.hypotheses.shape[0]
-    dots = domain.hypotheses[truths[keep]] @ domain.hypotheses.T  # (k, H)
+def _execute_particles(task: Task, domain, users, vectors, learner_seeds) -> TaskResult:
+    """:func:`execute` for an arm with a particle belief: one ParticleLearner per run.
+
+    Regret is NaN (the MAP particle's optimal trajectories would need the optimiser at every
+    step); P(theta_GT) is NaN for truths off the grid and, on it, the truth's share of
+    particles within 1e-12 of it (none, in practice).
+    """
+    arm = task.arm
+    num_runs, steps = len(users), task.num_queries + 1
+    measures = {name: np.full((steps, num_runs), np.nan) for name in MEASURES}
+    queries = np.full((steps, num_runs), -1)
+    choices = np.full((steps, num_runs), -1)
+    features = np.full((steps, num_runs), NO_FEATURE)
+    final = []
+    for run, (user, seed) in enumerate(zip(users, learner_seeds, strict=True)):
+        learner = ParticleLearner(
+            domain.delta_phi,
+            arm.learner,
+            arm.acquisition,
+            num_particles=arm.num_particles,
+            seed=seed,
+            kernel="jax",  # oracles too: their near-ties are re-scored exactly anyway
+        )
+        for step in range(steps):
+            if step:
+                asked = learner.select()
+                choice, feature = user.answer(domain.delta_phi[asked])
+                if not arm.learner.is_rich:
+                    feature = NO_FEATURE
+                learner.observe(choice, None if feature == NO_FEATURE else feature)
+                queries[step, run], choices[step, run], features[step, run] = (
+                    asked,
+                    choice,
+                    feature,
+                )
+            weights, particles = learner.probabilities, learner.hypotheses
+            measures["close_mass"][step, run] = close_mass(weights, particles, vectors[run])
+            measures["map_alignment"][step, run] = float(learner.map_estimate @ vectors[run])
+        final.append((learner.probabilities, learner.hypotheses))
+    table = _table(task, domain, measures, queries, choices, features)
+    beliefs = pd.concat(
+        [
+            _final_beliefs(task, probs[None], particles, vectors[[run]], runs=[run])
+            for run, (probs, particles) in enumerate(final)
+        ]
+        or [pd.DataFrame()]
+    )
+    return TaskResult(table, beliefs)
+
+
+def _final_beliefs(task: Task, probs, hypotheses, vectors, runs=None) -> pd.DataFrame:
+    """The final beliefs of the seed-0 runs (``runs``: which of the task's runs ``probs`` are)."""
+    runs = np.arange(len(task.truths)) if runs is None else np.asarray(runs)
+    truths, seeds = np.asarray(task.truths)[runs], np.asarray(task.seeds)[runs]
+    keep = np.flatnonzero(seeds == 0)
+    num_h = hypotheses.shape[0]
+    dots = vectors[keep] @ hypotheses.T  # (k, H)
     return pd.DataFrame(
         {
             "preset": task.preset,
@@ -225,7 +358,8 @@ def make_tasks(
     Raises:
         ValueError: if the scale asks for more truths or queries than the domain has.
     """
-    if scale.num_truths > domain.truths.size:
+    sphere = preset.truths == "sphere"
+    if not sphere and scale.num_truths > domain.truths.size:
         raise ValueError(
             f"the scale asks for {scale.num_truths} ground truths; the domain has "
             f"{domain.truths.size}."
@@ -235,9 +369,8 @@ def make_tasks(
             f"the scale asks for {scale.num_queries} queries per run; the pool has only "
             f"{domain.delta_phi.shape[0]}."
         )
-    runs = [
-        (int(t), s) for t in domain.truths[: scale.num_truths] for s in range(scale.seeds_per_truth)
-    ]
+    ids = np.arange(scale.num_truths) if sphere else domain.truths[: scale.num_truths]
+    runs = [(int(t), s) for t in ids for s in range(scale.seeds_per_truth)]
     domain_hash = artifact.config_hash(domain.config)
     tasks = []
     for arm in preset.arms:
@@ -252,6 +385,7 @@ def make_tasks(
                     scale.num_queries,
                     str(Path(artifact_dir).resolve()),
                     domain_hash,
+                    "sphere" if sphere else "hypotheses",
                 )
             )
     return tasks

@@ -65,7 +65,7 @@ from richpref.learning.observation import (
     check_answers,
     observation_log_likelihood,
 )
-from richpref.learning.scoring import PoolScorer
+from richpref.learning.scoring import Kernel, PoolScorer
 
 DEFAULT_NUM_PARTICLES = 2000
 MIN_STEP_SIZE = 1e-4
@@ -642,6 +642,9 @@ class ParticleLearner:
         seed: an int or ``SeedSequence``; it spawns independent streams for the initial
             particles, the filter (resampling, MH) and random selection.
         config: the filter's settings.
+        kernel: the scorer's (:class:`~richpref.learning.PoolScorer`); ``"jax"`` streams
+            oracle models through the compiled kernel too (``"auto"`` keeps them on NumPy's,
+            exact but ~5x slower; near-ties are re-scored in float64 either way).
 
     Selection scores the pool with the current distinct particles and their weights
     (:meth:`~richpref.learning.PoolScorer.scores`, without a cached table as the particles
@@ -673,12 +676,14 @@ class ParticleLearner:
         particles: np.ndarray | None = None,
         seed: int | np.random.SeedSequence | None = 0,
         config: ParticleConfig | None = None,
+        kernel: Kernel = "auto",
     ) -> None:
         if not isinstance(model, ObservationModel):
             raise TypeError(f"model must be an ObservationModel, got {type(model).__name__}.")
         if config is not None and not isinstance(config, ParticleConfig):
             raise TypeError(f"config must be a ParticleConfig, got {type(config).__name__}.")
         self.model = model
+        self.kernel = kernel
         self.config = config or ParticleConfig()
         self.acquisition: Acquisition = get_acquisition(acquisition)
         self.acquisition.check(model)
@@ -779,6 +784,7 @@ class ParticleLearner:
             self.model,
             self.acquisition,
             memory_budget=0,
+            kernel=self.kernel,
         )
         return scorer, weights
 

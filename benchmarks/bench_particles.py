@@ -1,7 +1,9 @@
 """Benchmark: the exact 2000-point grid vs particle beliefs, ground truths off the grid.
 
-Issue 12's comparison at equal time per step. Ground truths are drawn uniformly on the sphere
-(:func:`richpref.experiments.runner.sphere_truths`: no hypothesis equals one), users answer
+Issue 12's comparison at equal time per step. Ground truths are drawn uniformly (``--source
+cone``, the default: on the part of the sphere where each weight has the sign every hypothesis
+gives it; ``sphere``: anywhere), with :func:`richpref.experiments.runner.sphere_truths`, so
+that no hypothesis equals one. Users answer
 rich queries on the paper-sized driving domain, and each learner asks 40 queries by volume
 removal, one run at a time (one BLAS thread, as a study's server would):
 
@@ -17,8 +19,8 @@ observe) and, after 40 answers, the MAP's alignment with the truth, the posterio
 and the close mass, each the mean over the truths. "Equal time" compares the grid with the
 largest ``N`` whose step is no slower.
 
-Usage: ``python benchmarks/bench_particles.py [--artifacts DIR] [--truths 8] [--queries 40]
-[--particles 250 500 1000 2000]``.
+Usage: ``python benchmarks/bench_particles.py [--artifacts DIR] [--source cone] [--truths 8]
+[--queries 40] [--particles 100 250 500 1000]``.
 """
 
 from __future__ import annotations
@@ -68,21 +70,24 @@ def main() -> None:
     parser.add_argument("--artifacts", type=Path, default=Path("artifacts"))
     parser.add_argument("--truths", type=int, default=8)
     parser.add_argument("--queries", type=int, default=40)
-    parser.add_argument("--particles", type=int, nargs="+", default=[250, 500, 1000, 2000])
+    parser.add_argument("--particles", type=int, nargs="+", default=[100, 250, 500, 1000])
+    parser.add_argument("--source", choices=["cone", "sphere"], default="cone")
     args = parser.parse_args()
     print(json.dumps(machine()), flush=True)
 
     from richpref.authors import AUTHORS_ORACLE_BETA
-    from richpref.experiments.runner import sphere_truths
+    from richpref.experiments.runner import hypothesis_signs, sphere_truths
     from richpref.experiments.simulate import load_domain
     from richpref.experiments.users import SimulatedUser
     from richpref.learning import Learner, ObservationModel, ParticleLearner, PoolScorer
     from richpref.paper import NOISY_BETA_F, PILOT_BETA_C_RICH
 
     domain, _ = load_domain("paper", args.artifacts)
-    truths = sphere_truths(range(args.truths), domain.hypotheses.shape[1])
+    signs = hypothesis_signs(domain.hypotheses) if args.source == "cone" else None
+    truths = sphere_truths(range(args.truths), domain.hypotheses.shape[1], signs)
     nearest = (truths @ domain.hypotheses.T).max(axis=1)
     report = {
+        "source": args.source,
         "queries": args.queries,
         "truths": args.truths,
         "grid_nearest_alignment": float(nearest.mean()),
@@ -116,8 +121,13 @@ def main() -> None:
         equal = [k for k in rows if k != "grid" and rows[k]["step_s"] <= grid["step_s"]]
         best = max(equal, key=lambda k: int(k.split("-")[1])) if equal else None
         rows["equal_time"] = best
+        fastest = min(
+            (k for k in rows if k.startswith("particles")), key=lambda k: rows[k]["step_s"]
+        )
+        rows["fastest_particles_over_grid_time"] = rows[fastest]["step_s"] / grid["step_s"]
         report[name] = rows
     print(json.dumps(report))
+    print("grid's nearest hypothesis to the truths, mean dot:", report["grid_nearest_alignment"])
 
 
 if __name__ == "__main__":

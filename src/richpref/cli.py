@@ -316,7 +316,7 @@ def simulate(
     preset: str = typer.Argument(
         ...,
         help="oracle, noisy, noisy_fig4, noisy_fig4_caption, beta_sweep, skip, beta_online, "
-        "sphere, or the authors' reading: authors_oracle, authors_noisy, authors_beta_sweep, "
+        "off_grid, or the authors' reading: authors_oracle, authors_noisy, authors_beta_sweep, "
         "authors_skip.",
     ),
     scale: str = typer.Option("quick", "--scale", help="quick or paper."),

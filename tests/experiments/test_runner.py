@@ -259,30 +259,41 @@ def test_beta_factors_are_validated_and_leave_other_arms_alone():
 
 
 def test_truths_off_the_grid_with_grid_and_particle_beliefs(small_artifact):
-    """The sphere preset: truths no hypothesis equals, exact and particle beliefs."""
-    from richpref.experiments.runner import sphere_truths, truth_test_features
+    """The off_grid preset: truths no hypothesis equals, exact and particle beliefs."""
+    from richpref.experiments.runner import (
+        hypothesis_signs,
+        sphere_truths,
+        task_truths,
+        truth_test_features,
+    )
 
     domain, directory = small_artifact
-    preset = get_preset("sphere")
+    preset = get_preset("off_grid")
     tasks = make_tasks(preset, TINY_SCALE, domain, directory)
-    assert {t.truth_source for t in tasks} == {"sphere"}
+    assert {t.truth_source for t in tasks} == {"cone"}
     grid_twin = dataclasses.replace(tasks[0], truth_source="hypotheses")
     assert grid_twin.key != tasks[0].key
     results = pd.concat([execute(task).measures for task in tasks])
     assert set(results.arm) == {arm.name for arm in preset.arms}
     assert results.p_truth.isna().all()  # no hypothesis is the truth
-    assert (results.truth_source == "sphere").all()
+    assert (results.truth_source == "cone").all()
     particles = results.arm.str.endswith("particles").to_numpy()
     assert results.regret[particles].isna().all()
     assert (results.regret[~particles] >= 0).all()
     assert results[["close_mass", "map_alignment"]].notna().all().all()
     asked = results[results.step > 0].groupby(["arm", "run"])["query"].nunique()
     assert (asked == TINY_SCALE.num_queries).all()
-    # the truths are the same for every arm and task, and none is a hypothesis
-    truths = sphere_truths(range(TINY_SCALE.num_truths), domain.hypotheses.shape[1])
+    # the truths: seeded, unit, none a hypothesis, with the signs every hypothesis has
+    signs = hypothesis_signs(domain.hypotheses)
+    truths = sphere_truths(range(TINY_SCALE.num_truths), domain.hypotheses.shape[1], signs)
     np.testing.assert_allclose(np.linalg.norm(truths, axis=1), 1.0)
     assert (truths @ domain.hypotheses.T).max() < 1 - 1e-6
-    np.testing.assert_array_equal(truths, sphere_truths(range(TINY_SCALE.num_truths), 7))
+    per_truth = task_truths(tasks[0], domain.hypotheses)[:: TINY_SCALE.seeds_per_truth]
+    np.testing.assert_array_equal(truths, per_truth)
+    fixed = signs != 0
+    assert fixed.any() and np.all(np.sign(truths[:, fixed]) == signs[fixed])
+    free = sphere_truths(range(50), 7)
+    assert np.all((free > 0).mean(axis=0) > 0.2)  # the full sphere has both signs
     # the truths' trajectories: never beaten under their own reward by a stored one
     features = truth_test_features(domain, truths)
     own = np.einsum("rd,rsd->rs", truths, features)
@@ -322,5 +333,5 @@ def test_particle_arms_are_validated():
     for bad in (0, 2.5):
         with pytest.raises(ValueError, match="num_particles must be a positive integer"):
             Arm("x", noisy, noisy, num_particles=bad)
-    with pytest.raises(ValueError, match="truths must be 'hypotheses' or 'sphere'"):
+    with pytest.raises(ValueError, match="truths must be 'hypotheses', 'sphere' or 'cone'"):
         Preset("p", "d", (Arm("x", noisy, noisy),), {"quick": Scale(1, 1)}, truths="cube")

@@ -37,10 +37,11 @@ from richpref.paper import (
 
 INF = math.inf
 SCALES = ("quick", "paper")
-TruthSource = Literal["hypotheses", "sphere"]
-"""Where a preset's ground truths come from: the grid's truths, or uniform on the sphere."""
+TruthSource = Literal["hypotheses", "sphere", "cone"]
+"""Where a preset's ground truths come from: the grid's truths, uniform on the sphere, or
+uniform on the part of it where each weight has the sign every hypothesis gives it."""
 SPHERE_PARTICLES = 500
-"""Particles of preset ``sphere``'s particle arms: about the exact grid's time per step on the
+"""Particles of preset ``off_grid``'s particle arms: about the exact grid's time per step on the
 paper domain (``benchmarks/bench_particles.py``)."""
 BETA_FACTORS = (0.25, 0.5, 1.0, 2.0, 4.0)
 """The grid of the online-beta learners of preset ``beta_online``: the pilot's betas times these."""
@@ -162,7 +163,9 @@ class Preset:
         reading: ``"ours"`` or ``"authors"``: the driving domain (:data:`Reading`).
         truths: ``"hypotheses"``: the domain's ground truths, hypotheses of the grid (the
             paper's design); ``"sphere"``: ground truths drawn uniformly on the unit sphere,
-            which no hypothesis equals (P(theta_GT) is then not measured).
+            which no hypothesis equals (P(theta_GT) is then not measured); ``"cone"``: the
+            same on the part of the sphere where each weight has the sign every hypothesis
+            gives it (the driving grid fixes four signs: lanes, road > 0; cars, reverse < 0).
     """
 
     name: str
@@ -175,7 +178,7 @@ class Preset:
     def __post_init__(self) -> None:
         if self.truths not in get_args(TruthSource):
             raise ValueError(
-                f"preset {self.name!r}: truths must be 'hypotheses' or 'sphere', "
+                f"preset {self.name!r}: truths must be 'hypotheses', 'sphere' or 'cone', "
                 f"got {self.truths!r}."
             )
 
@@ -310,11 +313,12 @@ def _presets() -> dict[str, Preset]:
                 for factor in (0.5, 1.0, 2.0)
                 for kind in ("fixed", "online")
             ),
-            {"quick": Scale(6, 4, 40), "paper": Scale(20, 10, 40)},
+            {"quick": Scale(6, 4, 40), "paper": Scale(20, 5, 40)},
         ),
         Preset(
-            "sphere",
-            "Ground truths off the grid (uniform on the sphere), rich queries: the exact "
+            "off_grid",
+            "Ground truths off the grid (uniform on the part of the sphere where each weight "
+            "has the sign every hypothesis gives it), rich queries: the exact "
             f"belief over the grid's hypotheses vs {SPHERE_PARTICLES} particles (about the "
             "grid's time per step), for oracle users and for noisy ones at the pilot's betas. "
             "The oracle users' learners model beta = "
@@ -327,7 +331,7 @@ def _presets() -> dict[str, Preset]:
                 Arm("noisy-particles", noisy_r, noisy_r, num_particles=SPHERE_PARTICLES),
             ),
             {"quick": Scale(6, 1, 30), "paper": Scale(20, 1, 40)},
-            truths="sphere",
+            truths="cone",
         ),
         # The authors' code's reading: their domain units and betas (richpref.authors).
         Preset(

@@ -43,9 +43,10 @@ class Task:
         num_queries: answers per run.
         artifact: the driving artifact directory.
         domain_hash: the artifact's config hash (part of the task's key).
-        truth_source: ``"hypotheses"`` (``truths`` index the domain's hypotheses) or
+        truth_source: ``"hypotheses"`` (``truths`` index the domain's hypotheses),
             ``"sphere"`` (``truths`` number ground truths drawn on the sphere,
-            :func:`sphere_truths`).
+            :func:`sphere_truths`) or ``"cone"`` (drawn on the part of the sphere where every
+            weight has the sign all hypotheses give it, :func:`hypothesis_signs`).
     """
 
     preset: str
@@ -110,11 +111,36 @@ SPHERE_SEED = 20180305
 preset, domain and run, so every arm of a preset meets the same truths."""
 
 
-def sphere_truths(ids, num_features: int) -> np.ndarray:
-    """Ground truths uniform on the unit sphere, one per number in ``ids``, ``(len(ids), d)``."""
+def sphere_truths(ids, num_features: int, signs: np.ndarray | None = None) -> np.ndarray:
+    """Ground truths uniform on the unit sphere, one per number in ``ids``, ``(len(ids), d)``.
+
+    Args:
+        ids: the truths' numbers (each seeds its own draw).
+        num_features: ``d``.
+        signs: ``(d,)`` of -1, 0 or +1: where not 0, the weight's sign is fixed to it (a
+            reflection, so the truths stay uniform on that part of the sphere).
+    """
     rows = [np.random.default_rng([SPHERE_SEED, int(i)]).normal(size=num_features) for i in ids]
     rows = np.array(rows).reshape(len(rows), num_features)
+    if signs is not None:
+        signs = np.asarray(signs)
+        rows = np.where(signs != 0, signs * np.abs(rows), rows)
     return rows / np.linalg.norm(rows, axis=1, keepdims=True)
+
+
+def hypothesis_signs(hypotheses: np.ndarray) -> np.ndarray:
+    """The sign every hypothesis gives a weight (+1, -1), or 0 where they differ: ``(d,)``."""
+    positive, negative = np.all(hypotheses > 0, axis=0), np.all(hypotheses < 0, axis=0)
+    return positive.astype(int) - negative.astype(int)
+
+
+def task_truths(task: Task, hypotheses: np.ndarray) -> np.ndarray:
+    """The ground truths of a task's runs, ``(num_runs, d)`` (see :attr:`Task.truth_source`)."""
+    truths = np.asarray(task.truths, dtype=np.int64)
+    if task.truth_source == "hypotheses":
+        return hypotheses[truths]
+    signs = hypothesis_signs(hypotheses) if task.truth_source == "cone" else None
+    return sphere_truths(truths, hypotheses.shape[1], signs)
 
 
 def truth_test_features(domain, truths: np.ndarray) -> np.ndarray:
@@ -171,9 +197,7 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
     arm = task.arm
     truths = np.asarray(task.truths, dtype=np.int64)
     on_grid = task.truth_source == "hypotheses"
-    vectors = (
-        domain.hypotheses[truths] if on_grid else sphere_truths(truths, domain.hypotheses.shape[1])
-    )
+    vectors = task_truths(task, domain.hypotheses)
     truth_features = (
         domain.test_features[truths] if on_grid else truth_test_features(domain, vectors)
     )
@@ -358,7 +382,7 @@ def make_tasks(
     Raises:
         ValueError: if the scale asks for more truths or queries than the domain has.
     """
-    sphere = preset.truths == "sphere"
+    sphere = preset.truths != "hypotheses"
     if not sphere and scale.num_truths > domain.truths.size:
         raise ValueError(
             f"the scale asks for {scale.num_truths} ground truths; the domain has "
@@ -385,7 +409,7 @@ def make_tasks(
                     scale.num_queries,
                     str(Path(artifact_dir).resolve()),
                     domain_hash,
-                    "sphere" if sphere else "hypotheses",
+                    preset.truths,
                 )
             )
     return tasks

@@ -218,15 +218,13 @@ class Learner:
         Raises:
             RuntimeError: when every query of the pool has been asked.
         """
-        if self.asked.all(axis=1).any():
-            raise RuntimeError("the query pool is exhausted: every query has been asked.")
-        if self.acquisition.uses_scores:
-            queries = self._best_queries(self._masked_scores())
-        else:
-            unasked = [np.flatnonzero(~asked) for asked in self.asked]
-            queries = np.array([rng.choice(q) for rng, q in zip(self._rngs, unasked, strict=True)])
-        self._pending = queries.astype(np.int64)
-        return int(queries[0]) if not self._batched else self._pending.copy()
+        self._pending = next_queries(
+            self.acquisition,
+            self.asked,
+            self._rngs,
+            lambda: self._best_queries(self._masked_scores()),
+        )
+        return int(self._pending[0]) if not self._batched else self._pending.copy()
 
     def observe(self, choice, feature=None, query_index=None) -> None:
         """Updates the belief with answers (eq. 2, by :func:`~richpref.learning.belief.replay`).
@@ -248,18 +246,8 @@ class Learner:
                 hypothesis (possible only with beta = inf); the belief is left unchanged.
         """
         runs = self.num_runs
-        shape = (runs,)
-        if query_index is None:
-            if self._pending is None:
-                raise ValueError("no query is pending: call select() first or pass query_index=.")
-            queries = self._pending
-        else:
-            num_queries = self.delta_phi.shape[0]
-            queries = check_indices("query_index", np.reshape(query_index, -1), num_queries, shape)
-        if feature is not None:
-            feature = np.reshape(np.asarray(feature, dtype=object), -1)
-        choices, features = check_answers(
-            self.model, np.reshape(choice, -1), feature, self.hypotheses.shape[1], shape
+        queries, choices, features = checked_answers(
+            self.model, self.delta_phi.shape, self._pending, choice, feature, query_index, runs
         )
         self.log_belief = belief_lib.replay(
             self.model,
@@ -273,6 +261,68 @@ class Learner:
         self.asked[np.arange(runs), queries] = True
         self.history.append(Observation(queries.copy(), choices, features))
         self._pending = None
+
+
+def next_queries(acquisition: Acquisition, asked: np.ndarray, rngs, best) -> np.ndarray:
+    """The queries a learner asks next: ``best()`` if the acquisition scores, else random ones.
+
+    Args:
+        acquisition: the objective.
+        asked: which queries each run has been asked, ``(num_runs, num_queries)``.
+        rngs: each run's random stream (for ``"random"``: a uniform draw among the unasked).
+        best: returns each run's best query, ``(num_runs,)``; called only when scoring.
+
+    Returns:
+        int64 ``(num_runs,)``.
+
+    Raises:
+        RuntimeError: when every query of the pool has been asked.
+    """
+    if asked.all(axis=1).any():
+        raise RuntimeError("the query pool is exhausted: every query has been asked.")
+    if acquisition.uses_scores:
+        return np.asarray(best()).astype(np.int64)
+    unasked = [np.flatnonzero(~row) for row in asked]
+    return np.array([rng.choice(q) for rng, q in zip(rngs, unasked, strict=True)], np.int64)
+
+
+def checked_answers(
+    model: ObservationModel,
+    shape: tuple[int, int],
+    pending,
+    choice,
+    feature,
+    query_index,
+    runs: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An answer to :meth:`Learner.observe`, validated: the queries it answers and the answers.
+
+    Args:
+        model: the learner's model (a feature answer to a comparison-only model is refused).
+        shape: the pool's ``(num_queries, num_features)``.
+        pending: the queries :meth:`Learner.select` chose, or ``None``.
+        choice: as :meth:`Learner.observe` takes it.
+        feature: as :meth:`Learner.observe` takes it.
+        query_index: as :meth:`Learner.observe` takes it.
+        runs: the number of runs.
+
+    Returns:
+        ``(queries, choices, features)``, int64 arrays of shape ``(runs,)``.
+
+    Raises:
+        TypeError, ValueError: as :meth:`Learner.observe` documents.
+    """
+    num_queries, num_features = shape
+    if query_index is None:
+        if pending is None:
+            raise ValueError("no query is pending: call select() first or pass query_index=.")
+        queries = pending
+    else:
+        queries = check_indices("query_index", np.reshape(query_index, -1), num_queries, (runs,))
+    if feature is not None:
+        feature = np.reshape(np.asarray(feature, dtype=object), -1)
+    choices, features = check_answers(model, np.reshape(choice, -1), feature, num_features, (runs,))
+    return queries, choices, features
 
 
 def _run_seeds(seed, runs: int) -> list:

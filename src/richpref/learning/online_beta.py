@@ -42,12 +42,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from richpref.learning import belief as belief_lib
-from richpref.learning._validation import check_delta_phi, check_hypotheses, check_indices
+from richpref.learning._validation import check_delta_phi, check_hypotheses
 from richpref.learning.acquisition import Acquisition, get_acquisition
-from richpref.learning.learner import EXACT_TIE, Observation, _run_seeds
+from richpref.learning.learner import (
+    EXACT_TIE,
+    Observation,
+    _run_seeds,
+    checked_answers,
+    next_queries,
+)
 from richpref.learning.observation import (
     ObservationModel,
-    check_answers,
     observation_log_likelihood,
 )
 from richpref.learning.scoring import Kernel, PoolScorer
@@ -313,15 +318,13 @@ class OnlineBetaLearner:
         Raises:
             RuntimeError: when every query of the pool has been asked.
         """
-        if self.asked.all(axis=1).any():
-            raise RuntimeError("the query pool is exhausted: every query has been asked.")
-        if self.acquisition.uses_scores:
-            queries = self._best_queries(self._masked_scores())
-        else:
-            unasked = [np.flatnonzero(~asked) for asked in self.asked]
-            queries = np.array([rng.choice(q) for rng, q in zip(self._rngs, unasked, strict=True)])
-        self._pending = queries.astype(np.int64)
-        return int(queries[0]) if not self._batched else self._pending.copy()
+        self._pending = next_queries(
+            self.acquisition,
+            self.asked,
+            self._rngs,
+            lambda: self._best_queries(self._masked_scores()),
+        )
+        return int(self._pending[0]) if not self._batched else self._pending.copy()
 
     # ------------------------------------------------------------------ updates
     def observe(self, choice, feature=None, query_index=None) -> None:
@@ -330,18 +333,15 @@ class OnlineBetaLearner:
         Args and errors as :meth:`Learner.observe`; an impossible answer leaves the belief
         unchanged.
         """
-        runs, shape = self.num_runs, (self.num_runs,)
-        if query_index is None:
-            if self._pending is None:
-                raise ValueError("no query is pending: call select() first or pass query_index=.")
-            queries = self._pending
-        else:
-            num_queries = self.delta_phi.shape[0]
-            queries = check_indices("query_index", np.reshape(query_index, -1), num_queries, shape)
-        if feature is not None:
-            feature = np.reshape(np.asarray(feature, dtype=object), -1)
-        choices, features = check_answers(
-            self.grid.models[0], np.reshape(choice, -1), feature, self.hypotheses.shape[1], shape
+        runs = self.num_runs
+        queries, choices, features = checked_answers(
+            self.grid.models[0],
+            self.delta_phi.shape,
+            self._pending,
+            choice,
+            feature,
+            query_index,
+            runs,
         )
         asked = self.delta_phi[queries]
         log_likelihood = np.stack(

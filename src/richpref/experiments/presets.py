@@ -40,9 +40,11 @@ SCALES = ("quick", "paper")
 TruthSource = Literal["hypotheses", "sphere", "cone"]
 """Where a preset's ground truths come from: the grid's truths, uniform on the sphere, or
 uniform on the part of it where each weight has the sign every hypothesis gives it."""
-SPHERE_PARTICLES = 500
-"""Particles of preset ``off_grid``'s particle arms: about the exact grid's time per step on the
-paper domain (``benchmarks/bench_particles.py``)."""
+SPHERE_PARTICLES = 250
+"""Particles of preset ``off_grid``'s particle arms: the most whose step is no slower than the
+exact grid's with oracle users on the paper domain (0.105 s vs 0.124 s; with noisy users the
+grid's step is 0.040 s and no particle count matches it: 250 take 0.102 s;
+``benchmarks/bench_particles.py``)."""
 BETA_FACTORS = (0.25, 0.5, 1.0, 2.0, 4.0)
 """The grid of the online-beta learners of preset ``beta_online``: the pilot's betas times these."""
 
@@ -319,8 +321,9 @@ def _presets() -> dict[str, Preset]:
             "off_grid",
             "Ground truths off the grid (uniform on the part of the sphere where each weight "
             "has the sign every hypothesis gives it), rich queries: the exact "
-            f"belief over the grid's hypotheses vs {SPHERE_PARTICLES} particles (about the "
-            "grid's time per step), for oracle users and for noisy ones at the pilot's betas. "
+            f"belief over the grid's hypotheses vs {SPHERE_PARTICLES} particles (the grid's "
+            "time per step with oracle users), for oracle users and for noisy ones at the "
+            "pilot's betas. "
             "The oracle users' learners model beta = "
             f"{big:g}: with the truth off the grid, an exact-oracle belief over a finite grid "
             "soon has no hypothesis left that agrees with every answer.",

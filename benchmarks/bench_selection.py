@@ -16,6 +16,10 @@ Each case runs in its own subprocess so that its thread count and peak memory ar
 * ``stream``: 8000 hypotheses x 4775 queries; one selection step with the table cached and
   one with the budget forced just below the table's size, so that the moments are streamed
   through the compiled kernel (and once through the NumPy kernel), all cores.
+* ``half``: is a half-precision table safe? The paper-size table's moments rounded to float16
+  and bfloat16 (and float32, for reference): the largest score error against float64 and how
+  often the best query changes, over the beliefs of 10 runs x 20 steps (noisy users); and the
+  time of one product from each (NumPy and JAX have no fast half-precision product here).
 * ``large``: 20000 hypotheses x 4775 queries with the default settings (the budget follows
   the free memory): table build and selection steps; then one streamed step
   (``memory_budget=0``).
@@ -233,10 +237,79 @@ def case_large(repeats: int, num_queries: int = 4775) -> dict:
     return out
 
 
+def case_half(repeats: int, num_runs: int = 10, steps: int = 20) -> dict:
+    import jax.numpy as jnp
+    import ml_dtypes
+    import numpy as np
+
+    from richpref.experiments.users import answer_batch, make_users
+    from richpref.learning import Learner, PoolScorer
+
+    hypotheses, delta_phi = _problem(2000)
+    model = _model()
+    exact = PoolScorer(hypotheses, delta_phi, model, "volume_removal", dtype=np.float64)
+    learner = Learner(None, None, model, scorer=exact, num_runs=num_runs)
+    users = make_users(model, hypotheses[np.arange(num_runs) * 97], seed=3)
+    beliefs = []
+    for _ in range(steps):
+        beliefs.append(learner.probabilities.copy())
+        queries = learner.select()
+        learner.observe(*answer_batch(users, delta_phi[queries]))
+    beliefs = np.concatenate(beliefs)  # (steps * runs, H)
+    table = exact._table  # (Q K, H) float64
+    k = exact.num_moments
+
+    def scores(t: np.ndarray) -> np.ndarray:
+        expected = (t.astype(np.float64) @ beliefs.T).T.reshape(len(beliefs), -1, k)
+        return exact.acquisition.score(model, expected)
+
+    reference = scores(table)
+    best = reference.argmax(axis=1)
+    out = {"beliefs": len(beliefs)}
+    for name, dtype in (
+        ("float32", np.float32),
+        ("float16", np.float16),
+        ("bfloat16", ml_dtypes.bfloat16),
+    ):
+        rounded = table.astype(dtype)
+        got = scores(rounded)
+        error = np.abs(got - reference).max(axis=1)
+        gap = np.sort(reference, axis=1)[:, -2:]
+        out[name] = {
+            "max_abs_score_error": float(error.max()),
+            "best_query_changed_fraction": float(np.mean(got.argmax(axis=1) != best)),
+            "queries_within_4x_error_of_best_median": float(
+                np.median(
+                    np.sum(reference >= reference.max(1, keepdims=True) - 4 * error[:, None], 1)
+                )
+            ),
+            "top_two_gap_median": float(np.median(gap[:, 1] - gap[:, 0])),
+        }
+    weights = beliefs[0].astype(np.float32)
+    t32 = table.astype(np.float32)
+    out["sgemv_float32_s"] = _median_time(lambda: t32 @ weights, repeats)
+    t16 = jnp.asarray(table.astype(np.float16))
+    w16 = jnp.asarray(weights)
+    product = jax_product(jnp)
+    product(t16, w16).block_until_ready()
+    out["jax_float16_product_s"] = _median_time(
+        lambda: product(t16, w16).block_until_ready(), repeats
+    )
+    return out
+
+
+def jax_product(jnp):
+    """A float16 table times float32 weights, accumulated in float32, compiled."""
+    import jax
+
+    return jax.jit(lambda t, w: jnp.dot(t, w.astype(t.dtype), preferred_element_type=jnp.float32))
+
+
 CASES = {
     "single": (case_single, "1"),
     "batch": (case_batch, None),
     "stream": (case_stream, None),
+    "half": (case_half, None),
     "large": (case_large, None),
 }
 

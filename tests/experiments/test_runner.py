@@ -237,6 +237,17 @@ def test_online_beta_arms_run_and_learn_beta(small_artifact):
     np.testing.assert_allclose(start.p_truth, 1 / domain.hypotheses.shape[0])
     asked = results[results.step > 0].groupby(["arm", "run"])["query"].nunique()
     assert (asked == TINY_SCALE.num_queries).all()
+    # the online arms record beta's posterior mean: the prior's at step 0, then it moves
+    assert results.beta_c_learned[~online].isna().all()
+    arm = next(a for a in preset.arms if a.beta_factors is not None)
+    grid = arm.beta_grid()
+    prior_mean = np.asarray(grid.prior) @ grid.betas
+    first = results[online & (results.step == 0).to_numpy()]
+    np.testing.assert_allclose(
+        first[["beta_c_learned", "beta_f_learned"]], [prior_mean] * len(first)
+    )
+    last = results[online & (results.step == TINY_SCALE.num_queries).to_numpy()]
+    assert not np.allclose(last.beta_c_learned, prior_mean[0])
 
 
 def test_beta_factors_are_validated_and_leave_other_arms_alone():

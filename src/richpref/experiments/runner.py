@@ -106,6 +106,8 @@ def _scorer(path: str, arm_learner, acquisition: str) -> PoolScorer:
     return PoolScorer(domain.hypotheses, domain.delta_phi, arm_learner, acquisition)
 
 
+LEARNED_BETAS = ("beta_c_learned", "beta_f_learned")
+"""Columns of an online-beta arm's results: the posterior means of beta_c and beta_f."""
 SPHERE_SEED = 20180305
 """Seeds the ground truths drawn on the sphere (with each truth's number): the same for every
 preset, domain and run, so every arm of a preset meets the same truths."""
@@ -232,6 +234,7 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
 
     num_runs, steps = len(truths), task.num_queries + 1
     measures = {name: np.empty((steps, num_runs)) for name in MEASURES}
+    learned = {name: np.empty((steps, num_runs)) for name in LEARNED_BETAS} if grid else {}
     queries = np.full((steps, num_runs), -1)
     choices = np.full((steps, num_runs), -1)
     features = np.full((steps, num_runs), NO_FEATURE)
@@ -247,6 +250,9 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
         )
         for name in MEASURES:
             measures[name][step] = values[name]
+        if learned:  # the online learner's posterior means of beta_c and beta_f
+            for column, values in zip(LEARNED_BETAS, learner.expected_betas.T, strict=True):
+                learned[column][step] = values
 
     record(0)
     for step in range(1, steps):
@@ -259,7 +265,8 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
         record(step)
 
     beliefs = _final_beliefs(task, learner.probabilities, domain.hypotheses, vectors)
-    return TaskResult(_table(task, domain, measures, queries, choices, features), beliefs)
+    table = _table(task, domain, {**measures, **learned}, queries, choices, features)
+    return TaskResult(table, beliefs)
 
 
 def _table(task: Task, domain, measures, queries, choices, features) -> pd.DataFrame:
@@ -275,7 +282,7 @@ def _table(task: Task, domain, measures, queries, choices, features) -> pd.DataF
             "truth": np.tile(truths, steps),
             "seed": np.tile(np.asarray(task.seeds), steps),
             "step": np.repeat(np.arange(steps), num_runs),
-            **{name: measures[name].ravel() for name in MEASURES},
+            **{name: values.ravel() for name, values in measures.items()},
             "query": queries.ravel(),
             "choice": choices.ravel(),
             "feature": features.ravel(),

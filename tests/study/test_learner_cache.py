@@ -202,3 +202,41 @@ def test_the_default_study_keeps_learners(make_study):
     token, _ = study.create_participant()
     answer_training(study, token)
     assert len(study.learner_cache) == 2  # both blocks' learners, each after its last answer
+
+
+ONLINE_BETA = StudyConfig(queries_per_block=6, validation_items=3, beta_factors=(0.5, 1, 2))
+
+
+def test_a_study_that_learns_beta_online(make_study):
+    """With beta_factors the blocks' learners are joint (beta, theta) learners: cached or
+    replayed, they choose what an OnlineBetaLearner built by hand over the study's queries does.
+    """
+    from richpref.learning import BetaGrid, OnlineBetaLearner
+
+    study = make_study(ONLINE_BETA)
+    rng = np.random.default_rng(7)
+    for block in BLOCKS:
+        answers = walk(study, block, 0, rng, ONLINE_BETA.queries_per_block)
+        assert isinstance(study.learner(block, answers), OnlineBetaLearner)
+        grid = BetaGrid.around(ONLINE_BETA.model(block), (0.5, 1, 2))
+        by_hand = OnlineBetaLearner(
+            study.domain.hypotheses, study.domain.delta_phi[study.queries], grid
+        )
+        position = {int(q): k for k, q in enumerate(study.queries)}
+        for answer in answers:
+            feature = None if answer.feature in (None, NO_FEATURE) else answer.feature
+            by_hand.observe(answer.choice, feature, query_index=position[answer.query_index])
+        assert study.next_query(block, answers, 0) == int(study.queries[by_hand.select()])
+        assert study.map_hypothesis(block, answers, 0) == int(np.argmax(by_hand.probabilities))
+    # the block model's own scorer is shared with its grid
+    assert study.scorers["rich"] in study.grid_scorers["rich"]
+
+
+def test_beta_factors_in_the_study_config():
+    text = ONLINE_BETA.to_json()
+    assert StudyConfig.from_json(text) == ONLINE_BETA
+    assert ONLINE_BETA.beta_factors == (0.5, 1.0, 2.0)
+    assert "beta_factors" not in StudyConfig().to_json()  # databases made before still match
+    assert StudyConfig().beta_grid("rich") is None
+    with pytest.raises(ValueError, match=r"beta_factors .*factors must be positive"):
+        StudyConfig(beta_factors=(0.0, 1.0))

@@ -12,6 +12,7 @@ import typer
 from rich.console import Console
 
 from richpref.driving.world import CAR_LENGTH
+from richpref.learning.online_beta import DEFAULT_FACTORS
 from richpref.study._learners import DEFAULT_CACHED_LEARNERS
 
 study_app = typer.Typer(
@@ -152,6 +153,12 @@ def serve(
         0, "--simulate", min=0, help="First fill the study with N simulated participants."
     ),
     run_server: bool = typer.Option(True, "--serve/--no-serve", help="Serve after --simulate."),
+    learn_beta: bool = typer.Option(
+        False,
+        "--learn-beta/--fixed-beta",
+        help="Learn each participant's beta online (a joint belief over beta = the pilot's x "
+        "0.25..4 and theta) instead of fixing the pilot's (the paper).",
+    ),
     cached_learners: int = typer.Option(
         DEFAULT_CACHED_LEARNERS,
         "--cached-learners",
@@ -181,6 +188,7 @@ def serve(
             acquisition=objective,
             min_separation=min_separation,
             seed=seed,
+            beta_factors=DEFAULT_FACTORS if learn_beta else None,
         )
         completion = Completion(completion_code, completion_url)
     except ValueError as error:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from richpref import paper
 from richpref.driving.perceptibility import PerceptibilityCriterion
 from richpref.driving.world import CAR_LENGTH
-from richpref.learning import ACQUISITIONS, ObservationModel
+from richpref.learning import ACQUISITIONS, BetaGrid, ObservationModel
 from richpref.study.answers import BLOCKS, Block
 
 FEATURE_LABELS = {
@@ -70,6 +70,10 @@ class StudyConfig:
             time at least this far apart (world units; default one car length); see
             :mod:`richpref.driving.perceptibility`.
         min_travel: ... and in which each user car travels at least this far (default 0).
+        beta_factors: ``None``: the learners model the participant with the block's betas,
+            fixed (the paper); else they learn the participant's beta online, over the block
+            model's betas times these factors (:class:`~richpref.learning.BetaGrid`, prior
+            log-normal around them; :class:`~richpref.learning.OnlineBetaLearner`).
         seed: the study's seed; each participant's sides, order and validation situations
             come from it and the participant's number.
     """
@@ -88,6 +92,7 @@ class StudyConfig:
     min_separation: float = CAR_LENGTH
     min_travel: float = 0.0
     seed: int = 0
+    beta_factors: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         for name in ("queries_per_block", "validation_items"):
@@ -103,6 +108,23 @@ class StudyConfig:
             raise ValueError(
                 f"acquisition must be one of {sorted(ACQUISITIONS)}, got {self.acquisition!r}."
             )
+        if self.beta_factors is not None:
+            object.__setattr__(self, "beta_factors", tuple(float(f) for f in self.beta_factors))
+            for block in BLOCKS:
+                self.beta_grid(block)  # validates the factors against both models
+
+    def beta_grid(self, block: Block) -> BetaGrid | None:
+        """The grid over the participant's beta in ``block``, or ``None`` for fixed betas.
+
+        Raises:
+            ValueError: for factors :meth:`BetaGrid.around` refuses.
+        """
+        if self.beta_factors is None:
+            return None
+        try:
+            return BetaGrid.around(self.model(block), self.beta_factors)
+        except ValueError as error:
+            raise ValueError(f"beta_factors ({block} block): {error}") from None
 
     def criterion(self) -> PerceptibilityCriterion:
         """Which pool queries the study may show."""
@@ -130,6 +152,8 @@ class StudyConfig:
         data = dataclasses.asdict(self)
         for key in ("comparison_model", "rich_model"):
             data[key] = {k: clean(v) for k, v in data[key].items()}
+        if data["beta_factors"] is None:  # as before the option: older databases still match
+            del data["beta_factors"]
         return json.dumps(data, sort_keys=True)
 
     @classmethod

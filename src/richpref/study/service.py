@@ -40,7 +40,7 @@ from richpref.driving import artifact
 from richpref.driving.perceptibility import DomainPaths, perceptible_queries
 from richpref.driving.pool import DomainConfig, DrivingDomain
 from richpref.driving.world import CAR_LENGTH, CAR_WIDTH, FEATURE_NAMES
-from richpref.learning import NO_FEATURE, Learner, PoolScorer
+from richpref.learning import NO_FEATURE, Learner, OnlineBetaLearner, PoolScorer
 from richpref.study._credentials import (
     check_admin_password,
     has_admin_password,
@@ -186,6 +186,20 @@ class Study:
                 self.config.model(block),
                 self.config.acquisition,
             )
+        self.grid_scorers: dict[Block, list[PoolScorer]] = {}
+        """Per block with online beta (``config.beta_factors``): one scorer per model of the
+        grid, the block model's own among them."""
+        for block in BLOCKS:
+            grid = self.config.beta_grid(block)
+            if grid is not None:
+                report(f"building the selection tables of the {block} block's beta grid")
+                own = self.scorers[block]
+                self.grid_scorers[block] = [
+                    own
+                    if model == own.model
+                    else PoolScorer(own.hypotheses, own.delta_phi, model, self.config.acquisition)
+                    for model in grid.models
+                ]
         self.learner_cache = LearnerCache(self._new_learner, cached_learners)
         """The learners kept between requests (not part of the study's state: see
         :mod:`~richpref.study._learners`)."""
@@ -245,7 +259,7 @@ class Study:
         return self._participants.answer_post(token, ratings, comment)
 
     # ---------------------------------------------------------------------- learners
-    def learner(self, block: Block, answers: Sequence) -> Learner:
+    def learner(self, block: Block, answers: Sequence) -> Learner | OnlineBetaLearner:
         """A new learner of ``block`` that has observed ``answers`` (in order): a replay.
 
         The learner's pool is the study's query set (:attr:`queries`): its query ``k`` is
@@ -271,8 +285,17 @@ class Study:
             for row in answers
         )
 
-    def _new_learner(self, block: Block) -> Learner:
+    def _new_learner(self, block: Block) -> Learner | OnlineBetaLearner:
         """A learner of ``block`` on the study's query set that has observed nothing."""
+        if block in self.grid_scorers:
+            own = self.scorers[block]
+            return OnlineBetaLearner(
+                own.hypotheses,
+                own.delta_phi,
+                self.config.beta_grid(block),
+                self.config.acquisition,
+                scorers=self.grid_scorers[block],
+            )
         return Learner(
             None,
             None,

@@ -60,10 +60,28 @@ def measures_figure(table: pd.DataFrame, arms: list[str] | None = None, title: s
             ax.fill_between(
                 rows["step"], rows["mean"] - rows["se"], rows["mean"] + rows["se"], alpha=0.2
             )
+        # Truths off the grid have no P(theta_GT); particle beliefs no regret.
+        missing = [a for a in arms if table.loc[table["arm"] == a, measure].isna().all()]
+        if missing:
+            text = "not measured: " + ", ".join(missing)
+            if len(missing) == len(arms):
+                text = "not measured (truths off the grid)" if measure == "p_truth" else text
+            ax.text(
+                0.5,
+                0.5,
+                text,
+                transform=ax.transAxes,
+                ha="center",
+                va="center",
+                fontsize=8,
+                color="grey",
+                wrap=True,
+            )
         ax.set_title(TITLES[measure])
         ax.set_xlabel("number of queries")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    measured = [i for i, m in enumerate(MEASURES) if table[m].notna().any()]
+    axes[measured[0] if measured else 0].legend(fontsize=8)
     if title:
         fig.suptitle(title)
     fig.tight_layout()

@@ -66,16 +66,16 @@ def measures_figure(table: pd.DataFrame, arms: list[str] | None = None, title: s
             text = "not measured: " + ", ".join(missing)
             if len(missing) == len(arms):
                 text = "not measured (truths off the grid)" if measure == "p_truth" else text
+            every = len(missing) == len(arms)  # centred; else along the top, above the data
             ax.text(
                 0.5,
-                0.5,
+                0.5 if every else 0.97,
                 text,
                 transform=ax.transAxes,
                 ha="center",
-                va="center",
-                fontsize=8,
+                va="center" if every else "top",
+                fontsize=7,
                 color="grey",
-                wrap=True,
             )
         ax.set_title(TITLES[measure])
         ax.set_xlabel("number of queries")

@@ -32,20 +32,24 @@ def as_float_array(name: str, value: object, ndim: int) -> np.ndarray:
     return array
 
 
-def check_hypotheses(hypotheses: object) -> np.ndarray:
+def check_hypotheses(hypotheses: object, name: str = "hypotheses") -> np.ndarray:
     """Validates a hypothesis set: shape ``(num_hypotheses, num_features)``, rows of unit norm.
+
+    Args:
+        hypotheses: the array.
+        name: what the messages call it (``"particles"`` for a particle belief's).
 
     Raises:
         ValueError: naming the first offending row.
     """
-    hypotheses = as_float_array("hypotheses", hypotheses, 2)
+    hypotheses = as_float_array(name, hypotheses, 2)
     if hypotheses.shape[0] == 0 or hypotheses.shape[1] == 0:
-        raise ValueError(f"hypotheses must be non-empty, got shape {hypotheses.shape}.")
+        raise ValueError(f"{name} must be non-empty, got shape {hypotheses.shape}.")
     norms = np.linalg.norm(hypotheses, axis=1)
     bad = np.flatnonzero(np.abs(norms - 1.0) > UNIT_NORM_TOL)
     if bad.size:
         raise ValueError(
-            f"hypotheses must have unit norm; row {bad[0]} has norm {norms[bad[0]]:.6g} "
+            f"{name} must have unit norm; row {bad[0]} has norm {norms[bad[0]]:.6g} "
             f"({bad.size} rows in all). Divide each row by its norm first."
         )
     return hypotheses

@@ -45,7 +45,56 @@ class Observation:
     features: np.ndarray
 
 
-class Learner:
+class BatchedRuns:
+    """What learners advancing a batch of runs share: run counts and query selection.
+
+    A subclass sets ``acquisition``, ``asked`` (``(num_runs, num_queries)`` booleans),
+    ``history``, ``_rngs`` (each run's random stream), ``_batched`` and ``_pending``, and
+    defines ``_masked_scores()`` ``(num_runs, num_queries)`` and ``_best_queries(scores)``
+    ``(num_runs,)``.
+    """
+
+    acquisition: Acquisition
+    asked: np.ndarray
+    history: list
+
+    @property
+    def num_runs(self) -> int:
+        """Number of runs in the batch (1 when unbatched)."""
+        return self.asked.shape[0]
+
+    @property
+    def num_observed(self) -> int:
+        """Number of answers observed so far in each run."""
+        return len(self.history)
+
+    def _out(self, array: np.ndarray):
+        return array if self._batched else array[0]
+
+    def select(self) -> int | np.ndarray:
+        """Chooses the next query of each run; it is the one :meth:`observe` expects next.
+
+        The best-scoring query not yet asked in each run, or for an acquisition without
+        scores (``"random"``) a uniform draw among those with the run's own stream.
+
+        Returns:
+            A query index (unbatched) or an array of shape ``(num_runs,)``.
+
+        Raises:
+            RuntimeError: when every query of the pool has been asked.
+        """
+        if self.asked.all(axis=1).any():
+            raise RuntimeError("the query pool is exhausted: every query has been asked.")
+        if self.acquisition.uses_scores:
+            queries = self._best_queries(self._masked_scores())
+        else:
+            unasked = [np.flatnonzero(~row) for row in self.asked]
+            queries = [rng.choice(q) for rng, q in zip(self._rngs, unasked, strict=True)]
+        self._pending = np.asarray(queries, dtype=np.int64)
+        return int(self._pending[0]) if not self._batched else self._pending.copy()
+
+
+class Learner(BatchedRuns):
     """An active learner over a finite hypothesis set and query pool.
 
     Args:
@@ -159,22 +208,9 @@ class Learner:
             )
 
     @property
-    def num_runs(self) -> int:
-        """Number of runs in the batch (1 when unbatched)."""
-        return self.log_belief.shape[0]
-
-    @property
-    def num_observed(self) -> int:
-        """Number of answers observed so far in each run."""
-        return len(self.history)
-
-    @property
     def probabilities(self) -> np.ndarray:
         """The belief, shape ``(num_hypotheses,)`` or ``(num_runs, num_hypotheses)``."""
         return self._out(belief_lib.probabilities(self.log_belief))
-
-    def _out(self, array: np.ndarray):
-        return array if self._batched else array[0]
 
     def scores(self) -> np.ndarray:
         """The acquisition's score of every query under the current belief.
@@ -208,23 +244,6 @@ class Learner:
                 peak = exact.max()
                 best[run] = candidates[np.argmax(exact >= peak - EXACT_TIE * max(1.0, abs(peak)))]
         return best
-
-    def select(self) -> int | np.ndarray:
-        """Chooses the next query of each run; it is the one :meth:`observe` expects next.
-
-        Returns:
-            A query index (unbatched) or an array of shape ``(num_runs,)``.
-
-        Raises:
-            RuntimeError: when every query of the pool has been asked.
-        """
-        self._pending = next_queries(
-            self.acquisition,
-            self.asked,
-            self._rngs,
-            lambda: self._best_queries(self._masked_scores()),
-        )
-        return int(self._pending[0]) if not self._batched else self._pending.copy()
 
     def observe(self, choice, feature=None, query_index=None) -> None:
         """Updates the belief with answers (eq. 2, by :func:`~richpref.learning.belief.replay`).
@@ -261,29 +280,6 @@ class Learner:
         self.asked[np.arange(runs), queries] = True
         self.history.append(Observation(queries.copy(), choices, features))
         self._pending = None
-
-
-def next_queries(acquisition: Acquisition, asked: np.ndarray, rngs, best) -> np.ndarray:
-    """The queries a learner asks next: ``best()`` if the acquisition scores, else random ones.
-
-    Args:
-        acquisition: the objective.
-        asked: which queries each run has been asked, ``(num_runs, num_queries)``.
-        rngs: each run's random stream (for ``"random"``: a uniform draw among the unasked).
-        best: returns each run's best query, ``(num_runs,)``; called only when scoring.
-
-    Returns:
-        int64 ``(num_runs,)``.
-
-    Raises:
-        RuntimeError: when every query of the pool has been asked.
-    """
-    if asked.all(axis=1).any():
-        raise RuntimeError("the query pool is exhausted: every query has been asked.")
-    if acquisition.uses_scores:
-        return np.asarray(best()).astype(np.int64)
-    unasked = [np.flatnonzero(~row) for row in asked]
-    return np.array([rng.choice(q) for rng, q in zip(rngs, unasked, strict=True)], np.int64)
 
 
 def checked_answers(

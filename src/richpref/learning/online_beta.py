@@ -46,10 +46,10 @@ from richpref.learning._validation import check_delta_phi, check_hypotheses
 from richpref.learning.acquisition import Acquisition, get_acquisition
 from richpref.learning.learner import (
     EXACT_TIE,
+    BatchedRuns,
     Observation,
     _run_seeds,
     checked_answers,
-    next_queries,
 )
 from richpref.learning.observation import (
     ObservationModel,
@@ -144,7 +144,7 @@ class BetaGrid:
         return np.array([(m.beta_c, m.beta_f) for m in self.models])
 
 
-class OnlineBetaLearner:
+class OnlineBetaLearner(BatchedRuns):
     """An active learner over a joint belief on (beta, theta): a Learner that learns beta too.
 
     Args:
@@ -245,19 +245,6 @@ class OnlineBetaLearner:
 
     # ------------------------------------------------------------------ the belief
     @property
-    def num_runs(self) -> int:
-        """Number of runs in the batch (1 when unbatched)."""
-        return self.log_belief.shape[0]
-
-    @property
-    def num_observed(self) -> int:
-        """Number of answers observed so far in each run."""
-        return len(self.history)
-
-    def _out(self, array: np.ndarray):
-        return array if self._batched else array[0]
-
-    @property
     def joint_probabilities(self) -> np.ndarray:
         """``b(beta_b, theta)``, shape ``(B, num_hypotheses)`` or ``(num_runs, B, H)``."""
         return self._out(np.exp(self.log_belief))
@@ -311,20 +298,6 @@ class OnlineBetaLearner:
                 peak = exact.max()
                 best[run] = candidates[np.argmax(exact >= peak - EXACT_TIE * max(1.0, abs(peak)))]
         return best
-
-    def select(self) -> int | np.ndarray:
-        """Chooses the next query of each run (see :meth:`Learner.select`).
-
-        Raises:
-            RuntimeError: when every query of the pool has been asked.
-        """
-        self._pending = next_queries(
-            self.acquisition,
-            self.asked,
-            self._rngs,
-            lambda: self._best_queries(self._masked_scores()),
-        )
-        return int(self._pending[0]) if not self._batched else self._pending.copy()
 
     # ------------------------------------------------------------------ updates
     def observe(self, choice, feature=None, query_index=None) -> None:

@@ -50,9 +50,9 @@ import numpy as np
 from richpref.learning import belief as belief_lib
 from richpref.learning._math import logsumexp
 from richpref.learning._validation import (
-    UNIT_NORM_TOL,
     as_float_array,
     check_delta_phi,
+    check_hypotheses,
     check_indices,
 )
 from richpref.learning.acquisition import Acquisition, get_acquisition
@@ -259,16 +259,7 @@ def from_particles(particles: np.ndarray, config: ParticleConfig | None = None) 
             unit norm.
     """
     config = config or ParticleConfig()
-    particles = as_float_array("particles", particles, 2)
-    if particles.shape[0] < 1 or particles.shape[1] < 1:
-        raise ValueError(f"particles must be non-empty, got shape {particles.shape}.")
-    norms = np.linalg.norm(particles, axis=1)
-    bad = np.flatnonzero(np.abs(norms - 1.0) > UNIT_NORM_TOL)
-    if bad.size:
-        raise ValueError(
-            f"particles must have unit norm; row {bad[0]} has norm {norms[bad[0]]:.6g} "
-            f"({bad.size} rows in all). Divide each row by its norm first."
-        )
+    particles = check_hypotheses(particles, "particles")
     num = particles.shape[0]
     return ParticleBelief(
         particles=particles.copy(),

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from richpref.learning.particles import sample_sphere
+
 
 @dataclass(frozen=True)
 class ToyDomain:
@@ -34,12 +36,6 @@ class ToyDomain:
     def num_features(self) -> int:
         """Number of features."""
         return self.hypotheses.shape[1]
-
-
-def sample_sphere(num: int, dim: int, rng: np.random.Generator) -> np.ndarray:
-    """``num`` points drawn uniformly on the unit sphere in ``dim`` dimensions, ``(num, dim)``."""
-    points = rng.normal(size=(num, dim))
-    return points / np.linalg.norm(points, axis=1, keepdims=True)
 
 
 def make_toy_domain(
@@ -67,7 +63,7 @@ def make_toy_domain(
         The domain; its pool has ``num_train_envs * C * (C - 1) / 2`` queries.
     """
     rng = np.random.default_rng(seed)
-    hypotheses = sample_sphere(num_hypotheses, num_features, rng)
+    hypotheses = sample_sphere(num_hypotheses, num_features, rng=rng)
     train = rng.normal(size=(num_train_envs, candidates_per_env, num_features))
     first, second = np.triu_indices(candidates_per_env, k=1)
     delta_phi = (train[:, first] - train[:, second]).reshape(-1, num_features)

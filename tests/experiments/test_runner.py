@@ -314,15 +314,15 @@ def test_truths_off_the_grid_with_grid_and_particle_beliefs(small_artifact):
 
 def test_grid_truth_measures_are_all_measures(small_artifact, noisy_preset):
     """The runner's measures for truths of the grid are exactly all_measures'."""
-    from richpref.experiments.runner import _measures
     from richpref.learning import all_measures
+    from richpref.learning.metrics import truth_measures
 
     domain, _ = small_artifact
     rng = np.random.default_rng(0)
     probs = rng.dirichlet(np.ones(domain.hypotheses.shape[0]), size=3)
     truths = domain.truths[:3]
     expected = all_measures(probs, domain.hypotheses, truths, domain.test_features)
-    got = _measures(
+    got = truth_measures(
         probs,
         domain.hypotheses,
         domain.hypotheses[truths],

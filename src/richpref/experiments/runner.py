@@ -23,7 +23,7 @@ from richpref.driving.pool import DrivingDomain
 from richpref.experiments.presets import Arm, stable_hash
 from richpref.experiments.users import SimulatedUser, answer_batch
 from richpref.learning import NO_FEATURE, Learner, OnlineBetaLearner, ParticleLearner, PoolScorer
-from richpref.learning.metrics import close_mass, map_alignment, probability_of_truth, regret
+from richpref.learning.metrics import close_mass, truth_measures
 from richpref.paper import MEASURES
 from richpref.toy import ToyDomain
 
@@ -159,29 +159,6 @@ def truth_test_features(domain, truths: np.ndarray) -> np.ndarray:
     return domain.test_features[rewards.argmax(axis=1), situations]
 
 
-def _measures(probs, hypotheses, truths, truth_index, test_features, truth_features) -> dict:
-    """The four measures of beliefs ``(R, H)`` over ``hypotheses`` for truths ``(R, d)``.
-
-    What :func:`~richpref.learning.all_measures` gives for truths of the grid; P(theta_GT)
-    is NaN for truths off it (``truth_index`` None), regret NaN without ``test_features``.
-    """
-    out = {
-        "p_truth": (
-            np.full(len(truths), np.nan)
-            if truth_index is None
-            else probability_of_truth(probs, truth_index)
-        ),
-        "close_mass": close_mass(probs, hypotheses, truths),
-        "map_alignment": map_alignment(probs, hypotheses, truths),
-        "regret": (
-            np.full(len(truths), np.nan)
-            if test_features is None
-            else regret(probs, test_features, truths, truth_features)
-        ),
-    }
-    return out
-
-
 def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> TaskResult:
     """Runs a task and returns its tidy results.
 
@@ -240,7 +217,7 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
     features = np.full((steps, num_runs), NO_FEATURE)
 
     def record(step: int) -> None:
-        values = _measures(
+        values = truth_measures(
             learner.probabilities,
             domain.hypotheses,
             vectors,

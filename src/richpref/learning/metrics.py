@@ -93,6 +93,45 @@ def regret(
     return np.mean(np.maximum(loss, 0.0), axis=-1)
 
 
+def truth_measures(
+    belief_probs: np.ndarray,
+    hypotheses: np.ndarray,
+    truth: np.ndarray,
+    truth_index: np.ndarray | None = None,
+    test_features: np.ndarray | None = None,
+    truth_features: np.ndarray | None = None,
+) -> dict[str, np.ndarray]:
+    """All four measures for ground truths given as vectors, on the grid or off it.
+
+    Args:
+        belief_probs: shape ``(..., num_hypotheses)``.
+        hypotheses: shape ``(num_hypotheses, num_features)``.
+        truth: theta_GT, shape ``(..., num_features)``.
+        truth_index: the truths' indices in ``hypotheses``, shape ``(...)``; ``None`` for
+            truths that are no hypothesis (P(theta_GT) is then NaN).
+        test_features: as :func:`regret` takes them; ``None``: regret is NaN.
+        truth_features: Phi_e(theta_GT), shape ``(..., num_test_envs, num_features)``.
+
+    Returns:
+        ``{"p_truth", "close_mass", "map_alignment", "regret"}``, each of shape ``(...)``.
+    """
+    shape = np.shape(belief_probs)[:-1]
+    return {
+        "p_truth": (
+            np.full(shape, np.nan)
+            if truth_index is None
+            else probability_of_truth(belief_probs, truth_index)
+        ),
+        "close_mass": close_mass(belief_probs, hypotheses, truth),
+        "map_alignment": map_alignment(belief_probs, hypotheses, truth),
+        "regret": (
+            np.full(shape, np.nan)
+            if test_features is None
+            else regret(belief_probs, test_features, truth, truth_features)
+        ),
+    }
+
+
 def all_measures(
     belief_probs: np.ndarray,
     hypotheses: np.ndarray,
@@ -113,12 +152,15 @@ def all_measures(
         arrays for a batch of beliefs, plain floats for one.
     """
     truth_index = np.asarray(truth_index)
-    truth = hypotheses[truth_index]
-    out = {
-        "p_truth": probability_of_truth(belief_probs, truth_index),
-        "close_mass": close_mass(belief_probs, hypotheses, truth),
-        "map_alignment": map_alignment(belief_probs, hypotheses, truth),
-    }
-    if test_features is not None:
-        out["regret"] = regret(belief_probs, test_features, truth, test_features[truth_index])
+    truth_features = None if test_features is None else test_features[truth_index]
+    out = truth_measures(
+        belief_probs,
+        hypotheses,
+        hypotheses[truth_index],
+        truth_index,
+        test_features,
+        truth_features,
+    )
+    if test_features is None:
+        del out["regret"]
     return {name: float(value) if np.ndim(value) == 0 else value for name, value in out.items()}

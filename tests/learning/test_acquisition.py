@@ -22,7 +22,7 @@ from richpref.learning import (
 )
 
 from . import reference as ref
-from .conftest import ALL_MODELS, MODELS, make_problem, unit_rows
+from .conftest import ALL_MODELS, MODELS, SIZES, make_problem, unit_rows
 
 TOL = 1e-9
 
@@ -306,3 +306,74 @@ def test_score_queries_equals_pool_scorer(problem, any_model):
             problem.hypotheses, problem.delta_phi, any_model, name, dtype=np.float64
         )
         np.testing.assert_allclose(scorer.scores(beliefs), direct, rtol=0, atol=1e-13)
+
+
+# ---------------------------------------------------------------- traced by JAX (synthesis)
+
+FINITE = {name: m for name, m in ALL_MODELS.items() if math.isfinite(m.beta_c + m.beta_f)}
+SMOOTH = ("volume_removal", "information_gain", "disagreement")
+
+
+def _reference_score(name, model, problem, dphi):
+    if name == "disagreement":
+        return ref.disagreement(model, problem.hyp_lists(), problem.belief.tolist(), dphi)
+    if name == "skip_volume_removal":
+        return ref.skip_volume_removal(model, problem.hyp_lists(), problem.belief.tolist(), dphi)
+    function = getattr(ref, name)
+    return function(model, problem.hyp_lists(), problem.belief.tolist(), dphi)
+
+
+CASES = [(n, m) for m in sorted(FINITE) for n in SMOOTH] + [
+    ("skip_volume_removal", m) for m in sorted(FINITE) if FINITE[m].epsilon is not None
+]
+
+
+@pytest.mark.parametrize(("name", "model_name"), CASES)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_jax_traced_objective_equals_the_reference(seed, name, model_name):
+    # The objective synthesis ascends is score_queries itself, traced with jax.numpy in
+    # float32: it agrees with the literal loops over (theta, answers) to float32 rounding.
+    jnp = pytest.importorskip("jax.numpy")
+    model = FINITE[model_name]
+    problem = make_problem(3000 + seed, *SIZES[seed + 1])
+    traced = np.asarray(
+        score_queries(
+            name,
+            model,
+            jnp.asarray(problem.hypotheses, jnp.float32),
+            jnp.asarray(problem.delta_phi, jnp.float32),
+            jnp.asarray(problem.belief, jnp.float32),
+            xp=jnp,
+        )
+    )
+    for q, dphi in enumerate(problem.delta_phi.tolist()):
+        expected = _reference_score(name, model, problem, dphi)
+        assert traced[q] == pytest.approx(expected, rel=2e-5, abs=2e-6)
+
+
+@pytest.mark.parametrize("name", SMOOTH)
+@pytest.mark.parametrize(
+    "model_name", ["comparison", "rich-magnitude", "rich-signed", "rich-paper"]
+)
+def test_jax_objective_gradient_matches_finite_differences(name, model_name):
+    # The gradient synthesis follows, in float64, against central differences of the NumPy
+    # objective (the learner's own), for every query of a random problem at once.
+    jax = pytest.importorskip("jax")
+    jnp = jax.numpy
+    model = MODELS[model_name]
+    problem = make_problem(2024, 10, 4, 12)
+    with jax.enable_x64(True):
+        hypotheses, belief = jnp.asarray(problem.hypotheses), jnp.asarray(problem.belief)
+
+        def objective(dphi):
+            return score_queries(name, model, hypotheses, dphi[None], belief, xp=jnp)[0]
+
+        gradient = jax.jit(jax.vmap(jax.grad(objective)))(jnp.asarray(problem.delta_phi))
+        gradient = np.asarray(gradient)
+    step = 1e-6
+    for i in range(problem.num_features):
+        e = np.zeros(problem.num_features)
+        e[i] = step
+        up = score_queries(name, model, problem.hypotheses, problem.delta_phi + e, problem.belief)
+        down = score_queries(name, model, problem.hypotheses, problem.delta_phi - e, problem.belief)
+        np.testing.assert_allclose(gradient[:, i], (up - down) / (2 * step), rtol=1e-5, atol=1e-8)

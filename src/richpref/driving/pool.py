@@ -232,6 +232,41 @@ class DrivingDomain:
     test_features: np.ndarray
     test_controls: np.ndarray
 
+    @property
+    def delta_scale(self) -> np.ndarray:
+        """What each raw feature difference is divided by before normalisation, ``(7,)``.
+
+        :attr:`scale` itself, or :data:`~richpref.authors.AUTHORS_DELTA_SCALES` for
+        ``units="authors"``.
+        """
+        if self.config.units == "authors":
+            return np.array(AUTHORS_DELTA_SCALES)
+        return self.scale
+
+    def query_delta(self, features_a: np.ndarray, features_b: np.ndarray) -> np.ndarray:
+        """The learner's ``delta_phi`` of trajectory pairs that need not be in the pool.
+
+        The pool's own recipe: ``(Phi_A - Phi_B) / delta_scale``, then divided by its norm
+        (``"unit"``), by ``max(1, norm)`` (``"clip"``) or by the pool's largest norm
+        :attr:`norm` (``"max"``).
+
+        Args:
+            features_a: raw Phi of trajectories A, ``(N, 7)``.
+            features_b: raw Phi of trajectories B, ``(N, 7)``.
+
+        Returns:
+            ``(N, 7)``; rows of zero difference stay zero.
+        """
+        raw = np.asarray(features_a, np.float64) - np.asarray(features_b, np.float64)
+        raw = raw / self.delta_scale
+        norms = np.linalg.norm(raw, axis=1)
+        divisor = {
+            "unit": norms,
+            "clip": np.maximum(1.0, norms),
+            "max": np.full_like(norms, self.norm),
+        }[self.config.delta_normalization]
+        return raw / np.where(divisor > 0, divisor, 1.0)[:, None]
+
     def query_controls(self, query: int) -> tuple[np.ndarray, np.ndarray]:
         """Controls of trajectories A and B of a query, each ``(T, 2)``."""
         env, (a, b) = self.query_env[query], self.query_pair[query]

@@ -78,8 +78,12 @@ class Acquisition:
         """
         raise NotImplementedError
 
-    def score(self, model: ObservationModel, expected: np.ndarray) -> np.ndarray:
-        """Scores from belief-expected moments ``(..., num_queries, K)``; ``(..., num_queries)``."""
+    def score(self, model: ObservationModel, expected: np.ndarray, xp=np) -> np.ndarray:
+        """Scores from belief-expected moments ``(..., num_queries, K)``; ``(..., num_queries)``.
+
+        ``xp=jax.numpy`` traces it (differentiably: :mod:`richpref.driving.synthesis` ascends
+        its gradient).
+        """
         raise NotImplementedError
 
 
@@ -130,9 +134,9 @@ class VolumeRemoval(Acquisition):
         """See :meth:`Acquisition.moments`."""
         return _flat(answer_probabilities(model, hypotheses, delta_phi, xp)[0])
 
-    def score(self, model, expected):
+    def score(self, model, expected, xp=np):
         """See :meth:`Acquisition.score`."""
-        return np.sum(expected * (1.0 - expected), axis=-1)
+        return xp.sum(expected * (1.0 - expected), axis=-1)
 
 
 @dataclass(frozen=True)
@@ -187,7 +191,7 @@ class SkipAwareVolumeRemoval(Acquisition):
         answered = (1.0 - skip)[..., None] * p
         return xp.concatenate([_flat(p), _flat(answered), skip * p.sum(axis=-1)], axis=-1)
 
-    def score(self, model, expected):
+    def score(self, model, expected, xp=np):
         """See :meth:`Acquisition.score`."""
         num_features = (expected.shape[-1] - 2) // 4
         n = 2 * num_features
@@ -195,7 +199,7 @@ class SkipAwareVolumeRemoval(Acquisition):
         answered = expected[..., n : 2 * n]
         skipped = expected[..., 2 * n :]
         p_choice_bar = p_bar.reshape(*p_bar.shape[:-1], 2, num_features).sum(axis=-1)
-        return np.sum(skipped * (1.0 - p_choice_bar), axis=-1) + np.sum(
+        return xp.sum(skipped * (1.0 - p_choice_bar), axis=-1) + xp.sum(
             answered * (1.0 - p_bar), axis=-1
         )
 
@@ -272,10 +276,10 @@ class AuthorsCodeSkipVolumeRemoval(Acquisition):
         kept = 1.0 - delta
         return xp.concatenate([delta * z, kept * z, kept * (num_features - z)], axis=-1)
 
-    def score(self, model, expected):
+    def score(self, model, expected, xp=np):
         """See :meth:`Acquisition.score`."""
         skipped = expected[..., 0] * expected[..., 1]
-        return skipped + np.sum(expected[..., 2:4] * expected[..., 4:6], axis=-1)
+        return skipped + xp.sum(expected[..., 2:4] * expected[..., 4:6], axis=-1)
 
 
 @dataclass(frozen=True)
@@ -333,9 +337,9 @@ class InformationGain(Acquisition):
         own_entropy = _entropy_terms(answers, xp).sum(axis=-1, keepdims=True)
         return xp.concatenate([answers, own_entropy], axis=-1)
 
-    def score(self, model, expected):
+    def score(self, model, expected, xp=np):
         """See :meth:`Acquisition.score`."""
-        return _entropy_terms(expected[..., :-1]).sum(axis=-1) - expected[..., -1]
+        return _entropy_terms(expected[..., :-1], xp).sum(axis=-1) - expected[..., -1]
 
 
 @dataclass(frozen=True)
@@ -394,10 +398,10 @@ class Disagreement(Acquisition):
         p = _flat(answer_probabilities(model, hypotheses, delta_phi, xp)[0])
         return xp.concatenate([p, xp.sum(p * p, axis=-1, keepdims=True)], axis=-1)
 
-    def score(self, model, expected):
+    def score(self, model, expected, xp=np):
         """See :meth:`Acquisition.score`."""
         p_bar = expected[..., :-1]
-        return expected[..., -1] - np.sum(p_bar * p_bar, axis=-1)
+        return expected[..., -1] - xp.sum(p_bar * p_bar, axis=-1)
 
 
 @dataclass(frozen=True)
@@ -437,9 +441,9 @@ class RandomSelection(Acquisition):
         """See :meth:`Acquisition.moments`."""
         return xp.zeros((hypotheses.shape[0], delta_phi.shape[0], 0))
 
-    def score(self, model, expected):
+    def score(self, model, expected, xp=np):
         """See :meth:`Acquisition.score`."""
-        return np.zeros(expected.shape[:-1])
+        return xp.zeros(expected.shape[:-1])
 
 
 ACQUISITIONS: dict[str, type[Acquisition]] = {
@@ -476,8 +480,14 @@ def score_queries(
     hypotheses: np.ndarray,
     delta_phi: np.ndarray,
     belief_probs: np.ndarray,
+    xp=np,
 ) -> np.ndarray:
-    """Scores every query for every belief, directly (no caching; float64).
+    """Scores every query for every belief, directly (no caching; float64 with NumPy).
+
+    With ``xp=jax.numpy`` the same code is traced by JAX (float32 unless x64 is enabled), a
+    differentiable function of ``delta_phi`` for finite betas: query synthesis
+    (:mod:`richpref.driving.synthesis`) ascends its gradient. An oracle's objective (infinite
+    betas) is piecewise constant in ``delta_phi``: its gradient is zero almost everywhere.
 
     Args:
         acquisition: an :class:`Acquisition` or its name.
@@ -485,12 +495,13 @@ def score_queries(
         hypotheses: shape ``(num_hypotheses, num_features)``.
         delta_phi: shape ``(num_queries, num_features)``.
         belief_probs: shape ``(..., num_hypotheses)``.
+        xp: the array module (``numpy``, or ``jax.numpy`` to trace or differentiate).
 
     Returns:
         Shape ``(..., num_queries)``; higher is better.
     """
     acquisition = get_acquisition(acquisition)
     acquisition.check(model)
-    moments = acquisition.moments(model, hypotheses, delta_phi)
-    expected = np.einsum("...h,hqk->...qk", belief_probs, moments)
-    return acquisition.score(model, expected)
+    moments = acquisition.moments(model, hypotheses, delta_phi, xp)
+    expected = xp.einsum("...h,hqk->...qk", belief_probs, moments)
+    return acquisition.score(model, expected, xp)

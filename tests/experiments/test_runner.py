@@ -346,3 +346,71 @@ def test_particle_arms_are_validated():
             Arm("x", noisy, noisy, num_particles=bad)
     with pytest.raises(ValueError, match="truths must be 'hypotheses', 'sphere' or 'cone'"):
         Preset("p", "d", (Arm("x", noisy, noisy),), {"quick": Scale(1, 1)}, truths="cube")
+
+
+def _fast_synthesis_preset(name: str):
+    """A synthesis preset with fast settings (few Adam steps): same arms, same pairing."""
+    from richpref.driving.synthesis import SynthesisConfig
+
+    preset = get_preset(name)
+    fast = SynthesisConfig(steps=8, pool_starts=2, random_starts=2)
+    arms = tuple(
+        dataclasses.replace(arm, synthesis=fast) if arm.synthesis is not None else arm
+        for arm in preset.arms
+    )
+    return dataclasses.replace(preset, arms=arms)
+
+
+def test_synthesis_arms_run_and_never_ask_below_the_pool(small_artifact):
+    domain, directory = small_artifact
+    preset = _fast_synthesis_preset("synthesis_noisy")
+    assert len(preset.arms) == 8
+    synthesising = [a for a in preset.arms if a.synthesis is not None]
+    assert {a.name for a in synthesising} == {
+        f"{q}{s}-synthesised" for q in ("comparison", "rich") for s in ("", "-information_gain")
+    }
+    rich = next(a for a in synthesising if a.name == "rich-information_gain-synthesised")
+    scale = dataclasses.replace(TINY_SCALE, num_queries=3)
+    (task,) = make_tasks(dataclasses.replace(preset, arms=(rich,)), scale, domain, directory)
+    table = execute(task).measures
+    assert (table.queries == "synthesised").all()
+    asked = table[table.step > 0]
+    assert (asked.objective >= asked.pool_objective).all()
+    assert set(asked.synthesised) <= {0.0, 1.0} and asked.synthesised.mean() > 0
+    assert ((asked["query"] == -1) == (asked.synthesised == 1)).all()
+    assert (asked.synthesis_seconds > 0).all()
+    assert table[table.step == 0][["objective", "synthesised"]].isna().all().all()
+    assert table[list(MEASURES)].notna().all().all() and (table.regret >= 0).all()
+    # a run does not depend on its batch, and the same seeds give the same numbers
+    apart = make_tasks(
+        dataclasses.replace(preset, arms=(rich,)), scale, domain, directory, runs_per_task=1
+    )
+    alone = pd.concat([execute(t).measures for t in apart])
+    columns = ["truth", "seed", "step", *MEASURES, "objective", "query", "choice", "feature"]
+    key = ["truth", "seed", "step"]
+    together, alone = (d[columns].sort_values(key, ignore_index=True) for d in (table, alone))
+    pd.testing.assert_frame_equal(together, alone, check_exact=False, rtol=1e-12)
+
+
+def test_synthesis_arms_are_validated_and_leave_other_arms_alone(small_domain):
+    from richpref.driving.synthesis import SynthesisConfig
+    from richpref.experiments.presets import Arm
+    from richpref.experiments.runner import Task, arm_hash
+    from richpref.learning import ObservationModel
+    from richpref.toy import make_toy_domain
+
+    noisy = ObservationModel("rich", beta_c=5.0, beta_f=2.0)
+    plain, synth = Arm("x", noisy, noisy), Arm("x", noisy, noisy, synthesis=SynthesisConfig())
+    assert "queries" not in plain.describe() and synth.describe()["queries"] == "synthesised"
+    assert arm_hash(plain) != arm_hash(synth)
+    assert arm_hash(synth) != arm_hash(Arm("x", noisy, noisy, synthesis=SynthesisConfig(steps=10)))
+    with pytest.raises(ValueError, match="random selection has nothing"):
+        Arm("x", noisy, noisy, "random", synthesis=SynthesisConfig())
+    with pytest.raises(ValueError, match="not built"):
+        Arm("x", noisy, noisy, num_particles=10, synthesis=SynthesisConfig())
+    with pytest.raises(TypeError, match="SynthesisConfig"):
+        Arm("x", noisy, noisy, synthesis={"steps": 3})
+    toy = make_toy_domain()
+    task = Task("p", synth, (int(toy.truths[0]),), (0,), 2, "unused", "h")
+    with pytest.raises(ValueError, match="driving simulator"):
+        execute(task, domain=toy)

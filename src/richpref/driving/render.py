@@ -3,6 +3,10 @@
 The road runs up the page (+y); x grows to the right, so the right lane is on the right.
 Trajectory A is blue, B orange; dots mark each time step, numbered, and the other car's path
 is grey. The GIF animates the three cars step by step.
+
+A query is a pool query (its index) or a :class:`~richpref.driving.synthesis.SynthesizedQuery`;
+either becomes three explicit paths (:func:`query_paths`), which :func:`paths_figure` and
+:func:`paths_gif` draw.
 """
 
 from __future__ import annotations
@@ -16,9 +20,13 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from richpref.driving.pool import DrivingDomain
-from richpref.driving.world import World
+from richpref.driving.synthesis import SynthesizedQuery
+from richpref.driving.world import CAR_LENGTH, CAR_WIDTH, World
 
 COLORS = {"A": "#1f77b4", "B": "#ff7f0e", "other": "#7f7f7f"}
+
+Query = int | SynthesizedQuery
+"""A pool query's index, or a synthesised query."""
 
 
 def _road(ax, world: World, y_range: tuple[float, float]) -> None:
@@ -36,9 +44,6 @@ def _road(ax, world: World, y_range: tuple[float, float]) -> None:
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
-
-
-CAR_LENGTH, CAR_WIDTH = 0.09, 0.045
 
 
 def _car(ax, state: np.ndarray, color: str, world: World, label: str | None = None):
@@ -59,27 +64,85 @@ def _car(ax, state: np.ndarray, color: str, world: World, label: str | None = No
     return patch
 
 
-def _canvas(domain: DrivingDomain, query: int):
-    """The figure with the road drawn, and the three paths (start included), each ``(T+1, 4)``."""
-    env = domain.query_env[query]
-    states_a, states_b = domain.query_states(query)
-    start = domain.train.starts[env]
-    paths = {
-        "A": np.vstack([start, states_a]),
-        "B": np.vstack([start, states_b]),
-        "other": np.vstack([domain.train.other_start[env], domain.train.other_states[env]]),
-    }
+def _check_paths(paths: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The paths as float arrays, all ``(T + 1, 4)`` of one ``T``.
+
+    Raises:
+        ValueError: for a path of another shape.
+    """
+    paths = {name: np.asarray(p, np.float64) for name, p in paths.items()}
+    shapes = {p.shape for p in paths.values()}
+    if len(shapes) != 1 or any(len(s) != 2 or s[1] != 4 or s[0] < 1 for s in shapes):
+        found = ", ".join(f"{name} {p.shape}" for name, p in paths.items())
+        raise ValueError(f"the three paths must all be (T + 1, 4), got {found}.")
+    return paths
+
+
+def _canvas(world: World, paths: dict[str, np.ndarray]):
+    """The figure with the road drawn to hold ``paths`` (each ``(T + 1, 4)``), and its axes."""
     ys = np.concatenate([p[:, 1] for p in paths.values()])
     fig = Figure(figsize=(3.2, 6))
     ax = fig.subplots()
-    _road(ax, domain.config.world, (ys.min() - 0.15, ys.max() + 0.15))
-    return fig, ax, paths
+    _road(ax, world, (ys.min() - 0.15, ys.max() + 0.15))
+    return fig, ax
 
 
-def query_figure(domain: DrivingDomain, query: int):
-    """A matplotlib figure of one query (no pyplot: nothing global to close)."""
-    world = domain.config.world
-    fig, ax, paths = _canvas(domain, query)
+def query_paths(domain: DrivingDomain, query: Query) -> tuple[dict[str, np.ndarray], str]:
+    """The three paths of a query, start first, and its name.
+
+    Args:
+        domain: the domain the query belongs to.
+        query: a pool query's index, or a synthesised query (its other car is its training
+            environment's, ``domain.train`` at ``query.env``).
+
+    Returns:
+        ``({"A": (T + 1, 4), "B": (T + 1, 4), "other": (T + 1, 4)}, name)``, e.g.
+        ``"query 12 (ahead)"``, ``"synthesised query (env 3, ahead)"``, or
+        ``"pool query 12 (ahead)"`` for a synthesised query that is a pool query.
+
+    Raises:
+        IndexError: for a pool index or environment outside the domain.
+    """
+    train = domain.train
+    if isinstance(query, SynthesizedQuery):
+        env = int(query.env)
+        if not 0 <= env < len(train):
+            raise IndexError(f"environment {env} is not one of the {len(train)} training ones.")
+        states_a, states_b = query.states(domain.config.world)
+        if query.synthesised:
+            name = f"synthesised query (env {env}, {train.kinds[env]})"
+        else:
+            name = f"pool query {query.pool_query} ({train.kinds[env]})"
+    else:
+        query = int(query)
+        env = int(domain.query_env[query])
+        start = train.starts[env]
+        states_a, states_b = (np.vstack([start, s]) for s in domain.query_states(query))
+        name = f"query {query} ({train.kinds[env]})"
+    other = np.vstack([train.other_start[env], train.other_states[env]])
+    return {"A": states_a, "B": states_b, "other": other}, name
+
+
+def paths_figure(
+    world: World, states_a: np.ndarray, states_b: np.ndarray, other: np.ndarray, title: str
+) -> Figure:
+    """A matplotlib figure of two drives and the other car (no pyplot: nothing to close).
+
+    Args:
+        world: the road and dynamics.
+        states_a: trajectory A's states, start first, ``(T + 1, 4)``.
+        states_b: trajectory B's, ``(T + 1, 4)``.
+        other: the other car's, ``(T + 1, 4)``.
+        title: the figure's title.
+
+    Returns:
+        The figure.
+
+    Raises:
+        ValueError: for paths of other shapes.
+    """
+    paths = _check_paths({"A": states_a, "B": states_b, "other": other})
+    fig, ax = _canvas(world, paths)
     for name, path in paths.items():
         ax.plot(path[:, 0], path[:, 1], "-o", color=COLORS[name], ms=3, lw=1.8, zorder=5)
         for t, (x, y) in enumerate(path[1:, :2], start=1):
@@ -96,28 +159,47 @@ def query_figure(domain: DrivingDomain, query: int):
             fontsize=14,
             weight="bold",
         )
-    ax.set_title(f"query {query} ({domain.train.kinds[domain.query_env[query]]})", fontsize=9)
+    ax.set_title(title, fontsize=9)
     fig.tight_layout()
     return fig
 
 
-def render_png(domain: DrivingDomain, query: int, path: str | os.PathLike) -> Path:
-    """Draws a query as a PNG at ``path``."""
-    query_figure(domain, query).savefig(path, dpi=120)
-    return Path(path)
-
-
-def render_gif(
-    domain: DrivingDomain, query: int, path: str | os.PathLike, *, fps: int = 4, pause: int = 3
+def paths_gif(
+    world: World,
+    states_a: np.ndarray,
+    states_b: np.ndarray,
+    other: np.ndarray,
+    path: str | os.PathLike,
+    title: str,
+    *,
+    fps: int = 4,
+    pause: int = 3,
 ) -> Path:
-    """Animates a query as a GIF at ``path``: the three cars move step by step."""
-    world = domain.config.world
-    fig, ax, paths = _canvas(domain, query)
+    """Animates two drives and the other car as a GIF at ``path``, step by step.
+
+    Args:
+        world: the road and dynamics (its ``dt`` times the frames).
+        states_a: trajectory A's states, start first, ``(T + 1, 4)``.
+        states_b: trajectory B's, ``(T + 1, 4)``.
+        other: the other car's, ``(T + 1, 4)``.
+        path: where to write the GIF.
+        title: the start of each frame's title (the time follows).
+        fps: frames per second.
+        pause: extra frames holding the last step.
+
+    Returns:
+        ``path``.
+
+    Raises:
+        ValueError: for paths of other shapes.
+    """
+    paths = _check_paths({"A": states_a, "B": states_b, "other": other})
+    fig, ax = _canvas(world, paths)
     for name, p in paths.items():
         ax.plot(p[:, 0], p[:, 1], ":", color=COLORS[name], lw=1, zorder=2)
     cars = {name: _car(ax, paths[name][0], COLORS[name], world) for name in paths}
-    title = ax.set_title("", fontsize=9)
-    horizon = world.horizon
+    heading = ax.set_title("", fontsize=9)
+    horizon = paths["A"].shape[0] - 1
 
     def frame(t):
         t = min(t, horizon)
@@ -125,9 +207,33 @@ def render_gif(
             state = paths[name][t]
             patch.set_xy((state[0] - patch.get_width() / 2, state[1] - patch.get_height() / 2))
             patch.set_angle(np.degrees(state[2]) - 90.0)
-        title.set_text(f"query {query}: A blue, B orange — t = {t * world.dt:.1f} s")
-        return [*cars.values(), title]
+        heading.set_text(f"{title}: A blue, B orange — t = {t * world.dt:.1f} s")
+        return [*cars.values(), heading]
 
     anim = animation.FuncAnimation(fig, frame, frames=horizon + 1 + pause, blit=False)
     anim.save(path, writer=animation.PillowWriter(fps=fps))
     return Path(path)
+
+
+def query_figure(domain: DrivingDomain, query: Query) -> Figure:
+    """A matplotlib figure of one query, a pool index or a synthesised query (no pyplot)."""
+    paths, name = query_paths(domain, query)
+    return paths_figure(domain.config.world, paths["A"], paths["B"], paths["other"], name)
+
+
+def render_png(domain: DrivingDomain, query: Query, path: str | os.PathLike) -> Path:
+    """Draws a query, a pool index or a synthesised query, as a PNG at ``path``."""
+    query_figure(domain, query).savefig(path, dpi=120)
+    return Path(path)
+
+
+def render_gif(
+    domain: DrivingDomain, query: Query, path: str | os.PathLike, *, fps: int = 4, pause: int = 3
+) -> Path:
+    """Animates a query (a pool index or a synthesised query) as a GIF at ``path``."""
+    paths, name = query_paths(domain, query)
+    label = name.partition(" (")[0]  # "query 12", "synthesised query", "pool query 12"
+    world = domain.config.world
+    return paths_gif(
+        world, paths["A"], paths["B"], paths["other"], path, label, fps=fps, pause=pause
+    )

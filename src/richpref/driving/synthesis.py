@@ -380,15 +380,18 @@ def _to_s(starts: np.ndarray, world: World) -> np.ndarray:
 def _support(probs: np.ndarray, mass_tol: float) -> np.ndarray:
     """The most probable hypotheses holding all but ``mass_tol`` of ``probs`` ``(H,)``.
 
-    Their count is rounded up to a power of two (at most ``H``), so a few compiled shapes
-    serve a whole run. Returns indices, most probable first.
+    Their count is rounded up to a power of four of at least 64, or to all ``H`` when that is
+    no more than twice as many: each size is a compilation (seconds), so a run meets only a
+    few. Returns indices, most probable first.
     """
     order = np.argsort(-probs, kind="stable")
     if mass_tol <= 0:
         return order
     kept = int(np.searchsorted(np.cumsum(probs[order]), 1.0 - mass_tol)) + 1
-    size = min(probs.size, 1 << max(4, (kept - 1).bit_length()))
-    return order[:size]
+    size = 64
+    while size < kept:
+        size *= 4
+    return order if 2 * size >= probs.size else order[:size]
 
 
 class QuerySynthesizer:

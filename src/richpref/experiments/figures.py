@@ -146,6 +146,35 @@ def sweep_figure(table: pd.DataFrame) -> Figure:
     return fig
 
 
+def synthesis_figure(table: pd.DataFrame) -> Figure:
+    """Synthesising arms per step: the objective over the best pool query's, wins, seconds.
+
+    Three panels, each a mean over runs: the relative gain ``objective / pool_objective - 1``
+    (never below 0: synthesis starts from the pool), the share of steps whose asked query was
+    synthesised (the rest asked the best pool query), and the seconds per query.
+    """
+    rows = table[table["step"] > 0].dropna(subset=["objective"])
+    fig = Figure(figsize=(11, 3.2))
+    axes = fig.subplots(1, 3)
+    pool = rows["pool_objective"].abs().where(rows["pool_objective"].abs() > 0)
+    rows = rows.assign(gain=rows["objective"] / pool - 1.0)
+    panels = (
+        ("gain", "objective / best pool query's - 1"),
+        ("synthesised", "share of steps asking a synthesised query"),
+        ("synthesis_seconds", "seconds per query"),
+    )
+    for ax, (column, title) in zip(axes, panels, strict=True):
+        for arm, group in rows.groupby("arm", sort=True):
+            mean = group.groupby("step")[column].mean()
+            ax.plot(mean.index, mean.to_numpy(), label=str(arm), lw=1.6)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("number of queries")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
 def preset_figures(
     preset: str, table: pd.DataFrame, beliefs: pd.DataFrame, out: str | Path
 ) -> list[Path]:
@@ -163,6 +192,8 @@ def preset_figures(
     written.append(save(measures_figure(table, main, preset), out / f"{preset}_measures")[0])
     if len(main) != len(arms):
         written.append(save(measures_figure(table, arms, preset), out / f"{preset}_all_arms")[0])
+    if "objective" in table and table["objective"].notna().any():
+        written.append(save(synthesis_figure(table), out / f"{preset}_synthesis")[0])
     scattered = ("oracle", "noisy", "noisy_fig4", "noisy_fig4_caption", "skip")
     if not beliefs.empty and preset.removeprefix("authors_") in scattered:
         scatter_arms = [a for a in main if a in set(beliefs["arm"])]

@@ -25,6 +25,7 @@ from richpref.authors import (
     AUTHORS_SWEEP_BETA_F_USER,
 )
 from richpref.driving.pool import DomainConfig, OptimizerConfig
+from richpref.driving.synthesis import SynthesisConfig
 from richpref.learning import BetaGrid, ObservationModel
 from richpref.paper import (
     FIG4_BETA_C_COMPARISON,
@@ -45,6 +46,8 @@ SPHERE_PARTICLES = 250
 exact grid's with oracle users on the paper domain (0.105 s vs 0.124 s; with noisy users the
 grid's step is 0.040 s and no particle count matches it: 250 take 0.102 s;
 ``benchmarks/bench_particles.py``)."""
+SYNTHESIS = SynthesisConfig()
+"""The settings of the synthesising arms of presets ``synthesis_oracle`` and ``synthesis_noisy``."""
 BETA_FACTORS = (0.25, 0.5, 1.0, 2.0, 4.0)
 """The grid of the online-beta learners of preset ``beta_online``: the pilot's betas times these."""
 
@@ -75,6 +78,9 @@ class Arm:
         num_particles: ``None`` for the exact belief over the domain's hypotheses; else a
             :class:`~richpref.learning.ParticleLearner` with this many particles on the
             sphere (regret is then not measured: it would need the optimiser at every step).
+        synthesis: ``None`` to ask pool queries; else every query is synthesised through the
+            simulator with these settings (:class:`~richpref.driving.synthesis.
+            SynthesisLearner`, the pool as warm starts; needs a driving domain).
     """
 
     name: str
@@ -84,6 +90,7 @@ class Arm:
     user_skip_rule: SkipRule = "eq8"
     beta_factors: tuple[float, ...] | None = None
     num_particles: int | None = None
+    synthesis: SynthesisConfig | None = None
 
     def __post_init__(self) -> None:
         if self.user_skip_rule not in get_args(SkipRule):
@@ -106,6 +113,15 @@ class Arm:
                 )
             if self.beta_factors is not None:
                 raise ValueError(f"arm {self.name!r}: particles with online beta: not built.")
+        if self.synthesis is not None:
+            if not isinstance(self.synthesis, SynthesisConfig):
+                raise TypeError(f"arm {self.name!r}: synthesis must be a SynthesisConfig or None.")
+            if self.acquisition == "random":
+                raise ValueError(f"arm {self.name!r}: random selection has nothing to synthesise.")
+            if self.beta_factors is not None or self.num_particles is not None:
+                raise ValueError(
+                    f"arm {self.name!r}: synthesis with online beta or particles: not built."
+                )
 
     def beta_grid(self) -> BetaGrid | None:
         """The online learner's grid over beta, or ``None`` for fixed betas."""
@@ -135,6 +151,9 @@ class Arm:
             out["beta_factors"] = ",".join(f"{f:g}" for f in self.beta_factors)
         if self.num_particles is not None:
             out["num_particles"] = int(self.num_particles)
+        if self.synthesis is not None:
+            out["queries"] = "synthesised"
+            out["synthesis"] = json.dumps(dataclasses.asdict(self.synthesis), sort_keys=True)
         return out
 
 
@@ -216,6 +235,21 @@ def _with_extras(arms: list[Arm]) -> tuple[Arm, ...]:
                 dataclasses.replace(arm, name=f"{arm.name}-{acquisition}", acquisition=acquisition)
             )
     return (*arms, *extra)
+
+
+def _synthesis_arms(comparison: ObservationModel, rich: ObservationModel) -> tuple[Arm, ...]:
+    """Pool and synthesised twins of comparison and rich queries, by volume removal and IG."""
+    arms = []
+    for query, model in (("comparison", comparison), ("rich", rich)):
+        for acquisition, suffix in (
+            ("volume_removal", ""),
+            ("information_gain", "-information_gain"),
+        ):
+            arms.append(Arm(f"{query}{suffix}", model, model, acquisition))
+            arms.append(
+                Arm(f"{query}{suffix}-synthesised", model, model, acquisition, synthesis=SYNTHESIS)
+            )
+    return tuple(arms)
 
 
 def _presets() -> dict[str, Preset]:
@@ -335,6 +369,36 @@ def _presets() -> dict[str, Preset]:
             ),
             {"quick": Scale(6, 1, 30), "paper": Scale(20, 1, 40)},
             truths="cone",
+        ),
+        *(
+            Preset(
+                f"synthesis_{users}",
+                f"Queries synthesised through the simulator vs the pool's, {description}: "
+                "comparison and rich queries, by information gain and by volume removal; the "
+                "synthesis starts from the best pool queries and random controls "
+                "(richpref.driving.synthesis) and never asks a query the learner scores below "
+                "the best pool query's.",
+                _synthesis_arms(comparison, rich),
+                scales,
+            )
+            for users, description, comparison, rich, scales in (
+                (
+                    "oracle",
+                    "oracle users (the learners model beta = inf; the gradient follows a "
+                    "surrogate with beta = 20)",
+                    oracle_c,
+                    oracle_r,
+                    {"quick": Scale(6, 1, 20), "paper": Scale(20, 1, 40)},
+                ),
+                (
+                    "noisy",
+                    f"noisy users (comparison-only beta_c = {beta_c1:g}; rich beta_c = "
+                    f"{beta_c2:g}, beta_f = {beta_f:g}; user = model)",
+                    noisy_c,
+                    noisy_r,
+                    {"quick": Scale(6, 2, 20), "paper": Scale(20, 10, 40)},
+                ),
+            )
         ),
         # The authors' code's reading: their domain units and betas (richpref.authors).
         Preset(

@@ -120,6 +120,7 @@ def _report(store, results, stats, verdicts, figures, out: Path) -> str:
                 + ", ".join(f"{arm} {rate:.0%}" for arm, rate in rates.items()),
                 "",
             ]
+        lines += _synthesis_summary(table)
         rows = stats[stats.preset == preset]
         if not rows.empty:
             # The note on which test is which goes under the first statistics table only.
@@ -127,6 +128,21 @@ def _report(store, results, stats, verdicts, figures, out: Path) -> str:
             lines += [statistics.to_markdown(rows, note=first), ""]
         lines += _regret_diagnosis(str(preset), table, info)
     return "\n".join(lines)
+
+
+def _synthesis_summary(table: pd.DataFrame) -> list[str]:
+    """One line per synthesising arm: how often it beat the pool, by how much, how fast."""
+    if "objective" not in table or table["objective"].isna().all():
+        return []
+    lines = ["Synthesised queries (richpref.driving.synthesis), over every step of every run:", ""]
+    for arm, group in table.dropna(subset=["objective"]).groupby("arm", sort=True):
+        gain = group["objective"] / group["pool_objective"].where(group["pool_objective"] > 0) - 1
+        lines.append(
+            f"- {arm}: synthesised {group['synthesised'].mean():.0%} of the queries; objective "
+            f"{gain.mean():+.1%} over the best pool query's on average (minimum "
+            f"{gain.min():+.1%}); {group['synthesis_seconds'].median():.2f} s per query (median)."
+        )
+    return [*lines, ""]
 
 
 def _regret_diagnosis(preset: str, table: pd.DataFrame, info: dict) -> list[str]:

@@ -20,6 +20,7 @@ import pandas as pd
 
 from richpref.driving import artifact
 from richpref.driving.pool import DrivingDomain
+from richpref.driving.synthesis import SynthesisLearner
 from richpref.experiments.presets import Arm, stable_hash
 from richpref.experiments.users import SimulatedUser, answer_batch
 from richpref.learning import NO_FEATURE, Learner, OnlineBetaLearner, ParticleLearner, PoolScorer
@@ -108,6 +109,10 @@ def _scorer(path: str, arm_learner, acquisition: str) -> PoolScorer:
 
 LEARNED_BETAS = ("beta_c_learned", "beta_f_learned")
 """Columns of an online-beta arm's results: the posterior means of beta_c and beta_f."""
+SYNTHESIS_COLUMNS = ("objective", "pool_objective", "synthesised", "synthesis_seconds")
+"""Columns of a synthesising arm's results, per step (NaN at step 0): the asked query's exact
+objective, the best pool query's at the same belief, whether a synthesised query won (1) or
+the pool's (0; its index is then in ``query``, else ``query`` is -1), and the seconds it took."""
 SPHERE_SEED = 20180305
 """Seeds the ground truths drawn on the sphere (with each truth's number): the same for every
 preset, domain and run, so every arm of a preset meets the same truths."""
@@ -194,7 +199,17 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
         return _execute_particles(task, domain, users, vectors, learner_seeds)
     common = {"num_runs": len(truths), "seed": list(learner_seeds)}
     grid = arm.beta_grid()
-    if grid is not None:
+    if arm.synthesis is not None:
+        if not isinstance(domain, DrivingDomain):
+            raise ValueError(
+                f"arm {arm.name!r} synthesises queries through the driving simulator; "
+                f"a {type(domain).__name__} has none: run it on a driving artifact."
+            )
+        scorer = _scorer(task.artifact, arm.learner, arm.acquisition) if loaded else None
+        learner = SynthesisLearner(
+            domain, arm.learner, arm.acquisition, config=arm.synthesis, scorer=scorer, **common
+        )
+    elif grid is not None:
         scorers = None
         if arm.acquisition != "random" and loaded:
             scorers = [_scorer(task.artifact, model, arm.acquisition) for model in grid.models]
@@ -212,6 +227,8 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
     num_runs, steps = len(truths), task.num_queries + 1
     measures = {name: np.empty((steps, num_runs)) for name in MEASURES}
     learned = {name: np.empty((steps, num_runs)) for name in LEARNED_BETAS} if grid else {}
+    if arm.synthesis is not None:
+        learned = {name: np.full((steps, num_runs), np.nan) for name in SYNTHESIS_COLUMNS}
     queries = np.full((steps, num_runs), -1)
     choices = np.full((steps, num_runs), -1)
     features = np.full((steps, num_runs), NO_FEATURE)
@@ -227,14 +244,20 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
         )
         for name in MEASURES:
             measures[name][step] = values[name]
-        if learned:  # the online learner's posterior means of beta_c and beta_f
+        if grid is not None:  # the online learner's posterior means of beta_c and beta_f
             for column, values in zip(LEARNED_BETAS, learner.expected_betas.T, strict=True):
                 learned[column][step] = values
 
     record(0)
     for step in range(1, steps):
         asked = learner.select()
-        choice, feature = answer_batch(users, domain.delta_phi[asked])
+        if arm.synthesis is not None:  # each run's SynthesizedQuery
+            asked_delta = np.stack([q.delta_phi for q in asked])
+            _record_synthesis(learned, step, asked)
+            asked = np.array([-1 if q.synthesised else q.pool_query for q in asked])
+        else:
+            asked_delta = domain.delta_phi[asked]
+        choice, feature = answer_batch(users, asked_delta)
         if not arm.learner.is_rich:
             feature = np.full_like(feature, NO_FEATURE)
         learner.observe(choice, feature)
@@ -244,6 +267,15 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
     beliefs = _final_beliefs(task, learner.probabilities, domain.hypotheses, vectors)
     table = _table(task, domain, {**measures, **learned}, queries, choices, features)
     return TaskResult(table, beliefs)
+
+
+def _record_synthesis(columns: dict, step: int, asked) -> None:
+    """A synthesising arm's columns at ``step``: the asked queries' objectives and timings."""
+    for run, query in enumerate(asked):
+        columns["objective"][step, run] = query.objective
+        columns["pool_objective"][step, run] = query.pool_objective
+        columns["synthesised"][step, run] = float(query.synthesised)
+        columns["synthesis_seconds"][step, run] = query.seconds
 
 
 def _table(task: Task, domain, measures, queries, choices, features) -> pd.DataFrame:

@@ -217,6 +217,11 @@ def default_pairs(arms: list[str]) -> list[tuple[str, str]]:
         ("skip-allowed", "skip-modeled"),
         ("skip-allowed", "skip-modeled-eq10"),
         ("comparison", "rich-oracle"),
+        *(
+            (f"{query}{suffix}", f"{query}{suffix}-synthesised")
+            for query in ("comparison", "rich")
+            for suffix in ("", "-information_gain")
+        ),
     ]
     pairs = [(a, b) for a, b in candidates if a in arms and b in arms]
     pairs += [("comparison", arm) for arm in arms if arm.startswith("rich-betaf_s=")]

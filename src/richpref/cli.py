@@ -502,8 +502,8 @@ def simulate(
     preset: str = typer.Argument(
         ...,
         help="oracle, noisy, noisy_fig4, noisy_fig4_caption, beta_sweep, skip, beta_online, "
-        "off_grid, or the authors' reading: authors_oracle, authors_noisy, authors_beta_sweep, "
-        "authors_skip.",
+        "off_grid, synthesis_oracle, synthesis_noisy, or the authors' reading: authors_oracle, "
+        "authors_noisy, authors_beta_sweep, authors_skip.",
     ),
     scale: str = typer.Option("quick", "--scale", help="quick or paper."),
     executor: str = typer.Option("process", "--executor", help="inline, process or dask."),

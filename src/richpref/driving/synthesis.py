@@ -29,14 +29,19 @@ Synthesis then ascends a surrogate whose infinite betas are replaced by
 
 **Normalisation.** The learner divides each query's scaled difference by its norm (``"unit"``,
 the default reading) or by ``max(1, norm)`` (``"clip"``). Under ``"unit"`` a pair of nearly
-identical drives is a full-strength query, and a gradient follows the direction of the
-difference wherever its length: unconstrained, synthesis finds such pairs (measured by
-``benchmarks/bench_synthesis.py --case normalisation``). So synthesis keeps the pool's own
-criterion: the scaled difference's norm must exceed the domain's ``min_delta_norm`` (0.1, a
-tenth of one feature's spread). The ascent is penalised smoothly below
-``margin * min_delta_norm`` and a final point at or below ``min_delta_norm`` is refused (the
-pool query stays). The study's perceptibility criterion (world units,
-:mod:`richpref.driving.perceptibility`) can be required on top (``criterion=``).
+identical drives is a full-strength query; under ``"clip"`` it is a weak one, every hypothesis
+then predicts ~50/50 and volume removal, which rewards answer noise, prefers it. Synthesis
+therefore keeps the pool's own criterion: the scaled difference's norm must exceed the
+domain's ``min_delta_norm`` (0.1, a tenth of one feature's spread). The ascent is penalised
+smoothly below ``margin * min_delta_norm`` and a final point at or below ``min_delta_norm`` is
+refused (the pool query stays). Measured (``benchmarks/bench_synthesis.py --case
+normalisation``, paper domain, 12 beliefs, rich queries): without the criterion, under
+``"clip"`` volume removal synthesises a negligible difference every time (median norm 0.006;
+8 % of them a person can tell apart), with it none; under ``"unit"`` neither objective goes
+below 0.1 with or without it, and the criterion changes no number. The study's
+perceptibility criterion (world units, :mod:`richpref.driving.perceptibility`) can be
+required on top (``criterion=``); 92 % of the synthesised queries pass it unasked (the pool:
+65 %).
 
 **Batch independence.** Each run is synthesised by its own compiled call, over the hypotheses
 that hold all but :attr:`SynthesisConfig.mass_tol` of its belief (the exact choice still uses

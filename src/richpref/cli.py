@@ -583,8 +583,15 @@ def reproduce(
     start = time.perf_counter()
     config = _load_config(domain, "--domain") if domain else None
     _check_out(out, folder=True)
-    for preset in PRESETS:
-        _simulate_one(preset, scale, out, executor, workers, scheduler, 100, config, artifacts)
+    for name, preset in PRESETS.items():
+        if scale in preset.reproduce:
+            _simulate_one(name, scale, out, executor, workers, scheduler, 100, config, artifacts)
+    left = [name for name, preset in PRESETS.items() if scale not in preset.reproduce]
+    if left:
+        console.print(
+            f"not run at scale {scale} (run each with `richpref simulate NAME --scale {scale}`): "
+            + ", ".join(left)
+        )
     analyze(out)
     console.print(f"reproduce ({scale}) finished in {time.perf_counter() - start:.1f} s")
 

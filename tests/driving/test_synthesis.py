@@ -289,3 +289,28 @@ def test_bad_settings_are_refused(small_domain):
     learner = SynthesisLearner(small_domain, NOISY_RICH, config=FAST)
     with pytest.raises(ValueError, match="no query is pending"):
         learner.observe(0, 1)
+
+
+def test_a_pool_subset_serves_as_the_warm_starts(small_domain):
+    d = small_domain
+    pool = np.arange(0, d.delta_phi.shape[0], 2)
+    synthesizer = QuerySynthesizer(d, NOISY_RICH, config=FAST, pool=pool)
+    probs, _ = _belief_after(d, NOISY_RICH, 2, seed=2)
+    asked = np.zeros(pool.size, bool)
+    asked[:3] = True
+    q = synthesizer.synthesize(probs, asked, rng=0)
+    exact = score_queries("information_gain", NOISY_RICH, d.hypotheses, d.delta_phi[pool], probs)
+    best = pool[np.argmax(np.where(asked, -np.inf, exact))]
+    assert q.pool_query == best and q.pool_query in pool[3:]
+    with pytest.raises(ValueError, match="pool must be"):
+        QuerySynthesizer(d, NOISY_RICH, config=FAST, pool=np.array([], int))
+    with pytest.raises(ValueError, match="must score the domain's pool"):
+        QuerySynthesizer(
+            d,
+            NOISY_RICH,
+            config=FAST,
+            pool=pool,
+            scorer=synthesizer.scorer.__class__(
+                d.hypotheses, d.delta_phi, NOISY_RICH, "information_gain"
+            ),
+        )

@@ -49,3 +49,22 @@ def test_bad_arguments(tmp_path):
     assert result.exit_code != 0 and "dask" in result.output
     result = runner.invoke(app, ["analyze", str(tmp_path)])
     assert result.exit_code == 1 and "no results" in " ".join(result.output.split())
+
+
+def test_reproduce_runs_the_presets_of_its_scale(tmp_path, monkeypatch):
+    # The synthesis presets run in `reproduce --scale quick` only; at paper scale they are
+    # named as not run (simulate runs them), and every other preset runs.
+    import richpref.cli as cli
+    from richpref.experiments.presets import PRESETS
+
+    ran = []
+    monkeypatch.setattr(cli, "_simulate_one", lambda name, *args: ran.append(name))
+    monkeypatch.setattr(cli, "analyze", lambda out: None)
+    for scale in ("quick", "paper"):
+        ran.clear()
+        result = runner.invoke(app, ["reproduce", "--scale", scale, "--out", str(tmp_path / scale)])
+        assert result.exit_code == 0, result.output
+        expected = [name for name, preset in PRESETS.items() if scale in preset.reproduce]
+        assert ran == expected
+    assert {"synthesis_oracle", "synthesis_noisy"} <= set(PRESETS) - set(ran)
+    assert "synthesis_oracle" in " ".join(result.output.split())

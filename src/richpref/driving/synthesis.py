@@ -411,9 +411,14 @@ class QuerySynthesizer:
             ``acquisition`` (built when omitted), for the warm starts.
         criterion: when given, a synthesised query must also pass this perceptibility
             criterion (world units) to be chosen.
+        pool: the domain's queries that serve as warm starts (and may be asked), as indices
+            ``(Q,)``; all of them by default. The study passes its perceptible ones. A
+            ``scorer`` must then score exactly ``domain.delta_phi[pool]``, and ``asked``
+            masks are over these ``Q`` queries.
 
     Raises:
-        ValueError: for ``"random"`` or an acquisition that cannot use ``model``.
+        ValueError: for ``"random"``, an acquisition that cannot use ``model``, or a scorer
+            or pool that does not fit the domain.
     """
 
     def __init__(
@@ -425,9 +430,18 @@ class QuerySynthesizer:
         config: SynthesisConfig | None = None,
         scorer: PoolScorer | None = None,
         criterion: PerceptibilityCriterion | None = None,
+        pool: np.ndarray | None = None,
     ) -> None:
         self.domain = domain
         self.model = model
+        num_queries = domain.delta_phi.shape[0]
+        self.pool = np.arange(num_queries) if pool is None else np.asarray(pool, dtype=np.int64)
+        if (
+            self.pool.ndim != 1
+            or self.pool.size == 0
+            or not (np.all(self.pool >= 0) and np.all(self.pool < num_queries))
+        ):
+            raise ValueError(f"pool must be a non-empty 1-D array of indices into {num_queries}.")
         self.acquisition = get_acquisition(acquisition)
         if not self.acquisition.uses_scores:
             raise ValueError(
@@ -437,10 +451,13 @@ class QuerySynthesizer:
         self.acquisition.check(model)
         self.config = config or SynthesisConfig()
         self.criterion = criterion
+        delta_phi = domain.delta_phi[self.pool]
         if scorer is None:
-            scorer = PoolScorer(domain.hypotheses, domain.delta_phi, model, self.acquisition)
+            scorer = PoolScorer(domain.hypotheses, delta_phi, model, self.acquisition)
         elif scorer.model != model or scorer.acquisition.name != self.acquisition.name:
             raise ValueError("the scorer must be for the same model and acquisition.")
+        elif not np.array_equal(scorer.delta_phi, delta_phi):
+            raise ValueError("the scorer must score the domain's pool (or the given pool) itself.")
         self.scorer = scorer
         min_norm = self.config.min_delta_norm
         if min_norm is None:
@@ -473,6 +490,13 @@ class QuerySynthesizer:
         The ``pool_starts`` best unasked queries by the scorer's float32 scores and every one
         within its near-tie window of the best, ordered by the exact objective (the lowest
         index first among equals); at least one.
+
+        Args:
+            belief_probs: ``(H,)``.
+            asked: boolean ``(Q,)`` over :attr:`pool`, or None.
+
+        Returns:
+            Indices into the domain's pool.
         """
         scores = self.scorer.scores(belief_probs[None])[0]
         if asked is not None:
@@ -484,7 +508,7 @@ class QuerySynthesizer:
         count = max(1, self.config.pool_starts)
         order = np.argsort(-scores, kind="stable")[:count]
         near = np.flatnonzero(scores >= top - window)
-        candidates = np.union1d(order, near)
+        candidates = self.pool[np.union1d(order, near)]
         exact = self.exact_objective(belief_probs, self.domain.delta_phi[candidates])
         ranked = np.lexsort((candidates, -exact))
         return candidates[ranked]
@@ -499,8 +523,8 @@ class QuerySynthesizer:
 
         Args:
             belief_probs: the belief over the domain's hypotheses, ``(H,)``.
-            asked: pool queries already asked, boolean ``(P,)`` (never warm starts or the
-                answer).
+            asked: pool queries already asked, boolean over :attr:`pool` (never warm
+                starts or the answer).
             rng: the random restarts' stream (or a seed).
 
         Returns:

@@ -187,6 +187,8 @@ class Preset:
             which no hypothesis equals (P(theta_GT) is then not measured); ``"cone"``: the
             same on the part of the sphere where each weight has the sign every hypothesis
             gives it (the driving grid fixes four signs: lanes, road > 0; cars, reverse < 0).
+        reproduce: the scales at which ``richpref reproduce`` runs the preset (all of them by
+            default; ``richpref simulate`` runs any preset at any scale).
     """
 
     name: str
@@ -195,6 +197,7 @@ class Preset:
     scales: dict[str, Scale] = field(hash=False)
     reading: Reading = "ours"
     truths: TruthSource = "hypotheses"
+    reproduce: tuple[str, ...] = SCALES
 
     def __post_init__(self) -> None:
         if self.truths not in get_args(TruthSource):
@@ -380,6 +383,8 @@ def _presets() -> dict[str, Preset]:
                 "the best pool query's.",
                 _synthesis_arms(comparison, rich),
                 scales,
+                # At paper scale each synthesised query takes ~0.8 s: hours, not minutes.
+                reproduce=("quick",),
             )
             for users, description, comparison, rich, scales in (
                 (

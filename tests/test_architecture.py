@@ -1,4 +1,4 @@
-"""Imports flow one way: paper <- learning <- driving <- experiments <- study / cli.
+"""Imports flow one way: paper <- learning <- domains <- driving <- experiments <- study / cli.
 
 Every import is resolved to the richpref module it reaches, whatever its form (``import
 richpref.x``, ``from richpref import x``, ``from . import y``, ``from ..x import y``, inside a
@@ -9,6 +9,8 @@ bottom beside ``paper``, for every layer but the learning core, which does no I/
 and everything above it: the learning core implements the paper's equations, not their code.
 ``resources`` (how much memory a selection table may take) is a bottom layer for every layer,
 the learning core included: it reads the machine, so the core need not import ``os``.
+``domains`` (the domain protocol, the generic builder, the Gymnasium adapter) sits between the
+learning core and the driving domain, which uses its generic pieces.
 """
 
 import ast
@@ -26,8 +28,18 @@ LAYERS = {
     "resources": set(),  # the memory the machine has to spare, for every layer
     "learning": {"paper", "resources"},
     "toy": {"paper", "resources", "learning"},
-    "driving": {"paper", "resources", "authors", "paths", "learning"},
-    "experiments": {"paper", "resources", "authors", "paths", "learning", "toy", "driving"},
+    "domains": {"paper", "resources", "learning"},  # the domain protocol and generic builder
+    "driving": {"paper", "resources", "authors", "paths", "learning", "domains"},
+    "experiments": {
+        "paper",
+        "resources",
+        "authors",
+        "paths",
+        "learning",
+        "toy",
+        "domains",
+        "driving",
+    },
     "study": {
         "paper",
         "resources",
@@ -35,6 +47,7 @@ LAYERS = {
         "paths",
         "learning",
         "toy",
+        "domains",
         "driving",
         "experiments",
     },
@@ -45,6 +58,7 @@ LAYERS = {
         "paths",
         "learning",
         "toy",
+        "domains",
         "driving",
         "experiments",
         "study",

@@ -57,6 +57,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from richpref.authors import AUTHORS_DELTA_SCALES
+from richpref.domains.build import best_known, pool_pairs
 from richpref.driving.dynamics import rollout
 from richpref.driving.features import trajectory_features
 from richpref.driving.hypotheses import HYPOTHESIS_SETS, HypothesisSet, choose_ground_truths
@@ -422,7 +423,7 @@ def build_domain(
     truths = choose_ground_truths(len(hypotheses), config.num_truths, seed=streams[5])
 
     plausible, controls, features = _plausible_rewards(hypotheses, train, scale, config, report)
-    query_env, query_pair, delta = _pairs(features, delta_scale, config.min_delta_norm)
+    query_env, query_pair, delta = pool_pairs(features, delta_scale, config.min_delta_norm)
     delta_norm = np.linalg.norm(delta, axis=1)
     divisor, norm = _NORMALIZATIONS[config.delta_normalization](delta_norm)
     delta_phi = delta / divisor[:, None]
@@ -460,33 +461,6 @@ def build_domain(
         test_features=test_features,
         test_controls=test_controls,
     )
-
-
-def best_known(thetas: np.ndarray, features: np.ndarray, block: int = 256) -> np.ndarray:
-    """For each reward and situation, the index of the best trajectory found for any reward.
-
-    The optimiser is local: the trajectory it found for one reward can be beaten, under that
-    reward, by one it found for another. Swapping in the best known trajectory makes every
-    stored trajectory the best among all computed ones for its reward, so that regret against
-    the truth's own trajectory is never negative.
-
-    Args:
-        thetas: ``(N, d)``, the rewards (in the units of ``features``).
-        features: ``(N, S, d)``, the trajectory found for each reward in each situation.
-        block: rewards per chunk (bounds memory at ``block * N * S`` floats).
-
-    Returns:
-        ``(N, S)`` indices into axis 0 of ``features``; ``i`` itself where its own is best.
-    """
-    num, num_s = features.shape[:2]
-    out = np.empty((num, num_s), dtype=np.int64)
-    for start in range(0, num, block):
-        rows = np.arange(start, min(start + block, num))
-        rewards = np.einsum("rd,ksd->rks", thetas[rows], features)  # (r, N, S)
-        own = rewards[np.arange(rows.size), rows]  # (r, S)
-        better = rewards.max(axis=1) > own + 1e-12
-        out[rows] = np.where(better, rewards.argmax(axis=1), rows[:, None])
-    return out
 
 
 def _streams(seed: int) -> list[int]:
@@ -535,25 +509,3 @@ def _plausible_rewards(hypotheses, train: Environments, scale, config: DomainCon
         np.stack(controls, axis=1),  # (E, K, T, 2)
         np.stack(features, axis=1),  # (E, K, 7)
     )
-
-
-def _pairs(features: np.ndarray, scale: np.ndarray, min_delta_norm: float):
-    """Each environment's pairs (a < b) of distinct trajectories with a non-negligible difference.
-
-    After :func:`best_known` several rewards can share one trajectory; only the first reward
-    of each distinct trajectory is paired, so no two queries of an environment ask the same
-    comparison (nor its mirror image). Pairs whose scaled difference has norm at most
-    ``min_delta_norm`` are dropped.
-    """
-    env_out, pair_out, delta_out = [], [], []
-    for env in range(features.shape[0]):
-        _, first = np.unique(features[env], axis=0, return_index=True)
-        distinct = np.sort(first)
-        a, b = np.triu_indices(distinct.size, k=1)
-        a, b = distinct[a], distinct[b]
-        delta = (features[env, a] - features[env, b]) / scale
-        keep = np.linalg.norm(delta, axis=1) > min_delta_norm
-        env_out.append(np.full(int(keep.sum()), env))
-        pair_out.append(np.stack([a[keep], b[keep]], axis=1))
-        delta_out.append(delta[keep])
-    return np.concatenate(env_out), np.concatenate(pair_out), np.concatenate(delta_out)

@@ -118,14 +118,104 @@ def _check_out(path: Path, option: str = "--out", *, folder: bool = False) -> No
         _fail(f"{option}: {error}")
 
 
+def _gymnasium_build(domain: str, features: str | None, horizon: int | None, config, out):
+    """The source, config and artifact directory of ``pool build --domain gymnasium:ID``."""
+    import json
+
+    from richpref.domains.artifact import DomainArtifactError, artifact_dir, config_from_dict
+    from richpref.domains.build import FeatureDomainConfig
+    from richpref.domains.gymnasium_source import GymnasiumSource, load_feature_set
+
+    env_id = domain.removeprefix("gymnasium:")
+    if not env_id:
+        raise typer.BadParameter("name the environment: gymnasium:ENV_ID.", param_hint="--domain")
+    if features is None:
+        raise typer.BadParameter(
+            "a Gymnasium domain needs its features: --features module:attribute (a FeatureSet; "
+            "e.g. richpref.domains.classic_control:PENDULUM).",
+            param_hint="--features",
+        )
+    if horizon is None:
+        raise typer.BadParameter("a Gymnasium domain needs --horizon N.", param_hint="--horizon")
+    try:
+        feature_set = load_feature_set(features)
+        source = GymnasiumSource(env_id, feature_set, horizon=horizon)
+        built = FeatureDomainConfig()
+        if config is not None:
+            built = config_from_dict(json.loads(config.read_text()))
+    except ImportError as error:
+        _fail(error)
+    except OSError as error:
+        _fail(f"--config: cannot read {config}: {error.strerror or error}")
+    except (ValueError, DomainArtifactError) as error:
+        _fail(error)
+    return source, built, artifact_dir(source, built, out)
+
+
+def _build_progress():
+    return Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TimeElapsedColumn(),
+        console=console,
+    )
+
+
+def _reporter(progress):
+    tasks: dict[str, int] = {}
+
+    def report(stage: str, done: int, total: int) -> None:
+        if stage not in tasks:
+            tasks[stage] = progress.add_task(stage, total=total)
+        progress.update(tasks[stage], completed=done, total=total)
+
+    return report
+
+
 @pool_app.command("build")
 def pool_build(
     config: Path | None = typer.Option(
-        None, "--config", help="JSON file of DomainConfig fields (defaults for the rest)."
+        None,
+        "--config",
+        help="JSON file of the domain's config fields (DomainConfig for driving, "
+        "FeatureDomainConfig for a Gymnasium domain); defaults for the rest.",
     ),
     out: Path = typer.Option(Path("artifacts"), "--out", help="Directory of artifacts."),
+    domain: str = typer.Option(
+        "driving", "--domain", help="driving, or gymnasium:ENV_ID (e.g. gymnasium:Pendulum-v1)."
+    ),
+    features: str | None = typer.Option(
+        None,
+        "--features",
+        help="A Gymnasium domain's FeatureSet as module:attribute, e.g. "
+        "richpref.domains.classic_control:PENDULUM.",
+    ),
+    horizon: int | None = typer.Option(
+        None, "--horizon", min=1, help="A Gymnasium domain's actions per trajectory."
+    ),
 ) -> None:
-    """Builds (or finds) the driving artifact: pool, hypotheses, truths, scales, regret tables."""
+    """Builds (or finds) a domain's artifact: pool, hypotheses, truths, scales, regret tables."""
+    if domain.startswith("gymnasium:"):
+        from richpref.domains.artifact import load_or_build as build_any
+
+        _check_out(out, folder=True)
+        source, built, target = _gymnasium_build(domain, features, horizon, config, out)
+        if target.exists():
+            console.print(f"up to date: {target}")
+            return
+        with _build_progress() as progress:
+            start = time.perf_counter()
+            _, directory, _ = build_any(source, built, out, _reporter(progress))
+        console.print(f"built {directory} in {time.perf_counter() - start:.1f} s")
+        _print_info(directory)
+        return
+    if domain != "driving":
+        raise typer.BadParameter("choose driving or gymnasium:ENV_ID.", param_hint="--domain")
+    if features is not None or horizon is not None:
+        raise typer.BadParameter(
+            "--features and --horizon are for Gymnasium domains.", param_hint="--features"
+        )
     from richpref.driving.artifact import artifact_dir, load_or_build
 
     domain_config = _load_config(config)
@@ -175,11 +265,51 @@ def _installed_versions() -> dict[str, str]:
     }
 
 
+def _print_domain_info(path: Path) -> None:
+    """:func:`_print_info` for an artifact of :mod:`richpref.domains` (a Gymnasium domain)."""
+    from rich.markup import escape
+
+    from richpref.domains.artifact import DomainArtifactError, load, read_manifest
+
+    try:
+        domain = load(path)
+        manifest = read_manifest(path)
+    except (DomainArtifactError, ImportError) as error:
+        _fail(error)
+    table = Table(title=f"{escape(domain.source.name)} artifact {path}")
+    table.add_column("what")
+    table.add_column("value", justify="right")
+    rows = {
+        "queries": domain.delta_phi.shape[0],
+        "training situations": domain.train_situations.size,
+        "plausible rewards": domain.plausible.shape[0],
+        "hypotheses": domain.hypotheses.shape[0],
+        "ground truths": domain.truths.size,
+        "test situations": domain.test_situations.size,
+        "horizon": domain.source.horizon,
+        "median scaled |delta|": f"{np.median(domain.delta_norm):.3f}",
+        "seed": domain.config.seed,
+    }
+    for name, value in rows.items():
+        table.add_row(name, str(value))
+    for name, scale in zip(domain.feature_names, domain.scale, strict=True):
+        text = domain.source.feature_descriptions[name]
+        table.add_row(escape(f"scale of {name} ({text})"), f"{scale:.4g}")
+    for name, version in sorted(manifest.get("versions", {}).items()):
+        table.add_row(escape(f"built with {name}"), escape(version))
+    console.print(table)
+
+
 def _print_info(path: Path) -> None:
     from rich.markup import escape
 
+    from richpref.domains.artifact import is_domain_artifact
     from richpref.driving.artifact import ArtifactError, load, read_manifest
     from richpref.driving.world import FEATURE_NAMES
+
+    if is_domain_artifact(path):
+        _print_domain_info(path)
+        return
 
     try:
         domain = load(path)
@@ -230,6 +360,11 @@ def render(
     if out.suffix.lower() not in (".png", ".gif"):
         raise typer.BadParameter("the output must end in .png or .gif.", param_hint="--out")
     _check_out(out)
+    from richpref.domains.artifact import is_domain_artifact
+
+    if is_domain_artifact(artifact):
+        _render_domain_query(artifact, query, synthesised, out)
+        return
     try:
         domain = load(artifact)
     except ArtifactError as error:
@@ -248,6 +383,35 @@ def render(
         (render_gif if out.suffix.lower() == ".gif" else render_png)(domain, drawn, out)
     except OSError as error:
         _fail(f"cannot write {out}: {error.strerror or error}")
+    console.print(f"wrote {out}")
+
+
+def _render_domain_query(artifact: Path, query: int, synthesised: Path | None, out: Path):
+    """``render`` for an artifact of :mod:`richpref.domains`: the environment's own frames."""
+    from richpref.domains import render as domain_render
+    from richpref.domains.artifact import DomainArtifactError, load
+
+    if synthesised is not None:
+        raise typer.BadParameter(
+            "synthesised queries are of the driving domain only.", param_hint="--synthesised"
+        )
+    try:
+        domain = load(artifact)
+    except (DomainArtifactError, ImportError) as error:
+        _fail(error)
+    if query >= domain.delta_phi.shape[0]:
+        raise typer.BadParameter(
+            f"the pool has {domain.delta_phi.shape[0]} queries (0 to "
+            f"{domain.delta_phi.shape[0] - 1}).",
+            param_hint="--query",
+        )
+    draw = domain_render.render_gif if out.suffix.lower() == ".gif" else domain_render.render_png
+    try:
+        draw(domain, query, out)
+    except OSError as error:
+        _fail(f"cannot write {out}: {error.strerror or error}")
+    except ValueError as error:
+        _fail(error)
     console.print(f"wrote {out}")
 
 
@@ -441,6 +605,25 @@ def _progress_columns():
     )
 
 
+def _domain_option(path: Path | None, option: str = "--domain"):
+    """``--domain``: ``(a DomainConfig or None, an artifact directory or None)``.
+
+    A directory is a built artifact of any domain (driving, or a Gymnasium environment's);
+    a file is a JSON DomainConfig of the driving domain.
+    """
+    if path is None:
+        return None, None
+    if path.is_dir():
+        from richpref.experiments.runner import load_artifact
+
+        try:
+            load_artifact(path)
+        except (ValueError, ImportError) as error:
+            _fail(f"{option} {path}: {error}")
+        return None, path
+    return _load_config(path, option), None
+
+
 def _simulate_one(
     preset: str,
     scale: str,
@@ -451,6 +634,7 @@ def _simulate_one(
     runs_per_task,
     domain,
     artifacts=None,
+    artifact_path=None,
 ):
     from richpref.experiments.simulate import simulate
 
@@ -478,6 +662,7 @@ def _simulate_one(
                 runs_per_task=runs_per_task,
                 domain=domain,
                 artifacts=artifacts,
+                artifact_path=artifact_path,
                 progress=report,
                 domain_progress=domain_report,
             )
@@ -514,7 +699,10 @@ def simulate(
     out: Path = typer.Option(Path("runs"), "--out", help="Output directory."),
     runs_per_task: int = typer.Option(100, "--runs-per-task", min=1),
     domain: Path | None = typer.Option(
-        None, "--domain", help="JSON DomainConfig to use instead of the scale's driving domain."
+        None,
+        "--domain",
+        help="A JSON DomainConfig to use instead of the scale's driving domain, or a built "
+        "artifact directory of any domain (see `richpref pool build --domain`).",
     ),
     artifacts: Path | None = typer.Option(
         None, "--artifacts", help="Where driving artifacts live (default OUT/artifacts)."
@@ -527,10 +715,19 @@ def simulate(
     _check_choice(preset, sorted(PRESETS), "PRESET")
     _check_choice(scale, SCALES, "--scale")
     executor = "dask" if scheduler else _check_choice(executor, EXECUTORS, "--executor")
-    config = _load_config(domain, "--domain") if domain else None
+    config, artifact_path = _domain_option(domain)
     _check_out(out, folder=True)
     _simulate_one(
-        preset, scale, out, executor, workers, scheduler, runs_per_task, config, artifacts
+        preset,
+        scale,
+        out,
+        executor,
+        workers,
+        scheduler,
+        runs_per_task,
+        config,
+        artifacts,
+        artifact_path,
     )
 
 
@@ -568,7 +765,11 @@ def reproduce(
     scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address."),
     out: Path = typer.Option(Path("runs"), "--out", help="Output directory."),
     domain: Path | None = typer.Option(
-        None, "--domain", help="JSON DomainConfig to use instead of the scale's driving domain."
+        None,
+        "--domain",
+        help="A JSON DomainConfig to use instead of the scale's driving domain, or a built "
+        "artifact directory of any domain (presets that need the driving simulator are then "
+        "skipped unless it is a driving artifact).",
     ),
     artifacts: Path | None = typer.Option(
         None, "--artifacts", help="Where driving artifacts live (default OUT/artifacts)."
@@ -581,16 +782,40 @@ def reproduce(
     _check_choice(scale, SCALES, "--scale")
     executor = "dask" if scheduler else _check_choice(executor, EXECUTORS, "--executor")
     start = time.perf_counter()
-    config = _load_config(domain, "--domain") if domain else None
+    config, artifact_path = _domain_option(domain)
     _check_out(out, folder=True)
+    from richpref.domains.artifact import is_domain_artifact
+
+    other_domain = artifact_path is not None and is_domain_artifact(artifact_path)
+
+    def runs(preset) -> bool:
+        simulator = any(arm.synthesis is not None for arm in preset.arms)
+        return scale in preset.reproduce and not (other_domain and simulator)
+
     for name, preset in PRESETS.items():
-        if scale in preset.reproduce:
-            _simulate_one(name, scale, out, executor, workers, scheduler, 100, config, artifacts)
-    left = [name for name, preset in PRESETS.items() if scale not in preset.reproduce]
-    if left:
+        if runs(preset):
+            _simulate_one(
+                name,
+                scale,
+                out,
+                executor,
+                workers,
+                scheduler,
+                100,
+                config,
+                artifacts,
+                artifact_path,
+            )
+    later = [name for name, preset in PRESETS.items() if scale not in preset.reproduce]
+    if later:
         console.print(
             f"not run at scale {scale} (run each with `richpref simulate NAME --scale {scale}`): "
-            + ", ".join(left)
+            + ", ".join(later)
+        )
+    driving = [n for n, p in PRESETS.items() if not runs(p) and n not in later]
+    if driving:
+        console.print(
+            f"not run on {artifact_path} (they need the driving simulator): " + ", ".join(driving)
         )
     analyze(out)
     console.print(f"reproduce ({scale}) finished in {time.perf_counter() - start:.1f} s")

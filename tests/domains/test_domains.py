@@ -164,7 +164,7 @@ def test_feature_sets_check_what_they_return(tmp_path):
     nan = FeatureSet(("a",), {"a": ""}, lambda t: np.array([np.nan]))
     with pytest.raises(ValueError, match="non-finite"):
         nan(Trajectory(np.zeros((2, 1)), np.zeros((1, 1)), np.zeros(1)))
-    assert load_feature_set("richpref.domains.classic_control:PENDULUM") is PENDULUM
+    assert load_feature_set("richpref.domains.classic_control:PENDULUM") is PENDULUM  # its spec
     for spec, message in (
         ("nocolon", "module:attribute"),
         ("no_such_module_xyz:F", "cannot import"),

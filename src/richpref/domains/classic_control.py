@@ -60,6 +60,7 @@ PENDULUM = FeatureSet(
         "lean": "leaning to the left (counter-clockwise) of vertical",
     },
     function=pendulum_features,
+    spec="richpref.domains.classic_control:PENDULUM",
 )
 """The features of ``Pendulum-v1`` (module docstring)."""
 
@@ -90,5 +91,6 @@ MOUNTAIN_CAR = FeatureSet(
         "backwards": "rolling backwards, away from the flag",
     },
     function=mountain_car_features,
+    spec="richpref.domains.classic_control:MOUNTAIN_CAR",
 )
 """The features of ``MountainCarContinuous-v0`` (module docstring)."""

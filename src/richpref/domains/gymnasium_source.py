@@ -16,6 +16,7 @@ Gymnasium is an optional extra: ``pip install 'richpref[gymnasium]'``.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -36,11 +37,14 @@ class FeatureSet:
         names: ``(d,)`` identifiers.
         descriptions: ``name -> plain-language description`` (shown to study participants).
         function: ``function(trajectory) -> (d,)``.
+        spec: where it is importable from, ``"module:attribute"``: what an artifact records to
+            rebuild it (set by :func:`load_feature_set`; None: the domain cannot be saved).
     """
 
     names: tuple[str, ...]
     descriptions: dict[str, str]
     function: Callable[[Trajectory], np.ndarray]
+    spec: str | None = None
 
     def __call__(self, trajectory: Trajectory) -> np.ndarray:
         """Phi of ``trajectory``, ``(d,)`` float64.
@@ -79,7 +83,7 @@ def load_feature_set(spec: str) -> FeatureSet:
             f"{spec} must be a richpref.domains.FeatureSet (names, descriptions, function), "
             f"got {type(value).__name__}."
         )
-    return value
+    return value if value.spec == spec else dataclasses.replace(value, spec=spec)
 
 
 def _gymnasium():

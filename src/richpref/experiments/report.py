@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from richpref.domains.artifact import is_domain_artifact
 from richpref.driving import artifact
 from richpref.experiments import claims as claims_lib
 from richpref.experiments import diagnostics, statistics
@@ -155,6 +156,7 @@ def _regret_diagnosis(preset: str, table: pd.DataFrame, info: dict) -> list[str]
         or spec is None
         or not artifact_dir
         or not Path(artifact_dir).exists()
+        or is_domain_artifact(artifact_dir)  # the diagnosis reads a driving domain
     ):
         return []
     arms = [a for a in spec.arms if a.acquisition == "volume_removal" and a.name in set(table.arm)]

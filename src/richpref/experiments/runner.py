@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from richpref.domains import artifact as domain_artifact
+from richpref.domains.build import FeatureDomain
 from richpref.driving import artifact
 from richpref.driving.pool import DrivingDomain
 from richpref.driving.synthesis import SynthesisLearner
@@ -96,9 +98,29 @@ class TaskResult:
     beliefs: pd.DataFrame
 
 
-@functools.lru_cache(maxsize=2)
-def _domain(path: str) -> DrivingDomain:
+def load_artifact(path: str | Path) -> DrivingDomain | FeatureDomain:
+    """Any built artifact: a driving one, or a domain of :mod:`richpref.domains` (Gymnasium).
+
+    Raises:
+        ValueError: (an ``ArtifactError`` or ``DomainArtifactError``) for a missing or
+            corrupt artifact.
+    """
+    if domain_artifact.is_domain_artifact(path):
+        return domain_artifact.load(path)
     return artifact.load(path)
+
+
+def domain_hash(domain: DrivingDomain | FeatureDomain) -> str:
+    """The hash that keys a domain's artifact (part of every task's key)."""
+    if isinstance(domain, FeatureDomain):
+        description = domain_artifact.describe_source(domain.source)
+        return domain_artifact.domain_hash(description, domain.config)
+    return artifact.config_hash(domain.config)
+
+
+@functools.lru_cache(maxsize=2)
+def _domain(path: str) -> DrivingDomain | FeatureDomain:
+    return load_artifact(path)
 
 
 @functools.lru_cache(maxsize=6)  # an online-beta arm's five models, and one more
@@ -411,7 +433,7 @@ def make_tasks(
         )
     ids = np.arange(scale.num_truths) if sphere else domain.truths[: scale.num_truths]
     runs = [(int(t), s) for t in ids for s in range(scale.seeds_per_truth)]
-    domain_hash = artifact.config_hash(domain.config)
+    hashed = domain_hash(domain)
     tasks = []
     for arm in preset.arms:
         for start in range(0, len(runs), runs_per_task):
@@ -424,7 +446,7 @@ def make_tasks(
                     tuple(s for _, s in chunk),
                     scale.num_queries,
                     str(Path(artifact_dir).resolve()),
-                    domain_hash,
+                    hashed,
                     preset.truths,
                 )
             )

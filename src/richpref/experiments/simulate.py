@@ -13,7 +13,7 @@ from richpref.driving import artifact
 from richpref.driving.pool import DomainConfig, DrivingDomain
 from richpref.experiments.executors import Progress, RunSummary, run_tasks
 from richpref.experiments.presets import domain_config, get_preset
-from richpref.experiments.runner import make_tasks
+from richpref.experiments.runner import domain_hash, load_artifact, make_tasks
 from richpref.experiments.storage import ResultStore
 
 
@@ -37,6 +37,7 @@ def simulate(
     *,
     artifacts: str | Path | None = None,
     domain: DomainConfig | None = None,
+    artifact_path: str | Path | None = None,
     executor: str = "process",
     workers: int | None = None,
     scheduler: str | None = None,
@@ -53,6 +54,8 @@ def simulate(
         artifacts: where driving artifacts live (default ``OUT/artifacts``).
         domain: a driving domain config instead of the scale's default (for every preset,
             those of the authors' reading included).
+        artifact_path: a built artifact to run on instead (any domain: a driving artifact,
+            or one of :mod:`richpref.domains`, e.g. a Gymnasium environment's), as it is.
         executor: ``"inline"``, ``"process"`` or ``"dask"`` (see
             :func:`~richpref.experiments.executors.run_tasks`).
         workers: processes or local Dask workers (default: all cores).
@@ -67,9 +70,13 @@ def simulate(
     spec = get_preset(preset)
     sizes = spec.scale(scale)
     out = Path(out)
-    domain, directory = load_domain(
-        scale, artifacts or out / "artifacts", domain_progress, domain, spec.reading
-    )
+    if artifact_path is not None:
+        directory = Path(artifact_path)
+        domain = load_artifact(directory)
+    else:
+        domain, directory = load_domain(
+            scale, artifacts or out / "artifacts", domain_progress, domain, spec.reading
+        )
     tasks = make_tasks(spec, sizes, domain, directory, runs_per_task=runs_per_task)
     store = ResultStore(out)
     store.write_manifest(
@@ -84,7 +91,7 @@ def simulate(
                 "num_queries": sizes.num_queries,
                 "tasks": sorted(task.key for task in tasks),
                 "artifact": str(directory),
-                "domain_hash": artifact.config_hash(domain.config),
+                "domain_hash": domain_hash(domain),
             },
             "versions": {
                 "richpref": __version__,

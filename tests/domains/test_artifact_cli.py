@@ -1,0 +1,127 @@
+"""Domain artifacts (save, load, keyed by hash) and the CLI for any domain."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from tests.conftest import one_line_error
+from typer.testing import CliRunner
+
+from richpref.cli import app
+from richpref.domains import FeatureDomainConfig, GymnasiumSource, build_feature_domain
+from richpref.domains import artifact as domain_artifact
+from richpref.domains.classic_control import PENDULUM
+
+runner = CliRunner(env={"COLUMNS": "200"})  # usage errors' boxes on one line each
+TINY = {
+    "num_train_situations": 4,
+    "num_test_situations": 2,
+    "num_hypotheses": 24,
+    "num_truths": 6,
+    "num_plausible": 7,
+    "scale_samples": 8,
+}
+FEATURES = "richpref.domains.classic_control:PENDULUM"
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """A tiny Pendulum-v1 artifact built by the CLI: its directory."""
+    root = tmp_path_factory.mktemp("gym")
+    config = root / "tiny.json"
+    config.write_text(json.dumps(TINY))
+    args = ["pool", "build", "--domain", "gymnasium:Pendulum-v1", "--features", FEATURES]
+    result = runner.invoke(
+        app, [*args, "--horizon", "15", "--config", str(config), "--out", str(root / "a")]
+    )
+    assert result.exit_code == 0, result.output
+    (directory,) = (root / "a").glob("gymnasium-*")
+    again = runner.invoke(
+        app, [*args, "--horizon", "15", "--config", str(config), "--out", str(root / "a")]
+    )
+    assert again.exit_code == 0 and "up to date" in again.output
+    return directory
+
+
+def test_an_artifact_holds_the_domain_it_was_built_from(built, tmp_path):
+    domain = domain_artifact.load(built)
+    source = GymnasiumSource("Pendulum-v1", PENDULUM, horizon=15)
+    fresh = build_feature_domain(source, domain_artifact.config_from_dict(TINY))
+    for name in domain_artifact.ARRAY_NAMES:
+        np.testing.assert_array_equal(getattr(domain, name), getattr(fresh, name), err_msg=name)
+    assert domain.feature_names == PENDULUM.names
+    assert built.name == domain_artifact.artifact_dir(source, fresh.config, built.parent).name
+    _, directory, made = domain_artifact.load_or_build(source, fresh.config, built.parent)
+    assert not made and directory == built
+    # a changed config is another artifact
+    other = dataclasses.replace(fresh.config, seed=1)
+    assert domain_artifact.artifact_dir(source, other, built.parent) != built
+
+
+def test_a_corrupt_or_foreign_artifact_is_refused(built, tmp_path):
+    copy = tmp_path / "copy"
+    domain = domain_artifact.load(built)
+    domain_artifact.save(domain, copy)
+    with np.load(copy / "arrays.npz") as data:
+        arrays = dict(data)
+    arrays["delta_phi"] = arrays["delta_phi"] * 2
+    np.savez_compressed(copy / "arrays.npz", **arrays)
+    with pytest.raises(domain_artifact.DomainArtifactError, match="SHA-256"):
+        domain_artifact.load(copy)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(domain_artifact.DomainArtifactError, match="no manifest"):
+        domain_artifact.load(tmp_path / "empty")
+    with pytest.raises(domain_artifact.DomainArtifactError, match="unknown domain config field"):
+        domain_artifact.config_from_dict({"num_envs": 3})
+    unnamed = dataclasses.replace(PENDULUM, spec=None)
+    with pytest.raises(domain_artifact.DomainArtifactError, match="no spec"):
+        domain_artifact.describe_source(GymnasiumSource("Pendulum-v1", unnamed, horizon=5))
+
+
+def test_info_render_and_simulate_work_on_any_artifact(built, tmp_path):
+    info = runner.invoke(app, ["pool", "info", str(built)])
+    assert info.exit_code == 0 and "upright" in info.output and "queries" in info.output
+    for suffix in ("png", "gif"):
+        out = tmp_path / f"q.{suffix}"
+        result = runner.invoke(app, ["render", str(built), "--query", "2", "--out", str(out)])
+        assert result.exit_code == 0, result.output
+        assert out.stat().st_size > 1000
+    runs = tmp_path / "runs"
+    result = runner.invoke(
+        app,
+        ["simulate", "oracle", "--domain", str(built), "--executor", "inline", "--out", str(runs)],
+    )
+    assert result.exit_code == 0, result.output
+    import pandas as pd
+
+    table = pd.concat(pd.read_parquet(p) for p in (runs / "results" / "oracle").glob("*.parquet"))
+    assert set(table.arm) >= {"comparison", "rich"} and (table.regret >= -1e-12).all()
+    manifest = json.loads((runs / "manifest.json").read_text())
+    assert manifest["preset:oracle"]["artifact"] == str(built)
+
+
+def test_bad_domain_arguments_are_one_line_errors(built, tmp_path):
+    build = ["pool", "build", "--out", str(tmp_path / "a")]
+    result = runner.invoke(app, [*build, "--domain", "gymnasium:Pendulum-v1", "--horizon", "5"])
+    assert result.exit_code == 2 and "--features" in result.output
+    result = runner.invoke(
+        app, [*build, "--domain", "gymnasium:NoSuch-v0", "--features", FEATURES, "--horizon", "5"]
+    )
+    one_line_error(result, "NoSuch-v0")
+    result = runner.invoke(
+        app, [*build, "--domain", "gymnasium:Pendulum-v1", "--features", "x:y", "--horizon", "5"]
+    )
+    one_line_error(result, "cannot import")
+    result = runner.invoke(app, [*build, "--features", FEATURES])
+    assert result.exit_code == 2 and "Gymnasium domains" in result.output
+    result = runner.invoke(app, [*build, "--domain", "mujoco"])
+    assert result.exit_code == 2 and "gymnasium:ENV_ID" in result.output
+    result = runner.invoke(
+        app, ["render", str(built), "--query", "999", "--out", str(tmp_path / "q.png")]
+    )
+    assert result.exit_code == 2 and "queries" in result.output
+    config = FeatureDomainConfig()
+    assert config.num_hypotheses == 200  # the default size BENCHMARKS.md times

@@ -1,16 +1,17 @@
 """Benchmark: Gymnasium domains built by richpref.domains, and what rich queries buy there.
 
-For each demonstrated environment (``Pendulum-v1``, ``MountainCarContinuous-v0``) with its
-feature set of :mod:`richpref.domains.classic_control`, this builds the domain at the default
-size (:class:`~richpref.domains.FeatureDomainConfig`: 10 training and 6 test situations, 200
-hypotheses, 8 plausible rewards; trajectories by the cross-entropy method) and at the tests'
-tiny size, and times both; then simulated users (an oracle, beta = inf, and the paper's
-pilot noise) answer 20 comparison-only or rich queries chosen by volume removal
-(:func:`richpref.experiments.demo.run_demo`, ``--runs`` runs per condition), and the mean
-close mass, MAP alignment and regret after 20 queries are printed, with a Welch test of rich
-vs comparison-only close mass.
+For each demonstrated environment (``Pendulum-v1``, ``MountainCarContinuous-v0`` with the
+feature sets of :mod:`richpref.domains.classic_control`; the MuJoCo arm ``Reacher-v5`` with
+:mod:`richpref.domains.mujoco`'s) this builds the domain at its default size
+(:class:`~richpref.domains.FeatureDomainConfig`: 10 training and 6 test situations, 200
+hypotheses, 8 plausible rewards; the reacher: 5 test situations, 100 hypotheses; trajectories
+by the cross-entropy method) and at the tests' tiny size, and times both; then simulated users
+(an oracle, beta = inf, and the paper's pilot noise) answer 20 comparison-only or rich
+queries chosen by volume removal (:func:`richpref.experiments.demo.run_demo`, ``--runs``
+runs per condition), and the mean close mass (also after 5 and 10 queries), MAP alignment and
+regret after 20 queries are printed, with a Welch test of rich vs comparison-only close mass.
 
-Usage: ``python benchmarks/bench_domains.py [--runs 40] [--env pendulum mountain-car]``.
+Usage: ``python benchmarks/bench_domains.py [--runs 40] [--env pendulum mountain-car reacher]``.
 """
 
 from __future__ import annotations
@@ -32,11 +33,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=40)
     parser.add_argument("--queries", type=int, default=20)
-    parser.add_argument("--env", nargs="+", default=["pendulum", "mountain-car"])
+    parser.add_argument("--env", nargs="+", default=["pendulum", "mountain-car", "reacher"])
     args = parser.parse_args()
     print(json.dumps(machine()), flush=True)
 
-    from gymnasium_classic_control import ENVIRONMENTS, TINY
+    from gymnasium_classic_control import DEFAULT_CONFIGS, ENVIRONMENTS, TINY
     from scipy import stats
 
     from richpref.domains import FeatureDomainConfig, GymnasiumSource, build_feature_domain
@@ -47,7 +48,8 @@ def main() -> None:
         env_id, features, horizon = ENVIRONMENTS[name]
         source = GymnasiumSource(env_id, features, horizon=horizon)
         row = {"horizon": horizon}
-        for size, config in (("tiny", TINY), ("default", FeatureDomainConfig())):
+        default = DEFAULT_CONFIGS.get(name, FeatureDomainConfig())
+        for size, config in (("tiny", TINY), ("default", default)):
             began = time.perf_counter()
             domain = build_feature_domain(source, config)
             row[f"build_{size}_s"] = time.perf_counter() - began

@@ -3,14 +3,15 @@
 Any Gymnasium environment with a bounded action space becomes a richpref domain once it has a
 feature function (here the ones of ``richpref.domains.classic_control``; write your own as a
 ``FeatureSet`` of the recorded trajectory). This script builds a pool of queries for
-``Pendulum-v1`` (or ``MountainCarContinuous-v0``), lets simulated users answer comparison-only
+``Pendulum-v1`` (or ``MountainCarContinuous-v0``, or the MuJoCo arm ``Reacher-v5`` with
+``richpref.domains.mujoco``'s features), lets simulated users answer comparison-only
 and rich queries (an oracle, beta = inf, and a noisy one at the paper's pilot betas), and
 prints the paper's four measures after each block of queries.
 
 Usage::
 
-    pip install 'richpref[gymnasium]'
-    python examples/gymnasium_classic_control.py [--env pendulum|mountain-car] [--tiny]
+    pip install 'richpref[gymnasium]'   # or 'richpref[mujoco]' for the reacher
+    python examples/gymnasium_classic_control.py [--env pendulum|mountain-car|reacher] [--tiny]
 
 ``--tiny`` builds a very small domain (seconds; the test suite runs it).
 """
@@ -24,12 +25,16 @@ import numpy as np
 
 from richpref.domains import FeatureDomainConfig, GymnasiumSource, build_feature_domain
 from richpref.domains.classic_control import MOUNTAIN_CAR, PENDULUM
+from richpref.domains.mujoco import REACHER, REACHER_CONFIG, REACHER_HORIZON
 from richpref.experiments.demo import run_demo
 
 ENVIRONMENTS = {
     "pendulum": ("Pendulum-v1", PENDULUM, 40),
     "mountain-car": ("MountainCarContinuous-v0", MOUNTAIN_CAR, 80),
+    "reacher": ("Reacher-v5", REACHER, REACHER_HORIZON),  # needs richpref[mujoco]
 }
+DEFAULT_CONFIGS = {"reacher": REACHER_CONFIG}
+"""Each environment's default size (FeatureDomainConfig() unless named here)."""
 TINY = FeatureDomainConfig(
     num_train_situations=4,
     num_test_situations=2,
@@ -52,7 +57,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     env_id, features, horizon = ENVIRONMENTS[args.env]
     source = GymnasiumSource(env_id, features, horizon=horizon)
-    config = TINY if args.tiny else FeatureDomainConfig()
+    config = TINY if args.tiny else DEFAULT_CONFIGS.get(args.env, FeatureDomainConfig())
     began = time.perf_counter()
     domain = build_feature_domain(source, config)
     print(

@@ -224,7 +224,7 @@ def test_gymnasium_errors_are_clear(monkeypatch):
         GymnasiumSource("Pendulum-v1", PENDULUM, horizon=4)
 
 
-@pytest.mark.parametrize("env", ["pendulum", "mountain-car"])
+@pytest.mark.parametrize("env", ["pendulum", "mountain-car", "reacher"])
 def test_the_example_runs_at_a_tiny_size(env, capsys):
     import importlib.util
     import pathlib

@@ -121,6 +121,11 @@ class GymnasiumSource:
         self.make_kwargs = dict(make_kwargs or {})
         try:
             self.env = gym.make(env_id, **self.make_kwargs)
+        except gym.error.DependencyNotInstalled as error:
+            raise ImportError(
+                f"{env_id} needs a package that is not installed ({error}); richpref's extras: "
+                f"{EXTRA} (classic control), pip install 'richpref[mujoco]' (MuJoCo tasks)."
+            ) from None
         except gym.error.Error as error:
             raise ValueError(f"gymnasium cannot make {env_id!r}: {error}") from None
         space = self.env.action_space

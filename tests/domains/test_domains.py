@@ -237,3 +237,26 @@ def test_the_example_runs_at_a_tiny_size(env, capsys):
     assert set(results) == {"oracle comparison", "oracle rich", "noisy comparison", "noisy rich"}
     out = capsys.readouterr().out
     assert "close_mass" in out and "queries" in out
+
+
+def test_the_driving_domain_is_a_source_with_the_pools_numbers(small_domain):
+    # The first implementation of the protocol: its features of the pool's own controls are
+    # the pool's features, its distance the study's separation.
+    from richpref.driving.perceptibility import DomainPaths, visibility
+    from richpref.driving.source import DrivingSource
+
+    d = small_domain
+    source = check_source(DrivingSource(d))
+    paths = DomainPaths.of(d)
+    for q in range(0, d.delta_phi.shape[0], 4):
+        env = int(d.query_env[q])
+        a, b = (source.rollout(env, c) for c in d.query_controls(q))
+        pair = d.query_pair[q]
+        np.testing.assert_allclose(source.features(a), d.train_features[env, pair[0]], rtol=1e-5)
+        np.testing.assert_allclose(source.features(b), d.train_features[env, pair[1]], rtol=1e-5)
+        separation = visibility(*paths.query(d, np.array([q]))).separation[0]
+        assert source.distance(a, b) == pytest.approx(separation, rel=1e-5)
+    test = DrivingSource(d, "test")
+    assert len(test.situations(2, seed=0)) == 2
+    with pytest.raises(ValueError, match="environments"):
+        source.situations(99, seed=0)

@@ -25,6 +25,11 @@ up the query pool (each pair once, negligible differences dropped, each differen
 its norm), and regret tables (every hypothesis' optimal trajectory in every test situation, by
 the same optimiser). Rewards are linear in the scaled features: ``theta . Phi / scale``.
 
+Implementations: the driving world (:class:`richpref.driving.source.DrivingSource`, whose
+features of the pool's own controls are the pool's; it keeps its own builder) and any
+Gymnasium environment with a feature set
+(:class:`~richpref.domains.gymnasium_source.GymnasiumSource`).
+
 Shapes: ``T`` is the source's ``horizon``, ``d`` its number of features.
 """
 

@@ -1,0 +1,104 @@
+"""The driving domain through the domain protocol (:mod:`richpref.domains.protocol`).
+
+:class:`DrivingSource` is the driving world as a
+:class:`~richpref.domains.protocol.TrajectorySource`: a situation is one of a built domain's
+environments (training or test), an action sequence is the user car's controls ``(T, 2)``
+within the world's bounds, the recorded observations are the user car's state and the other
+car's side by side, ``(T + 1, 8)`` (the start first), Phi is the paper's seven features
+(:func:`~richpref.driving.features.trajectory_features`, the same function the pool was built
+with, so the numbers are the pool's), and the distance between two drives is the study's
+separation: the largest distance between the two user cars at one time step
+(:mod:`richpref.driving.perceptibility`). The driving study draws states on its own canvas, so
+``frames`` returns None.
+
+The driving domain keeps its own builder (:func:`~richpref.driving.pool.build_domain`: the
+plausibility filter, the L-BFGS and Newton optimiser, the artifact); this is how generic code
+(:mod:`richpref.domains`) sees it.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import jax.numpy as jnp
+import numpy as np
+
+from richpref.domains.protocol import Trajectory
+from richpref.driving.features import trajectory_features
+from richpref.driving.pool import DrivingDomain, rollout_batch
+from richpref.driving.world import FEATURE_DESCRIPTIONS, FEATURE_NAMES
+
+
+class DrivingSource:
+    """A built driving domain's environments as a domain source (module docstring).
+
+    Args:
+        domain: the built driving domain.
+        split: ``"train"`` (the pool's environments) or ``"test"`` (the regret situations).
+    """
+
+    name = "driving"
+    feature_names = FEATURE_NAMES
+
+    def __init__(self, domain: DrivingDomain, split: Literal["train", "test"] = "train") -> None:
+        self.feature_descriptions = dict(FEATURE_DESCRIPTIONS)
+        if split not in ("train", "test"):
+            raise ValueError(f"split must be 'train' or 'test', got {split!r}.")
+        self.domain = domain
+        self.world = domain.config.world
+        self.environments = domain.train if split == "train" else domain.test
+        self.horizon = self.world.horizon
+        self.action_high = np.array([self.world.steer_bound, self.world.accel_bound])
+        self.action_low = -self.action_high
+
+    def situations(self, num: int, seed: int) -> np.ndarray:
+        """``num`` distinct environment indices drawn from ``seed``, ``(num,)`` int64.
+
+        Raises:
+            ValueError: when the domain has fewer environments.
+        """
+        if num > len(self.environments):
+            raise ValueError(f"the domain has {len(self.environments)} environments, not {num}.")
+        rng = np.random.default_rng(seed)
+        return np.sort(rng.choice(len(self.environments), num, replace=False)).astype(np.int64)
+
+    def rollout(self, situation: int, actions: np.ndarray) -> Trajectory:
+        """The drive of ``actions`` ``(T, 2)`` in environment ``situation``.
+
+        Returns:
+            Observations ``(T + 1, 8)``: the user car's ``(x, y, heading, speed)`` and the
+            other car's, the start first.
+        """
+        envs = self.environments
+        actions = np.clip(np.asarray(actions, np.float64), self.action_low, self.action_high)
+        start = envs.starts[situation]
+        states = np.asarray(
+            rollout_batch(
+                jnp.asarray(start[None], jnp.float32),
+                jnp.asarray(actions[None], jnp.float32),
+                self.world,
+            )
+        )[0]
+        user = np.vstack([start, states])
+        other = np.vstack([envs.other_start[situation], envs.other_states[situation]])
+        return Trajectory(np.hstack([user, other]), actions, np.zeros(self.horizon))
+
+    def features(self, trajectory: Trajectory) -> np.ndarray:
+        """The seven features, as the pool computes them, ``(7,)`` float64."""
+        obs = trajectory.observations
+        phi = trajectory_features(
+            jnp.asarray(obs[0, :4], jnp.float32),
+            jnp.asarray(trajectory.actions, jnp.float32),
+            jnp.asarray(obs[1:, 4:], jnp.float32),
+            self.world,
+        )
+        return np.asarray(phi, np.float64)
+
+    def frames(self, situation: int, actions: np.ndarray) -> None:
+        """None: the driving study draws states on its own canvas."""
+        return None
+
+    def distance(self, a: Trajectory, b: Trajectory) -> float:
+        """The largest distance between the two user cars at one time step (world units)."""
+        pa, pb = a.observations[:, :2], b.observations[:, :2]
+        return float(np.linalg.norm(pa - pb, axis=1).max())

@@ -314,3 +314,17 @@ def test_a_pool_subset_serves_as_the_warm_starts(small_domain):
                 d.hypotheses, d.delta_phi, NOISY_RICH, "information_gain"
             ),
         )
+
+
+def test_support_sizes_are_the_compiled_shapes():
+    from richpref.driving.synthesis import _support, support_sizes
+
+    assert support_sizes(2000, 1e-6) == (64, 256, 2000)
+    assert support_sizes(500, 1e-6) == (64, 500)
+    assert support_sizes(30, 1e-6) == (30,) and support_sizes(2000, 0.0) == (2000,)
+    rng = np.random.default_rng(0)
+    for concentration in (0.01, 0.1, 1.0, 100.0):
+        probs = rng.dirichlet(np.full(2000, concentration))
+        assert _support(probs, 1e-6).size in support_sizes(2000, 1e-6)
+        kept = probs[_support(probs, 1e-6)].sum()
+        assert kept >= 1 - 1e-6 - 1e-12

@@ -1,3 +1,4 @@
+import functools
 import json
 import shutil
 import sys
@@ -9,7 +10,9 @@ from tests.study.conftest import SMALL_STUDY
 from typer.testing import CliRunner
 
 from richpref.cli import app
+from richpref.study.config import StudyConfig
 from richpref.study.db import open_database
+from richpref.study.models import Setting
 from richpref.study.service import Study, export_tables
 
 runner = CliRunner()
@@ -150,3 +153,45 @@ def test_an_edited_artifact_is_one_line(study_artifacts, tmp_path):
     args = _serve_args(tmp_path / "s.db", study_artifacts, "--no-serve")
     args[args.index("--artifacts") + 1] = str(copy)
     one_line_error(runner.invoke(app, args), "manifest.json", "recorded config hash", "rebuild")
+
+
+def test_serve_synthesise_options(study_artifacts, tmp_path, monkeypatch):
+    result = runner.invoke(app, ["study", "serve", "--help"], terminal_width=200)
+    assert result.exit_code == 0
+    assert "--synthesise" in result.output and "--synthesis-steps" in result.output
+    assert "--pool-queries" in result.output
+    args = _serve_args(tmp_path / "s.db", study_artifacts, "--no-serve", "--synthesis-steps", "5")
+    result = runner.invoke(app, args)
+    assert result.exit_code != 0 and "needs --synthesise" in result.output
+    one_line_error(
+        runner.invoke(app, [*args, "--synthesise", "--learn-beta"]), "beta_factors", "not built"
+    )
+    # The tests' synthesis sizes (the command's defaults but for --synthesis-steps), so the
+    # compiled synthesis of the other tests serves this one too.
+    from richpref.driving import synthesis
+
+    small = functools.partial(synthesis.SynthesisConfig, pool_starts=2, random_starts=2)
+    monkeypatch.setattr(synthesis, "SynthesisConfig", small)
+    result = runner.invoke(app, [*args, "--synthesise", "--simulate", "1"])
+    assert result.exit_code == 0, result.output
+    assert "compiling query synthesis for the rich block" in result.output
+    engine, sessions = open_database(str(tmp_path / "s.db"))
+    with sessions() as session:
+        stored = StudyConfig.from_json(session.get(Setting, "study_config").value)
+    assert stored.synthesis == synthesis.SynthesisConfig(steps=5, pool_starts=2, random_starts=2)
+    training = export_tables(sessions)["training"]
+    assert len(training) == 2 * SMALL_STUDY.queries_per_block
+    assert training["synthesised"].notna().any()
+    engine.dispose()
+
+
+def test_serve_min_travel_sets_the_criterion(study_artifacts, tmp_path):
+    args = _serve_args(tmp_path / "t.db", study_artifacts, "--no-serve", "--min-travel", "0.05")
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "min_travel=0.05" in " ".join(result.output.split())
+    engine, sessions = open_database(str(tmp_path / "t.db"))
+    with sessions() as session:
+        stored = StudyConfig.from_json(session.get(Setting, "study_config").value)
+    assert stored.min_travel == 0.05
+    engine.dispose()

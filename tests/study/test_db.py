@@ -40,6 +40,56 @@ def test_the_migration_creates_exactly_the_models_schema(tmp_path):
     engine.dispose()
 
 
+def test_the_synthesis_migration_keeps_every_row(tmp_path):
+    """0002 -> 0003 adds training_queries.synthesised (NULL: pool queries) and keeps the rows;
+    the downgrade drops it and keeps them too."""
+    engine = make_engine(str(tmp_path / "old.db"))
+    migrate(engine, "0002")
+    assert "synthesised" not in {
+        c["name"] for c in sa.inspect(engine).get_columns("training_queries")
+    }
+    with engine.begin() as connection:
+        connection.execute(
+            sa.text(
+                "INSERT INTO participants (id, code, block_order, seed, simulated, created_at, "
+                "updated_at) VALUES (1, 'ABCD', 'comparison,rich', 7, 0, :now, :now)"
+            ),
+            {"now": "2026-12-13 10:00:00"},
+        )
+        for position, choice in enumerate((0, 1, None)):
+            connection.execute(
+                sa.text(
+                    "INSERT INTO training_queries (participant_id, block, position, query_index, "
+                    "a_on_left, shown_at, choice) VALUES (1, 'rich', :p, :q, 1, :now, :c)"
+                ),
+                {"p": position, "q": 10 + position, "c": choice, "now": "2026-12-13 10:00:00"},
+            )
+    before = _training_rows(engine)
+    migrate(engine, "0003")
+    assert current_revision(engine) == "0003"
+    with engine.connect() as connection:
+        rows = connection.execute(
+            sa.text("SELECT position, query_index, choice, synthesised FROM training_queries")
+        ).all()
+    assert [tuple(r) for r in rows] == [(0, 10, 0, None), (1, 11, 1, None), (2, 12, None, None)]
+    assert _training_rows(engine) == before
+    migrate(engine)
+    assert _schema_matches(engine) == []
+    downgrade(engine, "0002")
+    assert current_revision(engine) == "0002"
+    assert _training_rows(engine) == before
+    engine.dispose()
+
+
+def _training_rows(engine) -> list[tuple]:
+    """The training rows' pre-0003 columns."""
+    columns = "id, participant_id, block, position, query_index, a_on_left, choice, feature"
+    with engine.connect() as connection:
+        return [
+            tuple(r) for r in connection.execute(sa.text(f"SELECT {columns} FROM training_queries"))
+        ]
+
+
 def test_a_database_from_a_newer_richpref_is_refused(tmp_path):
     engine = make_engine(str(tmp_path / "new.db"))
     migrate(engine)

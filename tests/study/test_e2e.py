@@ -11,12 +11,17 @@ import os
 import shutil
 from pathlib import Path
 
+import httpx
 import pytest
 from playwright.sync_api import expect, sync_playwright
+from sqlalchemy import select
 from tests.study.conftest import SMALL_STUDY, Server
 
+from richpref.study.config import StudyConfig
 from richpref.study.db import open_database
-from richpref.study.service import export_tables
+from richpref.study.models import Setting, TrainingQuery
+from richpref.study.service import Study, export_tables
+from richpref.study.simulate import http_participant, participant_for
 
 pytestmark = pytest.mark.slow
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -272,8 +277,12 @@ def test_an_unknown_stored_token_starts_afresh(server, page):
     assert page.evaluate(f"localStorage.getItem('{TOKEN}')") is None
 
 
-def measure_query(page, scene: dict) -> dict:
-    """The drawn cars at every time step: separation and travel in canvas pixels."""
+def measure_query(page, scene: dict, *, trail: bool = True) -> dict:
+    """The drawn cars at every time step: separation and travel in canvas pixels.
+
+    ``trail``: also check the trail's dots (not for a drive that may travel less than a car
+    length, whose last car covers them).
+    """
     steps = len(scene["left"]) - 1
     view = page.evaluate("window.richprefView()")
     cars = []
@@ -300,7 +309,7 @@ def measure_query(page, scene: dict) -> dict:
         return [x, view["height"] / 2 - (state[1] - view["cy"]) * view["scale"]]
 
     # The trail: a dot of the trail's colour at each step (the car itself covers the last).
-    for side in ("left", "right"):
+    for side in ("left", "right") if trail else ():
         found = page.evaluate(TRAIL_AT, [f"canvas-{side}", [to_px(s) for s in scene[side]], 4])
         assert sum(found[:-1]) >= steps - 1, (side, found)
     return {
@@ -558,3 +567,57 @@ def test_an_online_participant_is_resumed_by_the_platforms_id(server, browser):
     finally:
         first.close()
         other.close()
+
+
+@pytest.fixture(scope="module")
+def synthesis_server(study_artifacts, tmp_path_factory):
+    """A study server that asks synthesised queries (a few gradient steps: compiles faster)."""
+    _, root, config_file = study_artifacts
+    extra = ("--synthesise", "--synthesis-steps", "5")
+    db = tmp_path_factory.mktemp("e2e-synthesis") / "study.db"
+    running = Server(db, root, config_file, *extra).start(timeout=240)
+    yield running
+    running.stop()
+
+
+def test_synthesised_drives_are_drawn_apart_in_the_canvas(synthesis_server, page):
+    consent(page, synthesis_server.url)
+    seen = []
+    for _ in range(2 * SMALL_STUDY.queries_per_block):
+        state = state_of(page)
+        assert state["phase"] == "training"
+        # A synthesised drive may brake to a standstill (the study's min_travel is 0).
+        seen.append(measure_query(page, state["query"], trail=False))
+        answer_item(page)
+    for m in seen:  # synthesised or not, the cars get a car length apart
+        assert m["separation_px"] >= 0.9 * m["car_px"], seen
+    code = state_of(page)["code"]
+    training = tables_of(synthesis_server, code)["training"]
+    assert training["synthesised"].notna().any()
+
+
+def test_another_process_synthesises_the_queries_the_server_stored(
+    synthesis_server, study_artifacts
+):
+    """This process recomputes every query the server process stored, exactly (~10 s: it
+    compiles the server's synthesis)."""
+    with httpx.Client(base_url=synthesis_server.url, timeout=60) as client:
+        http_participant(client, participant_for(study_artifacts[0], 1))
+    engine, sessions = open_database(str(synthesis_server.db))
+    with sessions() as session:
+        config = StudyConfig.from_json(session.get(Setting, "study_config").value)
+        rows = session.scalars(
+            select(TrainingQuery).order_by(TrainingQuery.participant_id, TrainingQuery.position)
+        ).all()
+    assert config.synthesis is not None and any(r.synthesised for r in rows)
+    study = Study(study_artifacts[0], sessions, config, cached_learners=0)
+    for participant, block in {(r.participant_id, r.block) for r in rows}:
+        shown = [r for r in rows if (r.participant_id, r.block) == (participant, block)]
+        for k, row in enumerate(shown):
+            query = study.next_query(block, shown[:k], row.participant_id)
+            if row.synthesised is None:
+                assert query == row.query_index
+            else:
+                stored = json.loads(row.synthesised)
+                assert query.to_json() | {"seconds": 0} == stored | {"seconds": 0}
+    engine.dispose()

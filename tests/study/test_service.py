@@ -17,6 +17,7 @@ from richpref.study import (
     _exports,
     _learners,
     _participants,
+    _synthesis,
     answers,
     service,
 )
@@ -346,7 +347,7 @@ def _defined_names(module) -> set[str]:
 
 @pytest.mark.parametrize(
     "module",
-    [_credentials, _errors, _exports, _learners, _participants, answers],
+    [_credentials, _errors, _exports, _learners, _participants, _synthesis, answers],
     ids=lambda m: m.__name__,
 )
 def test_the_service_re_exports_every_public_name_of_its_modules(module):

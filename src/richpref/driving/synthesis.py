@@ -382,21 +382,34 @@ def _to_s(starts: np.ndarray, world: World) -> np.ndarray:
     return np.log(unit) - np.log1p(-unit)
 
 
+def support_sizes(num_hypotheses: int, mass_tol: float) -> tuple[int, ...]:
+    """Every number of hypotheses :func:`_support` can hand the ascent, ascending.
+
+    Powers of four from 64 while twice one is below ``num_hypotheses``, then all of them;
+    only all of them when ``mass_tol`` is 0. Each is one compilation of the ascent.
+    """
+    if mass_tol <= 0:
+        return (num_hypotheses,)
+    sizes, size = [], 64
+    while 2 * size < num_hypotheses:
+        sizes.append(size)
+        size *= 4
+    return (*sizes, num_hypotheses)
+
+
 def _support(probs: np.ndarray, mass_tol: float) -> np.ndarray:
     """The most probable hypotheses holding all but ``mass_tol`` of ``probs`` ``(H,)``.
 
-    Their count is rounded up to a power of four of at least 64, or to all ``H`` when that is
-    no more than twice as many: each size is a compilation (seconds), so a run meets only a
-    few. Returns indices, most probable first.
+    Their count is rounded up to the next of :func:`support_sizes` (powers of four of at least
+    64, or all ``H`` when that is no more than twice as many): each size is a compilation
+    (seconds), so a run meets only a few. Returns indices, most probable first.
     """
     order = np.argsort(-probs, kind="stable")
     if mass_tol <= 0:
         return order
     kept = int(np.searchsorted(np.cumsum(probs[order]), 1.0 - mass_tol)) + 1
-    size = 64
-    while size < kept:
-        size *= 4
-    return order if 2 * size >= probs.size else order[:size]
+    size = next(s for s in support_sizes(probs.size, mass_tol) if s >= min(kept, probs.size))
+    return order[:size]
 
 
 class QuerySynthesizer:
@@ -477,6 +490,18 @@ class QuerySynthesizer:
             steps=int(self.config.steps),
             learning_rate=float(self.config.learning_rate),
         )
+
+    def warm_up(self) -> None:
+        """Compiles the ascent for every hypothesis count it can meet (:func:`support_sizes`).
+
+        A server calls it at start-up, so that no participant waits for a compilation (a few
+        seconds each) when their belief first narrows to 256 or 64 hypotheses.
+        """
+        num = self.domain.hypotheses.shape[0]
+        for size in support_sizes(num, self.config.mass_tol):
+            probs = np.zeros(num)
+            probs[:size] = 1.0 / size
+            self.synthesize(probs, None, np.random.default_rng(0))
 
     def exact_objective(self, belief_probs: np.ndarray, delta_phi: np.ndarray) -> np.ndarray:
         """The learner's float64 objective of queries ``(n, d)`` at a belief ``(H,)``: ``(n,)``."""

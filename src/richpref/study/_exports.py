@@ -58,9 +58,17 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
 
     Returns:
         ``participants``, ``training`` (one row per shown query: block, position, pool
-        query, which side A was on, the choice as both ``A``/``B`` and the side clicked, the
-        feature's name or ``unknown``), ``validation`` (one row per situation: the
-        hypotheses, the chosen method, the ratings) and ``post`` (Table 2 and the comment).
+        query, ``synthesised``, which side A was on, the choice as both ``A``/``B`` and the
+        side clicked, the feature's name or ``unknown``), ``validation`` (one row per
+        situation: the hypotheses, the chosen method, the ratings) and ``post`` (Table 2 and
+        the comment).
+
+        ``synthesised`` is empty (None) for a pool query; for a query synthesised through
+        the simulator (a study with ``StudyConfig.synthesis``) it is the query's JSON as
+        stored: ``SynthesizedQuery.from_json(json.loads(cell))`` gives its ``delta_phi`` (what
+        the learner and the analysis use), both drives' controls and start state, and the
+        training environment (``env``) whose other car was shown; ``query_index`` is then its
+        warm start, not the query shown.
     """
     with sessions() as session:
         people = session.scalars(select(Participant).order_by(Participant.id)).all()
@@ -101,6 +109,7 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
                     "block": q.block,
                     "position": q.position,
                     "query_index": q.query_index,
+                    "synthesised": q.synthesised,
                     "a_on_left": q.a_on_left,
                     "choice": None if q.choice is None else "AB"[q.choice],
                     "side": None if q.choice is None else SIDES[int(q.a_on_left == bool(q.choice))],
@@ -117,6 +126,7 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
                 "block",
                 "position",
                 "query_index",
+                "synthesised",
                 "a_on_left",
                 "choice",
                 "side",

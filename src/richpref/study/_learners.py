@@ -34,9 +34,11 @@ DEFAULT_CACHED_LEARNERS = 1000
 """How many learners a study keeps by default: both blocks of 500 participants at once (about
 30 kB each at paper size, 2000 hypotheses and ~3200 queries: ~30 MB per server process)."""
 
-Step = tuple[int, int, int | None]
-"""One answer as a learner observes it: the query's index in the learner's pool, the choice
-(0 = A) and the feature's index (None for none)."""
+Step = tuple[int | tuple[float, ...], int, int | None]
+"""One answer as a learner observes it: the query (its index in the learner's pool, or a
+synthesised query's ``delta_phi`` as a tuple of floats), the choice (0 = A) and the feature's
+index (None for none). Plain values, compared with ``==``: a step says all its learner
+uses."""
 
 
 @dataclass(frozen=True)

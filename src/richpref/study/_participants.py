@@ -29,10 +29,12 @@ from sqlalchemy import select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
+from richpref.driving.synthesis import SynthesizedQuery
 from richpref.driving.world import FEATURE_NAMES
 from richpref.learning import NO_FEATURE
 from richpref.study._credentials import hash_token
 from richpref.study._errors import InvalidAnswerError, UnknownParticipantError, WrongItemError
+from richpref.study._synthesis import synthesised_text
 from richpref.study.answers import BLOCKS, SIDES, UNKNOWN, Answer, Block, Side
 from richpref.study.config import (
     LIKERT_POINTS,
@@ -57,11 +59,13 @@ class StudyContent(Protocol):
 
     def next_query(
         self, block: Block, answers: Sequence[Answer], participant: int | None = None
-    ) -> int:
-        """The pool index of the query ``block``'s learner asks after ``answers``.
+    ) -> int | SynthesizedQuery:
+        """The query ``block``'s learner asks after ``answers``: a pool index, or a query.
 
-        ``answers`` are all of the block's, in order, as stored (with the one being
-        committed); ``participant`` (their id) lets the content keep the learner between calls.
+        A :class:`~richpref.driving.synthesis.SynthesizedQuery` is stored whole with its row
+        (``query_index`` its warm start). ``answers`` are all of the block's, in order, as
+        stored (with the one being committed); ``participant`` (their id) lets the content
+        keep the learner between calls (and seeds a synthesis).
         """
 
     def map_hypothesis(
@@ -229,13 +233,18 @@ class Participants:
         self, participant: Participant, block: Block, position: int, answers: Sequence[Answer]
     ) -> TrainingQuery:
         query = self._content.next_query(block, answers, participant.id)
+        synthesised = None
+        if isinstance(query, SynthesizedQuery):  # the pool query that won is a pool query
+            synthesised = synthesised_text(query) if query.synthesised else None
+            query = query.pool_query
         side = _rng(participant, BLOCKS.index(block), position).random() < 0.5
         return TrainingQuery(
             participant_id=participant.id,
             block=block,
             position=position,
-            query_index=query,
+            query_index=int(query),
             a_on_left=bool(side),
+            synthesised=synthesised,
         )
 
     def _validation_items(
@@ -440,8 +449,10 @@ class Participants:
             )
             by_block: dict[Block, list[Answer]] = {b: [] for b in BLOCKS}
             for r in answers:
-                by_block[r.block].append(Answer(r.query_index, r.choice, r.feature))
-            by_block[block].append(Answer(row.query_index, values["choice"], feature_index))
+                by_block[r.block].append(Answer(r.query_index, r.choice, r.feature, r.synthesised))
+            by_block[block].append(
+                Answer(row.query_index, values["choice"], feature_index, row.synthesised)
+            )
             if position + 1 < self._config.queries_per_block:
                 return [self._new_query(participant, block, position + 1, by_block[block])]
             if block == participant.blocks[0]:

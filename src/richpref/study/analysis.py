@@ -22,7 +22,9 @@
   (0.01 to 100); an estimate on the grid's edge only says the MLE is at least (or at most)
   that value, so it is flagged (``*_at_bound``: ``upper`` or ``lower``) and reported as a bound
   (``>= 100``). A flat likelihood (a rich block of skips only, for beta_f) identifies nothing:
-  the estimate is NaN and flagged ``unidentified``.
+  the estimate is NaN and flagged ``unidentified``. Every answer counts with its own query's
+  feature difference: the pool's ``delta_phi[query_index]``, or a synthesised query's stored
+  ``delta_phi`` (the ``training`` export's ``synthesised`` column).
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ from richpref.experiments.figures import save
 from richpref.experiments.statistics import format_p
 from richpref.learning import NO_FEATURE, belief, estimate_beta_c, estimate_beta_f
 from richpref.learning.beta import DEFAULT_GRID, BetaEstimate
+from richpref.study._synthesis import stored_delta_phi
 from richpref.study.answers import Answer
 from richpref.study.config import (
     BLOCKS,
@@ -309,7 +312,8 @@ def beta_estimates(
     """Each participant's beta MLE (eq. 11-12) from their training answers.
 
     Args:
-        training: the ``training`` export.
+        training: the ``training`` export (its ``synthesised`` column, when present, gives
+            synthesised queries' ``delta_phi``; pool queries use the domain's).
         domain: the study's driving domain.
         config: the study's config (the blocks' models, for the reference weights).
 
@@ -335,14 +339,15 @@ def beta_estimates(
                     None
                     if r.feature in (None, "unknown") or pd.isna(r.feature)
                     else FEATURE_NAMES.index(r.feature),
+                    _synthesised(getattr(r, "synthesised", None)),
                 )
                 for r in table.itertuples()
             ]
             log_belief = log_belief + belief.replay(  # eq. 2 with a uniform prior, per block
                 config.model(block),
                 domain.hypotheses,
-                domain.delta_phi,
-                [a.query_index for a in parsed[block]],
+                answered_delta_phi(parsed[block], domain),
+                np.arange(len(parsed[block])),
                 [a.choice for a in parsed[block]],
                 [NO_FEATURE if a.feature is None else a.feature for a in parsed[block]],
             )
@@ -350,12 +355,12 @@ def beta_estimates(
         comparison, rich = parsed["comparison"], parsed["rich"]
         estimates = {
             "beta_c_comparison": estimate_beta_c(
-                domain.delta_phi[[a.query_index for a in comparison]],
+                answered_delta_phi(comparison, domain),
                 np.array([a.choice for a in comparison]),
                 reference,
             )
         }
-        rich_delta = domain.delta_phi[[a.query_index for a in rich]]
+        rich_delta = answered_delta_phi(rich, domain)
         rich_choices = np.array([a.choice for a in rich])
         estimates["beta_c_rich"] = estimate_beta_c(rich_delta, rich_choices, reference)
         features = np.array([NO_FEATURE if a.feature is None else a.feature for a in rich])
@@ -382,6 +387,26 @@ def beta_estimates(
             }
         )
     return pd.DataFrame(rows, columns=list(BETA_COLUMNS))
+
+
+def answered_delta_phi(answers: list[Answer], domain: DrivingDomain) -> np.ndarray:
+    """Each answered query's own feature difference, ``(n, d)``.
+
+    A pool query's is ``domain.delta_phi[query_index]``; a synthesised one's (``synthesised``
+    set) the ``delta_phi`` stored with it.
+    """
+    rows = [
+        np.asarray(stored_delta_phi(a.synthesised))
+        if a.synthesised is not None
+        else domain.delta_phi[a.query_index]
+        for a in answers
+    ]
+    return np.array(rows, dtype=np.float64).reshape(len(answers), domain.delta_phi.shape[1])
+
+
+def _synthesised(cell) -> str | None:
+    """A ``synthesised`` cell of the export: the JSON, or None (empty, NaN) for a pool query."""
+    return cell if isinstance(cell, str) and cell else None
 
 
 def analyze_tables(

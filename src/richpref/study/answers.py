@@ -40,8 +40,12 @@ class Answer:
         choice: 0 when trajectory A was preferred, 1 for B.
         feature: the most responsible feature's index; None for no feature (a comparison),
             and None or :data:`~richpref.learning.NO_FEATURE` for "I don't know".
+        synthesised: None for a pool query; for a synthesised one its JSON as stored
+            (:class:`~richpref.study.models.TrainingQuery`), ``query_index`` then being its
+            warm start.
     """
 
     query_index: int
     choice: int
     feature: int | None
+    synthesised: str | None = None

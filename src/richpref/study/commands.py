@@ -133,6 +133,13 @@ def serve(
         help="Show only queries whose two cars get at least this far apart (world units; "
         "0.09 = one car length).",
     ),
+    min_travel: float = typer.Option(
+        0.0,
+        "--min-travel",
+        min=0.0,
+        help="... and in which each car travels at least this far (world units; default 0: "
+        "a car that brakes to a stop is a drive to show). Synthesised drives may travel little.",
+    ),
     seed: int = typer.Option(0, "--seed"),
     completion_code: str | None = typer.Option(
         None, "--completion-code", help="Online studies: the code shown on the last page."
@@ -159,6 +166,19 @@ def serve(
         help="Learn each participant's beta online (a joint belief over beta = the pilot's x "
         "0.25..4 and theta) instead of fixing the pilot's (the paper).",
     ),
+    synthesise: bool = typer.Option(
+        False,
+        "--synthesise/--pool-queries",
+        help="Ask queries synthesised through the driving simulator (warm-started from the "
+        "perceptible pool queries, and as perceptible) where they beat the pool, instead of "
+        "pool queries only (the paper); the server compiles the synthesis as it starts.",
+    ),
+    synthesis_steps: int | None = typer.Option(
+        None,
+        "--synthesis-steps",
+        min=1,
+        help="With --synthesise: gradient steps per restart of each synthesis (default 60).",
+    ),
     cached_learners: int = typer.Option(
         DEFAULT_CACHED_LEARNERS,
         "--cached-learners",
@@ -176,19 +196,29 @@ def serve(
 
     if objective not in OBJECTIVES:
         raise typer.BadParameter(f"choose one of {OBJECTIVES}.", param_hint="--objective")
+    if synthesis_steps is not None and not synthesise:
+        raise typer.BadParameter("needs --synthesise.", param_hint="--synthesis-steps")
     stages = _Stages()
     stages(f"opening the database {db}")
     engine, sessions = _open(db)
     domain_config = _domain_config(scale, domain_file)
     domain = _load_domain(domain_config, artifacts, stages)
     try:
+        synthesis = None
+        if synthesise:
+            from richpref.driving.synthesis import SynthesisConfig
+
+            steps = {} if synthesis_steps is None else {"steps": synthesis_steps}
+            synthesis = SynthesisConfig(**steps)
         config = StudyConfig(
             queries_per_block=queries,
             validation_items=validation,
             acquisition=objective,
             min_separation=min_separation,
+            min_travel=min_travel,
             seed=seed,
             beta_factors=DEFAULT_FACTORS if learn_beta else None,
+            synthesis=synthesis,
         )
         completion = Completion(completion_code, completion_url)
     except ValueError as error:
@@ -208,7 +238,8 @@ def serve(
         _fail(error)
     stages(
         f"{len(study.queries)} of {domain.delta_phi.shape[0]} pool queries pass the "
-        f"perceptibility criterion (min_separation={config.min_separation})"
+        f"perceptibility criterion (min_separation={config.min_separation}, "
+        f"min_travel={config.min_travel})"
     )
     password = study.make_admin_password()
     if password is not None:

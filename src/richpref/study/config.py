@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 from richpref import paper
 from richpref.driving.perceptibility import PerceptibilityCriterion
+from richpref.driving.synthesis import SynthesisConfig
 from richpref.driving.world import CAR_LENGTH
 from richpref.learning import ACQUISITIONS, BetaGrid, ObservationModel
 from richpref.study.answers import BLOCKS, Block
@@ -76,6 +77,12 @@ class StudyConfig:
             log-normal around them; :class:`~richpref.learning.OnlineBetaLearner`).
         seed: the study's seed; each participant's sides, order and validation situations
             come from it and the participant's number.
+        synthesis: ``None``: the learners ask the perceptible pool queries (the paper); else
+            they ask queries synthesised through the driving simulator with these settings
+            (:class:`~richpref.driving.synthesis.QuerySynthesizer`, warm-started from the
+            perceptible pool queries, each passing the same perceptibility criterion), or
+            the best pool query when no synthesised one beats it. Needs an ``acquisition``
+            with scores (not ``"random"``) and fixed betas (no ``beta_factors``).
     """
 
     queries_per_block: int = 20
@@ -93,6 +100,7 @@ class StudyConfig:
     min_travel: float = 0.0
     seed: int = 0
     beta_factors: tuple[float, ...] | None = None
+    synthesis: SynthesisConfig | None = None
 
     def __post_init__(self) -> None:
         for name in ("queries_per_block", "validation_items"):
@@ -112,6 +120,26 @@ class StudyConfig:
             object.__setattr__(self, "beta_factors", tuple(float(f) for f in self.beta_factors))
             for block in BLOCKS:
                 self.beta_grid(block)  # validates the factors against both models
+        if self.synthesis is not None:
+            self._check_synthesis()
+
+    def _check_synthesis(self) -> None:
+        """Refuses synthesis settings the study cannot run."""
+        if not isinstance(self.synthesis, SynthesisConfig):
+            raise ValueError(
+                f"synthesis must be a SynthesisConfig or None, got {type(self.synthesis).__name__}."
+            )
+        if not ACQUISITIONS[self.acquisition].uses_scores:
+            scored = ", ".join(sorted(n for n, a in ACQUISITIONS.items() if a.uses_scores))
+            raise ValueError(
+                f"synthesis needs an acquisition with scores to ascend; {self.acquisition!r} "
+                f"has none: choose one of {scored}."
+            )
+        if self.beta_factors is not None:
+            raise ValueError(
+                "synthesis together with beta_factors (learning beta online) is not built: "
+                "choose one of them."
+            )
 
     def beta_grid(self, block: Block) -> BetaGrid | None:
         """The grid over the participant's beta in ``block``, or ``None`` for fixed betas.
@@ -152,8 +180,9 @@ class StudyConfig:
         data = dataclasses.asdict(self)
         for key in ("comparison_model", "rich_model"):
             data[key] = {k: clean(v) for k, v in data[key].items()}
-        if data["beta_factors"] is None:  # as before the option: older databases still match
-            del data["beta_factors"]
+        for key in ("beta_factors", "synthesis"):
+            if data[key] is None:  # as before these options: older databases still match
+                del data[key]
         return json.dumps(data, sort_keys=True)
 
     @classmethod
@@ -168,6 +197,8 @@ class StudyConfig:
             for key in ("comparison_model", "rich_model"):
                 model = {k: float(v) if v in ("inf", "-inf") else v for k, v in data[key].items()}
                 data[key] = ObservationModel(**model)
+            if data.get("synthesis") is not None:
+                data["synthesis"] = SynthesisConfig(**data["synthesis"])
             return cls(**data)
         except (json.JSONDecodeError, KeyError, TypeError) as error:
             raise ValueError(f"not a study config: {error}") from None

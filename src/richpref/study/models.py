@@ -104,7 +104,16 @@ class ParticipantToken(Base):
 
 
 class TrainingQuery(Base):
-    """A query shown in a training block, and its answer once given."""
+    """A query shown in a training block, and its answer once given.
+
+    ``synthesised`` is NULL for a pool query, ``query_index`` (a pool index) says which one.
+    A query synthesised through the simulator (a study with ``StudyConfig.synthesis``) is
+    stored whole in ``synthesised``, as the JSON of
+    :meth:`~richpref.driving.synthesis.SynthesizedQuery.to_json` (its ``delta_phi``, the
+    controls and start state of both drives, the training environment whose other car it
+    shows); ``query_index`` then holds its warm start ``pool_query``, a valid pool index that
+    the query is not. A synthesis that the best pool query won is stored as that pool query.
+    """
 
     __tablename__ = "training_queries"
     __table_args__ = (UniqueConstraint("participant_id", "block", "position"),)
@@ -121,6 +130,7 @@ class TrainingQuery(Base):
     answered_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     choice: Mapped[int | None] = mapped_column(Integer)
     feature: Mapped[int | None] = mapped_column(Integer)
+    synthesised: Mapped[str | None] = mapped_column(Text)
 
     participant: Mapped[Participant] = relationship(back_populates="queries")
 

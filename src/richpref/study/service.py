@@ -24,10 +24,20 @@ on a miss, a fresh :class:`~richpref.learning.Learner` replays them all) and run
 selection step on the pool scorer the study shares across participants (the expensive
 moment table is built once at start-up). Either way the belief is the one a replay of the
 stored answers gives, bit for bit.
+
+A study with ``StudyConfig.synthesis`` asks synthesised queries instead
+(:mod:`~richpref.study._synthesis`): each block's
+:class:`~richpref.driving.synthesis.QuerySynthesizer` (compiled at start-up) ascends from the
+block's belief after the stored answers, its random restarts seeded by the study's seed, the
+participant's number, the block and the position alone, so any server process synthesises the
+same query from the same database. A synthesised query is stored whole with the row that
+shows it (:class:`~richpref.study.models.TrainingQuery`); its answer updates the belief with
+its own ``delta_phi``.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Callable, Sequence
 
@@ -37,8 +47,9 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from richpref.driving import artifact
-from richpref.driving.perceptibility import DomainPaths, perceptible_queries
+from richpref.driving.perceptibility import DomainPaths, perceptible_queries, visibility
 from richpref.driving.pool import DomainConfig, DrivingDomain
+from richpref.driving.synthesis import QuerySynthesizer, SynthesizedQuery
 from richpref.driving.world import CAR_LENGTH, CAR_WIDTH, FEATURE_NAMES
 from richpref.learning import NO_FEATURE, Learner, OnlineBetaLearner, PoolScorer
 from richpref.study._credentials import (
@@ -67,6 +78,13 @@ from richpref.study._participants import (
     StudyContent,
     check_external_id,
 )
+from richpref.study._synthesis import (
+    SYNTHESIS_STREAM,
+    SynthesisBelief,
+    stored_delta_phi,
+    synthesis_seed,
+    synthesised_text,
+)
 from richpref.study.answers import BLOCKS, SIDES, UNKNOWN, Answer, Block, Phase, Side
 from richpref.study.config import (
     FEATURE_LABELS,
@@ -84,6 +102,7 @@ __all__ = [
     "EXTERNAL_ID",
     "METHODS",
     "SIDES",
+    "SYNTHESIS_STREAM",
     "UNKNOWN",
     "Answer",
     "Block",
@@ -99,6 +118,7 @@ __all__ = [
     "StudyContent",
     "StudyError",
     "StudyMismatchError",
+    "SynthesisBelief",
     "UnknownParticipantError",
     "WrongItemError",
     "check_admin_password",
@@ -112,7 +132,10 @@ __all__ = [
     "participants_table",
     "set_admin_password",
     "shared_secret",
+    "stored_delta_phi",
     "stored_domain_config",
+    "synthesis_seed",
+    "synthesised_text",
     "verify_password",
 ]
 
@@ -200,6 +223,22 @@ class Study:
                     else PoolScorer(own.hypotheses, own.delta_phi, model, self.config.acquisition)
                     for model in grid.models
                 ]
+        self.synthesizers: dict[Block, QuerySynthesizer] = {}
+        """Per block of a study with ``config.synthesis``: the synthesis of its queries."""
+        if self.config.synthesis is not None:
+            for block in BLOCKS:
+                report(f"compiling query synthesis for the {block} block")
+                self.synthesizers[block] = QuerySynthesizer(
+                    domain,
+                    self.config.model(block),
+                    self.config.acquisition,
+                    config=self.config.synthesis,
+                    scorer=self.scorers[block],
+                    criterion=self.config.criterion(),
+                    pool=self.queries,
+                )
+                self._warm_up(self.synthesizers[block])
+        self._drives = functools.lru_cache(maxsize=1024)(self._roll_out)
         self.learner_cache = LearnerCache(self._new_learner, cached_learners)
         """The learners kept between requests (not part of the study's state: see
         :mod:`~richpref.study._learners`)."""
@@ -259,34 +298,54 @@ class Study:
         return self._participants.answer_post(token, ratings, comment)
 
     # ---------------------------------------------------------------------- learners
-    def learner(self, block: Block, answers: Sequence) -> Learner | OnlineBetaLearner:
+    def learner(
+        self, block: Block, answers: Sequence
+    ) -> Learner | OnlineBetaLearner | SynthesisBelief:
         """A new learner of ``block`` that has observed ``answers`` (in order): a replay.
 
         The learner's pool is the study's query set (:attr:`queries`): its query ``k`` is
-        pool query ``queries[k]``.
+        pool query ``queries[k]``. A study with synthesis has a
+        :class:`~richpref.study._synthesis.SynthesisBelief` (it selects nothing itself).
 
         Args:
             block: ``"comparison"`` or ``"rich"``.
-            answers: objects with ``query_index`` (a pool index), ``choice`` (0 = A) and
-                ``feature`` (an index, or ``None`` / -1 for none), such as
+            answers: objects with ``query_index`` (a pool index), ``choice`` (0 = A),
+                ``feature`` (an index, or ``None`` / -1 for none) and optionally
+                ``synthesised`` (a synthesised query's stored JSON, or None), such as
                 :class:`~richpref.study.answers.Answer` or
                 :class:`~richpref.study.models.TrainingQuery` rows.
         """
         return self.learner_cache.replay(block, self.steps(answers))
 
     def steps(self, answers: Sequence) -> tuple[Step, ...]:
-        """``answers`` (as :meth:`learner` takes them) as the learner observes them."""
+        """``answers`` (as :meth:`learner` takes them) as the learner observes them.
+
+        A pool query is its position in :attr:`queries`; a synthesised one its stored
+        ``delta_phi``, a tuple of floats.
+        """
         return tuple(
             (
-                self._position[int(row.query_index)],
+                self._query_step(row),
                 row.choice,
                 None if row.feature in (None, NO_FEATURE) else row.feature,
             )
             for row in answers
         )
 
-    def _new_learner(self, block: Block) -> Learner | OnlineBetaLearner:
+    def _query_step(self, row) -> int | tuple[float, ...]:
+        text = getattr(row, "synthesised", None)
+        if text is not None:
+            return stored_delta_phi(text)
+        return self._position[int(row.query_index)]
+
+    def _new_learner(self, block: Block) -> Learner | OnlineBetaLearner | SynthesisBelief:
         """A learner of ``block`` on the study's query set that has observed nothing."""
+        if block in self.synthesizers:
+            return SynthesisBelief(
+                self.domain.hypotheses,
+                self.domain.delta_phi[self.queries],
+                self.config.model(block),
+            )
         if block in self.grid_scorers:
             own = self.scorers[block]
             return OnlineBetaLearner(
@@ -304,21 +363,109 @@ class Study:
             scorer=self.scorers[block],
         )
 
-    def next_query(self, block: Block, answers: Sequence, participant: int | None = None) -> int:
-        """The pool index of the query ``block``'s learner asks after ``answers``.
+    def next_query(
+        self, block: Block, answers: Sequence, participant: int | None = None
+    ) -> int | SynthesizedQuery:
+        """The query ``block``'s learner asks after ``answers``: its pool index, or the query.
+
+        With ``config.synthesis`` the query is synthesised from the block's belief after
+        ``answers`` (:meth:`synthesise`) and is returned as a
+        :class:`~richpref.driving.synthesis.SynthesizedQuery` when it beats the pool; a pool
+        query that wins is returned as its index.
 
         Args:
             block: ``"comparison"`` or ``"rich"``.
             answers: every answer of the block so far, in order (as :meth:`learner` takes
                 them).
             participant: whose answers they are; their learner is then kept between calls
-                (:attr:`learner_cache`). The result is the same either way.
+                (:attr:`learner_cache`). The result is the same either way. A study with
+                synthesis needs it (its number seeds the random restarts).
+
+        Raises:
+            ValueError: for a study with synthesis and no ``participant``.
         """
+        if block in self.synthesizers:
+            query = self.synthesise(block, answers, participant)
+            return query if query.synthesised else int(query.pool_query)
         # A random selection draws from the learner's stream, which a replay starts afresh.
         keep = self.scorers[block].acquisition.uses_scores
         steps = self.steps(answers)
         with self.learner_cache.learner(participant, block, steps, keep=keep) as learner:
             return int(self.queries[learner.select()])
+
+    def synthesise(
+        self, block: Block, answers: Sequence, participant: int | None
+    ) -> SynthesizedQuery:
+        """The synthesis of ``block``'s next query after ``answers`` (a study with synthesis).
+
+        The belief is eq. 2 over the domain's hypotheses with each answered query's own
+        ``delta_phi``; the pool queries asked are not offered again (a synthesised query
+        masks none). The random restarts' seed is
+        :func:`~richpref.study._synthesis.synthesis_seed` of the study's seed,
+        ``participant``, ``block`` and the position. A synthesised query whose drives, as the
+        browser draws them, fail the study's perceptibility criterion is replaced by the
+        synthesis's pool query.
+
+        Args:
+            block: ``"comparison"`` or ``"rich"``.
+            answers: every answer of the block so far, in order (as :meth:`learner` takes
+                them).
+            participant: whose answers they are (their number).
+
+        Returns:
+            The query; ``synthesised`` is False when it is the pool query ``pool_query``.
+
+        Raises:
+            ValueError: for a study without synthesis, or no ``participant``.
+        """
+        if block not in self.synthesizers:
+            raise ValueError("this study asks pool queries (its config has no synthesis).")
+        if participant is None:
+            raise ValueError(
+                "a synthesised query needs the participant's number: it seeds the random "
+                "restarts, so that every server synthesises the same query."
+            )
+        steps = self.steps(answers)
+        with self.learner_cache.learner(participant, block, steps) as learner:
+            probs, asked = learner.probabilities, learner.asked.copy()
+        seed = synthesis_seed(self.config.seed, participant, block, len(steps))
+        query = self.synthesizers[block].synthesize(probs, asked, np.random.default_rng(seed))
+        if query.synthesised and not self._perceptible(query):
+            # Not seen in practice (the synthesis checks the same drives): show the pool's.
+            domain, best = self.domain, query.pool_query
+            env, pair = int(domain.query_env[best]), domain.query_pair[best]
+            return SynthesizedQuery(
+                delta_phi=domain.delta_phi[best].copy(),
+                controls=domain.train_controls[env, pair].copy(),
+                start=domain.train.starts[env].copy(),
+                env=env,
+                objective=query.pool_objective,
+                pool_query=best,
+                pool_objective=query.pool_objective,
+                synthesised=False,
+                delta_norm=float(domain.delta_norm[best]),
+                seconds=query.seconds,
+            )
+        return query
+
+    def _perceptible(self, query: SynthesizedQuery) -> bool:
+        """Whether ``query``'s two drives, as :meth:`query_payload` draws them, pass."""
+        a, b = self._drives(synthesised_text(query))
+        return bool(self.config.criterion().passes(visibility(a[None], b[None]))[0])
+
+    def _roll_out(self, text: str) -> np.ndarray:
+        """The drives A and B of a stored synthesised query, ``(2, T + 1, 4)`` (read-only)."""
+        states = SynthesizedQuery.from_json(json.loads(text)).states(self.domain.config.world)
+        states.setflags(write=False)
+        return states
+
+    def _warm_up(self, synthesizer: QuerySynthesizer) -> None:
+        """Compiles ``synthesizer`` for every belief size it meets, and the drives' rollout."""
+        synthesizer.warm_up()
+        uniform = np.full(self.domain.hypotheses.shape[0], 1.0 / self.domain.hypotheses.shape[0])
+        synthesizer.synthesize(uniform, None, np.random.default_rng(0)).states(
+            self.domain.config.world
+        )
 
     def map_hypothesis(
         self, block: Block, answers: Sequence, participant: int | None = None
@@ -350,18 +497,29 @@ class Study:
 
     # --------------------------------------------------------------- what is shown
     def query_payload(self, row: TrainingQuery) -> dict:
-        """A training query's drives as the browser draws them, left and right."""
+        """A training query's drives as the browser draws them, left and right.
+
+        A synthesised query's drives are its controls rolled out from its start state, beside
+        the other car of its training environment.
+        """
         domain = self.domain
-        env, (a, b) = domain.query_env[row.query_index], domain.query_pair[row.query_index]
-        left, right = (a, b) if row.a_on_left else (b, a)
         sign = 1.0 if row.a_on_left else -1.0
+        if getattr(row, "synthesised", None) is not None:
+            env = SynthesizedQuery.from_json(json.loads(row.synthesised)).env
+            drive_a, drive_b = self._drives(row.synthesised)
+            delta_phi = np.asarray(stored_delta_phi(row.synthesised))
+        else:
+            env, (a, b) = domain.query_env[row.query_index], domain.query_pair[row.query_index]
+            drive_a, drive_b = self.paths.train[env, a], self.paths.train[env, b]
+            delta_phi = domain.delta_phi[row.query_index]
+        left, right = (drive_a, drive_b) if row.a_on_left else (drive_b, drive_a)
         return {
             "kind": str(domain.train.kinds[env]),
-            "left": _states(self.paths.train[env, left]),
-            "right": _states(self.paths.train[env, right]),
+            "left": _states(left),
+            "right": _states(right),
             "other": _states(self.paths.train_other[env]),
             # The learner's view of the query, left minus right (for simulated participants).
-            "delta_phi": np.round(sign * domain.delta_phi[row.query_index], 9).tolist(),
+            "delta_phi": np.round(sign * delta_phi, 9).tolist(),
         }
 
     def validation_payload(self, item: ValidationItem) -> dict:

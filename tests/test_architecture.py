@@ -28,7 +28,7 @@ LAYERS = {
     "resources": set(),  # the memory the machine has to spare, for every layer
     "learning": {"paper", "resources"},
     "toy": {"paper", "resources", "learning"},
-    "domains": {"paper", "resources", "learning"},  # the domain protocol and generic builder
+    "domains": {"paper", "resources", "paths", "learning"},  # the protocol, generic builder
     "driving": {"paper", "resources", "authors", "paths", "learning", "domains"},
     "experiments": {
         "paper",

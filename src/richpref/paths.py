@@ -8,6 +8,10 @@ a writable folder (:func:`check_output_folder`). Nothing is created by either ch
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 
@@ -61,3 +65,29 @@ def check_output_folder(path: str | os.PathLike) -> Path:
         what = "the folder" if existing == path else f"cannot make the folder {path}: the folder"
         raise OutputPathError(f"{what} {existing} is not writable.")
     return path
+
+
+@contextmanager
+def atomic_directory(directory: str | os.PathLike) -> Iterator[Path]:
+    """A temporary sibling of ``directory`` to write into, renamed to it when all went well.
+
+    An interrupted or failed write leaves nothing behind: readers see the whole directory or
+    none of it. The parent folder is created when missing.
+
+    Yields:
+        The temporary directory to fill.
+
+    Raises:
+        FileExistsError: when ``directory`` exists already.
+    """
+    directory = Path(directory)
+    if directory.exists():
+        raise FileExistsError(f"{directory} exists; remove it or choose another directory.")
+    directory.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{directory.name}.", dir=directory.parent))
+    try:
+        yield tmp
+        tmp.rename(directory)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

@@ -17,8 +17,6 @@ import hashlib
 import json
 import os
 import platform
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +30,7 @@ from richpref.domains.build import (
     build_feature_domain,
 )
 from richpref.domains.gymnasium_source import GymnasiumSource, load_feature_set
+from richpref.paths import atomic_directory
 
 FORMAT_VERSION = 1
 """Bump when the arrays or the code that builds them change (part of every hash)."""
@@ -183,12 +182,11 @@ def save(domain: FeatureDomain, directory: str | os.PathLike) -> Path:
 
     Raises:
         DomainArtifactError: when the source cannot be described.
+        FileExistsError: when ``directory`` exists already.
     """
     directory = Path(directory)
     description = describe_source(domain.source)
-    directory.parent.mkdir(parents=True, exist_ok=True)
-    temporary = Path(tempfile.mkdtemp(prefix=f".{directory.name}-", dir=directory.parent))
-    try:
+    with atomic_directory(directory) as temporary:
         arrays = temporary / ARRAYS
         np.savez_compressed(arrays, **{name: getattr(domain, name) for name in ARRAY_NAMES})
         manifest = {
@@ -202,12 +200,6 @@ def save(domain: FeatureDomain, directory: str | os.PathLike) -> Path:
             "versions": _versions(),
         }
         (temporary / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-        if directory.exists():
-            shutil.rmtree(directory)
-        os.replace(temporary, directory)
-    except BaseException:
-        shutil.rmtree(temporary, ignore_errors=True)
-        raise
     return directory
 
 

@@ -16,8 +16,6 @@ import json
 import os
 import platform
 import re
-import shutil
-import tempfile
 import types
 import typing
 from pathlib import Path
@@ -32,6 +30,7 @@ from richpref.driving.pool import (
     build_domain,
 )
 from richpref.driving.scenarios import Environments
+from richpref.paths import atomic_directory
 
 FORMAT_VERSION = 2
 """Bump when the arrays or the code that builds them change (part of every config hash)."""
@@ -239,11 +238,7 @@ def save(domain: DrivingDomain, directory: str | os.PathLike) -> Path:
         The directory.
     """
     directory = Path(directory)
-    if directory.exists():
-        raise FileExistsError(f"{directory} exists; remove it or choose another directory.")
-    directory.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{directory.name}.", dir=directory.parent))
-    try:
+    with atomic_directory(directory) as tmp:
         np.savez(tmp / ARRAYS, **_arrays(domain))
         import jax
 
@@ -268,10 +263,6 @@ def save(domain: DrivingDomain, directory: str | os.PathLike) -> Path:
             },
         }
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=True))
-        tmp.rename(directory)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return directory
 
 

@@ -69,7 +69,7 @@ from richpref.driving.pool import DrivingDomain, rollout_batch
 from richpref.driving.world import World
 from richpref.learning import belief as belief_lib
 from richpref.learning.acquisition import Acquisition, get_acquisition, score_queries
-from richpref.learning.learner import _run_seeds
+from richpref.learning.learner import run_seeds
 from richpref.learning.observation import ObservationModel, check_answers
 from richpref.learning.scoring import PoolScorer
 
@@ -706,17 +706,8 @@ class SynthesisLearner:
         self.hypotheses = domain.hypotheses
         self._batched = num_runs is not None
         runs = 1 if num_runs is None else int(num_runs)
-        self._rngs = [np.random.default_rng(s) for s in _run_seeds(seed, runs)]
-        num_h = self.hypotheses.shape[0]
-        if prior is None:
-            self.log_belief = belief_lib.uniform(num_h, runs)
-        else:
-            prior = np.asarray(prior, dtype=np.float64)
-            if prior.shape not in ((num_h,), (runs, num_h)):
-                raise ValueError(
-                    f"prior must have shape ({num_h},) or ({runs}, {num_h}), got {prior.shape}."
-                )
-            self.log_belief = belief_lib.from_probabilities(np.broadcast_to(prior, (runs, num_h)))
+        self._rngs = [np.random.default_rng(s) for s in run_seeds(seed, runs)]
+        self.log_belief = belief_lib.initial(self.hypotheses.shape[0], runs, prior)
         self.asked = np.zeros((runs, domain.delta_phi.shape[0]), dtype=bool)
         self.history: list[SynthesisStep] = []
         self._pending: tuple[SynthesizedQuery, ...] | None = None

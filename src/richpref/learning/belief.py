@@ -54,6 +54,31 @@ def from_probabilities(probabilities: np.ndarray) -> np.ndarray:
         return normalize(np.log(probabilities))
 
 
+def initial(num_hypotheses: int, num_runs: int, prior: np.ndarray | None = None) -> np.ndarray:
+    """The log belief a batch of runs starts from: uniform, or a given prior.
+
+    Args:
+        num_hypotheses: ``H``.
+        num_runs: ``R``.
+        prior: probabilities, shape ``(H,)`` (every run) or ``(R, H)``; None for uniform.
+
+    Returns:
+        Shape ``(R, H)``, normalised.
+
+    Raises:
+        ValueError: for a prior of another shape.
+    """
+    if prior is None:
+        return uniform(num_hypotheses, num_runs)
+    prior = np.asarray(prior, dtype=np.float64)
+    if prior.shape not in ((num_hypotheses,), (num_runs, num_hypotheses)):
+        raise ValueError(
+            f"prior must have shape ({num_hypotheses},) or ({num_runs}, {num_hypotheses}), "
+            f"got {prior.shape}."
+        )
+    return from_probabilities(np.broadcast_to(prior, (num_runs, num_hypotheses)))
+
+
 def normalize(log_weights: np.ndarray) -> np.ndarray:
     """Normalises log weights of shape ``(..., num_hypotheses)`` so each row sums to one.
 

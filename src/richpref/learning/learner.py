@@ -183,17 +183,8 @@ class Learner(BatchedRuns):
             kernel=kernel,
         )
         self.acquisition: Acquisition = self._scorer.acquisition
-        self._rngs = [np.random.default_rng(s) for s in _run_seeds(seed, runs)]
-        num_h = self.hypotheses.shape[0]
-        if prior is None:
-            self.log_belief = belief_lib.uniform(num_h, runs)
-        else:
-            prior = np.asarray(prior, dtype=np.float64)
-            if prior.shape not in ((num_h,), (runs, num_h)):
-                raise ValueError(
-                    f"prior must have shape ({num_h},) or ({runs}, {num_h}), got {prior.shape}."
-                )
-            self.log_belief = belief_lib.from_probabilities(np.broadcast_to(prior, (runs, num_h)))
+        self._rngs = [np.random.default_rng(s) for s in run_seeds(seed, runs)]
+        self.log_belief = belief_lib.initial(self.hypotheses.shape[0], runs, prior)
         self.asked = np.zeros((runs, self.delta_phi.shape[0]), dtype=bool)
         self.history: list[Observation] = []
         self._pending: np.ndarray | None = None
@@ -321,7 +312,7 @@ def checked_answers(
     return queries, choices, features
 
 
-def _run_seeds(seed, runs: int) -> list:
+def run_seeds(seed, runs: int) -> list:
     """One seed per run: spawned from a single seed, or given as a sequence of ``runs``."""
     if isinstance(seed, Sequence) and not isinstance(seed, str):
         if len(seed) != runs:

@@ -48,8 +48,8 @@ from richpref.learning.learner import (
     EXACT_TIE,
     BatchedRuns,
     Observation,
-    _run_seeds,
     checked_answers,
+    run_seeds,
 )
 from richpref.learning.observation import (
     ObservationModel,
@@ -209,16 +209,8 @@ class OnlineBetaLearner(BatchedRuns):
         self.scorers = tuple(self._checked(scorers))
         self._batched = num_runs is not None
         runs = 1 if num_runs is None else int(num_runs)
-        self._rngs = [np.random.default_rng(s) for s in _run_seeds(seed, runs)]
-        num_h = self.hypotheses.shape[0]
-        theta = belief_lib.uniform(num_h, runs)
-        if prior is not None:
-            prior = np.asarray(prior, dtype=np.float64)
-            if prior.shape not in ((num_h,), (runs, num_h)):
-                raise ValueError(
-                    f"prior must have shape ({num_h},) or ({runs}, {num_h}), got {prior.shape}."
-                )
-            theta = belief_lib.from_probabilities(np.broadcast_to(prior, (runs, num_h)))
+        self._rngs = [np.random.default_rng(s) for s in run_seeds(seed, runs)]
+        theta = belief_lib.initial(self.hypotheses.shape[0], runs, prior)
         log_beta = np.log(np.asarray(grid.prior))
         self.log_belief = log_beta[None, :, None] + theta[:, None, :]
         """The joint log belief, shape ``(num_runs, B, num_hypotheses)``."""

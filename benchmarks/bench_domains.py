@@ -26,7 +26,7 @@ import numpy as np
 
 from _machine import machine
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))  # for _tiny.TINY
 
 
 def main() -> None:
@@ -37,18 +37,25 @@ def main() -> None:
     args = parser.parse_args()
     print(json.dumps(machine()), flush=True)
 
-    from gymnasium_classic_control import DEFAULT_CONFIGS, ENVIRONMENTS, TINY
+    from _tiny import TINY
     from scipy import stats
 
     from richpref.domains import FeatureDomainConfig, GymnasiumSource, build_feature_domain
+    from richpref.domains.classic_control import MOUNTAIN_CAR, PENDULUM
+    from richpref.domains.mujoco import REACHER, REACHER_CONFIG, REACHER_HORIZON
     from richpref.experiments.demo import run_demo
+
+    environments = {  # the examples' environments, features, horizons and default sizes
+        "pendulum": ("Pendulum-v1", PENDULUM, 40, FeatureDomainConfig()),
+        "mountain-car": ("MountainCarContinuous-v0", MOUNTAIN_CAR, 80, FeatureDomainConfig()),
+        "reacher": ("Reacher-v5", REACHER, REACHER_HORIZON, REACHER_CONFIG),
+    }
 
     report = {}
     for name in args.env:
-        env_id, features, horizon = ENVIRONMENTS[name]
+        env_id, features, horizon, default = environments[name]
         source = GymnasiumSource(env_id, features, horizon=horizon)
         row = {"horizon": horizon}
-        default = DEFAULT_CONFIGS.get(name, FeatureDomainConfig())
         for size, config in (("tiny", TINY), ("default", default)):
             began = time.perf_counter()
             domain = build_feature_domain(source, config)

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import itertools
+import pathlib
 import pickle
+import sys
 from typing import ClassVar
 
 import numpy as np
@@ -224,19 +226,34 @@ def test_gymnasium_errors_are_clear(monkeypatch):
         GymnasiumSource("Pendulum-v1", PENDULUM, horizon=4)
 
 
-@pytest.mark.parametrize("env", ["pendulum", "mountain-car", "reacher"])
-def test_the_example_runs_at_a_tiny_size(env, capsys):
-    import importlib.util
-    import pathlib
+def test_the_mujoco_reacher_follows_the_protocol():
+    from richpref.domains.mujoco import REACHER
 
-    path = pathlib.Path(__file__).resolve().parents[2] / "examples" / "gymnasium_classic_control.py"
-    spec = importlib.util.spec_from_file_location("example", path)
-    example = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(example)
-    results = example.main(["--env", env, "--tiny", "--queries", "6", "--runs", "4"])
-    assert set(results) == {"oracle comparison", "oracle rich", "noisy comparison", "noisy rich"}
+    source = check_source(GymnasiumSource("Reacher-v5", REACHER, horizon=8))
+    actions = np.random.default_rng(1).uniform(-1, 1, (8, 2))
+    a = source.rollout(3, actions)
+    phi = source.features(a)
+    assert phi.shape == (5,) and np.all(np.isfinite(phi)) and phi[0] > 0  # a distance
+    np.testing.assert_array_equal(source.rollout(3, actions).observations, a.observations)
+    still = source.features(source.rollout(3, np.zeros((8, 2))))
+    assert still[1] == 0.0 and still[4] == 0.0  # no torque: no effort, no jerk
+
+
+EXAMPLES = pathlib.Path(__file__).resolve().parents[2] / "examples"
+
+
+@pytest.mark.parametrize("script", ["custom_domain", "pendulum", "mountain_car", "reacher"])
+def test_each_example_runs_at_a_tiny_size(script, monkeypatch, capsys):
+    import runpy
+
+    monkeypatch.setattr(sys, "argv", [f"{script}.py", "--tiny"])
+    monkeypatch.syspath_prepend(str(EXAMPLES))
+    runpy.run_path(str(EXAMPLES / f"{script}.py"), run_name="__main__")
     out = capsys.readouterr().out
-    assert "close_mass" in out and "queries" in out
+    assert "queries" in out and "hypotheses" in out
+    for condition in ("oracle comparison", "oracle rich", "noisy comparison", "noisy rich"):
+        assert condition in out
+    assert "close_mass" in out and "regret" in out
 
 
 def test_the_driving_domain_is_a_source_with_the_pools_numbers(small_domain):

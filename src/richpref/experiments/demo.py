@@ -12,10 +12,15 @@ from collections.abc import Callable
 
 import numpy as np
 
+from richpref.domains.build import FeatureDomain
+from richpref.driving.pool import DrivingDomain
 from richpref.experiments.presets import Arm, get_preset
 from richpref.experiments.runner import Task, execute
 from richpref.paper import MEASURES
 from richpref.toy import ToyDomain, make_toy_domain
+
+SUMMARY_MEASURES = ("close_mass", "map_alignment", "regret")
+"""What :func:`summary` prints of each condition."""
 
 
 def demo_conditions() -> list[Arm]:
@@ -33,7 +38,7 @@ def run_demo(
     num_queries: int = 20,
     num_runs: int = 20,
     seed: int = 0,
-    domain: ToyDomain | None = None,
+    domain: ToyDomain | FeatureDomain | DrivingDomain | None = None,
     on_condition: Callable[[Arm], None] | None = None,
 ) -> dict[str, dict[str, np.ndarray]]:
     """Runs every demo condition on the toy domain.
@@ -43,7 +48,9 @@ def run_demo(
         num_runs: runs per condition; run ``r`` teaches the domain's ground truth
             ``r % num_truths`` with seed ``seed + r // num_truths``.
         seed: seeds the domain (unless given) and the runs.
-        domain: the domain; a default toy domain from ``seed`` if omitted.
+        domain: any built domain with ``hypotheses``, ``delta_phi``, ``test_features`` and
+            ``truths`` (a toy, driving or :mod:`richpref.domains` one); a default toy domain
+            from ``seed`` if omitted.
         on_condition: called after each condition finishes (for progress display).
 
     Returns:
@@ -64,3 +71,28 @@ def run_demo(
         if on_condition is not None:
             on_condition(arm)
     return results
+
+
+def summary(results: dict[str, dict[str, np.ndarray]], steps=(0, 5, 10, 20)) -> str:
+    """A plain-text table of :func:`run_demo`'s results: each condition's mean measures.
+
+    Args:
+        results: what :func:`run_demo` returns.
+        steps: the query counts to show (those beyond the runs' length are left out).
+
+    Returns:
+        One line per condition: close mass, MAP alignment and regret after each of ``steps``
+        queries (means over the runs), e.g. ``close_mass 0.03/0.75/1.00``.
+    """
+    lines = []
+    for condition, measures in results.items():
+        last = measures[MEASURES[0]].shape[0] - 1
+        shown = [s for s in steps if s <= last]
+        cells = "  ".join(
+            f"{m} " + "/".join(f"{np.nanmean(measures[m][s]):.3f}" for s in shown)
+            for m in SUMMARY_MEASURES
+        )
+        lines.append(f"{condition:18s} {cells}")
+    runs = next(iter(results.values()))[MEASURES[0]].shape[1] if results else 0
+    header = f"mean over {runs} runs, after {'/'.join(map(str, shown))} queries:"
+    return "\n".join([header, *lines])

@@ -57,10 +57,28 @@ def demo(
     runs: int = typer.Option(20, min=1, max=10_000, help="Runs per condition."),
     seed: int = typer.Option(0, help="Seed of the toy domain and the simulated users."),
     every: int = typer.Option(5, min=1, help="Print the measures every this many queries."),
+    domain: Path | None = typer.Option(
+        None,
+        "--domain",
+        help="A built artifact of any domain to teach instead of the toy domain (see "
+        "`richpref pool build --domain`).",
+    ),
 ) -> None:
-    """Oracle and noisy simulated users teach a random toy domain; prints the four measures."""
+    """Oracle and noisy simulated users teach a domain (a random toy one by default)."""
     from richpref.experiments.demo import MEASURES, demo_conditions, run_demo
 
+    built = None
+    if domain is not None:
+        from richpref.experiments.runner import load_artifact
+
+        try:
+            built = load_artifact(domain)
+        except (ValueError, ImportError) as error:
+            _fail(f"--domain {domain}: {error}")
+        if queries > built.delta_phi.shape[0]:
+            raise typer.BadParameter(
+                f"the pool has {built.delta_phi.shape[0]} queries.", param_hint="--queries"
+            )
     conditions = demo_conditions()
     with Progress(
         TextColumn("[bold]{task.description}"),
@@ -75,11 +93,13 @@ def demo(
             num_queries=queries,
             num_runs=runs,
             seed=seed,
+            domain=built,
             on_condition=lambda c: progress.update(task, advance=1, description=c.name),
         )
     steps = sorted({*range(0, queries + 1, every), queries})
+    where = "toy domain" if built is None else str(domain)
     for name, history in results.items():
-        table = Table(title=f"{name} — mean over {runs} runs (toy domain, seed {seed})")
+        table = Table(title=f"{name} — mean over {runs} runs ({where}, seed {seed})")
         table.add_column("queries", justify="right")
         for measure in MEASURES:
             table.add_column(MEASURE_TITLES[measure], justify="right")

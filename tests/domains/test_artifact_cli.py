@@ -125,3 +125,10 @@ def test_bad_domain_arguments_are_one_line_errors(built, tmp_path):
     assert result.exit_code == 2 and "queries" in result.output
     config = FeatureDomainConfig()
     assert config.num_hypotheses == 200  # the default size BENCHMARKS.md times
+
+
+def test_the_demo_teaches_any_artifact(built, tmp_path):
+    result = runner.invoke(app, ["demo", "--domain", str(built), "--queries", "6", "--runs", "3"])
+    assert result.exit_code == 0, result.output
+    assert "oracle rich" in result.output and "noisy comparison" in result.output
+    one_line_error(runner.invoke(app, ["demo", "--domain", str(tmp_path)]), "--domain")

@@ -132,3 +132,41 @@ def test_the_demo_teaches_any_artifact(built, tmp_path):
     assert result.exit_code == 0, result.output
     assert "oracle rich" in result.output and "noisy comparison" in result.output
     one_line_error(runner.invoke(app, ["demo", "--domain", str(tmp_path)]), "--domain")
+
+
+class FactoryPointMass:
+    """A pure-NumPy source that describes itself by a factory (so its artifact can be loaded)."""
+
+    def __new__(cls, *args, **kwargs):
+        from tests.domains.test_domains import PointMass
+
+        class Described(PointMass):
+            def describe(self):
+                return {"factory": "tests.domains.test_artifact_cli:FactoryPointMass"}
+
+        return Described()
+
+
+def test_a_custom_source_saves_and_loads_through_its_factory(tmp_path):
+    from tests.domains.test_domains import SMALL, PointMass
+
+    source = FactoryPointMass()
+    domain, directory, made = domain_artifact.load_or_build(source, SMALL, tmp_path)
+    again, same, made_again = domain_artifact.load_or_build(source, SMALL, tmp_path)
+    assert made and not made_again and same == directory
+    np.testing.assert_array_equal(again.delta_phi, domain.delta_phi)
+    with pytest.raises(domain_artifact.DomainArtifactError, match="factory"):
+        domain_artifact.describe_source(PointMass())  # no describe(): cannot be saved
+    # an artifact whose source's code changed since it was built is refused
+    manifest = json.loads((directory / "manifest.json").read_text())
+    manifest["hash"] = "0" * 16
+    (directory / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(domain_artifact.DomainArtifactError, match="code changed"):
+        domain_artifact.load(directory)
+
+
+def test_gymnasium_records_the_actions_it_applied():
+    source = GymnasiumSource("Pendulum-v1", PENDULUM, horizon=4)
+    trajectory = source.rollout(0, np.full((4, 1), 10.0))
+    np.testing.assert_array_equal(trajectory.actions, np.full((4, 1), 2.0))
+    assert source.features(trajectory)[2] == pytest.approx(1.0)  # effort: |torque| / 2

@@ -275,6 +275,15 @@ def test_json_round_trip(small_domain, tmp_path):
     (tmp_path / "bad.json").write_text('{"delta_phi": [1, 2]}')
     with pytest.raises(ValueError, match="needs the fields"):
         SynthesizedQuery.load(tmp_path / "bad.json")
+    good = q.to_json()
+    for change, message in (
+        ({"start": [0.0, 1.0]}, "start must have shape"),
+        ({"synthesised": "false"}, "true or false"),
+        ({"env": -1}, "environment index"),
+        ({"delta_phi": [float("nan")] * 7}, "finite"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            SynthesizedQuery.from_json({**good, **change})
 
 
 def test_bad_settings_are_refused(small_domain):

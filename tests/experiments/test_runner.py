@@ -414,3 +414,20 @@ def test_synthesis_arms_are_validated_and_leave_other_arms_alone(small_domain):
     task = Task("p", synth, (int(toy.truths[0]),), (0,), 2, "unused", "h")
     with pytest.raises(ValueError, match="driving simulator"):
         execute(task, domain=toy)
+
+
+def test_skips_count_every_asked_query_synthesised_or_not(small_artifact):
+    # A synthesised query's index is -1 (it is not in the pool); its skips count all the same.
+    from richpref.driving.synthesis import SynthesisConfig
+    from richpref.experiments.presets import Arm
+    from richpref.experiments.runner import Task, _table
+    from richpref.learning import ObservationModel
+
+    domain, _ = small_artifact
+    rich = ObservationModel("rich", beta_c=5.0, beta_f=2.0)
+    arm = Arm("x", rich, rich, synthesis=SynthesisConfig())
+    task = Task("p", arm, (int(domain.truths[0]),), (0,), 3, "a", "h")
+    queries = np.array([[-1], [-1], [5], [-1]])
+    features = np.array([[-1], [-1], [-1], [2]])
+    table = _table(task, domain, {}, queries, np.zeros_like(queries), features)
+    assert table.skips.tolist() == [0, 1, 2, 2]

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import importlib
+import inspect
 import json
 import os
 import platform
@@ -59,12 +61,27 @@ class DomainArtifactError(ValueError):
     """A missing, corrupt or mismatched domain artifact, or a source that cannot be saved."""
 
 
+def _code_hash(function) -> str | None:
+    """16 hex digits of the SHA-256 of ``function``'s source text (None when it has none)."""
+    try:
+        text = inspect.getsource(function)
+    except (OSError, TypeError):
+        return None
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 def describe_source(source) -> dict:
-    """The JSON description a source is rebuilt from.
+    """The JSON description a source is rebuilt from (part of the artifact's hash).
+
+    A :class:`~richpref.domains.GymnasiumSource` is described by its environment id, horizon,
+    ``make`` arguments, its feature set's ``module:attribute`` and a hash of the feature
+    function's code (so an edited feature function builds a new artifact). Any other source
+    describes itself: ``describe()`` returns ``{"factory": "module:callable", "kwargs":
+    {...}}``, the callable that makes it again from those JSON arguments.
 
     Raises:
-        DomainArtifactError: for a source without one (a Gymnasium source whose feature set
-            has no ``spec``, or a source of another kind).
+        DomainArtifactError: for a source without a description (a feature set without a
+            ``spec``, a source without ``describe()`` or whose description has no factory).
     """
     if isinstance(source, GymnasiumSource):
         if source.feature_set.spec is None:
@@ -76,36 +93,49 @@ def describe_source(source) -> dict:
             "kind": "gymnasium",
             "env_id": source.env_id,
             "features": source.feature_set.spec,
+            "features_code": _code_hash(source.feature_set.function),
             "horizon": source.horizon,
             "make_kwargs": source.make_kwargs,
         }
     describe = getattr(source, "describe", None)
-    if callable(describe):
-        return dict(describe())
-    raise DomainArtifactError(
-        f"a {type(source).__name__} cannot be saved: give it describe() -> dict with a 'kind' "
-        "that source_from_description knows, or use a GymnasiumSource."
-    )
+    described = describe() if callable(describe) else None
+    if not isinstance(described, dict) or not isinstance(described.get("factory"), str):
+        raise DomainArtifactError(
+            f"a {type(source).__name__} cannot be saved: give it describe() returning "
+            '{"factory": "module:callable", "kwargs": {...}} (what makes it again), or use a '
+            "GymnasiumSource."
+        )
+    return {
+        "kind": "factory",
+        "factory": described["factory"],
+        "kwargs": dict(described.get("kwargs") or {}),
+        "code": _code_hash(type(source)),
+    }
 
 
 def source_from_description(description: dict):
     """The source :func:`describe_source` described.
 
     Raises:
-        DomainArtifactError: for an unknown kind or a feature set that cannot be loaded.
+        DomainArtifactError: for an unknown kind, or a source or feature set that cannot be
+            made again.
     """
-    if not isinstance(description, dict) or description.get("kind") != "gymnasium":
-        raise DomainArtifactError(f"unknown domain source {description!r}.")
+    kind = description.get("kind") if isinstance(description, dict) else None
     try:
-        features = load_feature_set(description["features"])
-        return GymnasiumSource(
-            description["env_id"],
-            features,
-            horizon=int(description["horizon"]),
-            make_kwargs=description.get("make_kwargs") or {},
-        )
-    except (KeyError, ValueError) as error:
+        if kind == "gymnasium":
+            return GymnasiumSource(
+                description["env_id"],
+                load_feature_set(description["features"]),
+                horizon=int(description["horizon"]),
+                make_kwargs=description.get("make_kwargs") or {},
+            )
+        if kind == "factory":
+            module_name, _, attribute = description["factory"].partition(":")
+            factory = getattr(importlib.import_module(module_name), attribute)
+            return factory(**description["kwargs"])
+    except (KeyError, ValueError, ImportError, AttributeError, TypeError) as error:
         raise DomainArtifactError(f"cannot rebuild the domain's source: {error}") from None
+    raise DomainArtifactError(f"unknown domain source {description!r}.")
 
 
 def config_to_dict(config: FeatureDomainConfig) -> dict:
@@ -252,6 +282,11 @@ def load(directory: str | os.PathLike, *, verify: bool = True) -> FeatureDomain:
         raise DomainArtifactError(f"{arrays} does not match its manifest's SHA-256: rebuild it.")
     config = config_from_dict(manifest["config"])
     source = source_from_description(manifest["source"])
+    if domain_hash(describe_source(source), config) != manifest.get("hash"):
+        raise DomainArtifactError(
+            f"{directory} was built from another version of its source or features (their "
+            "code changed since): rebuild it (richpref pool build)."
+        )
     if list(source.feature_names) != manifest.get("feature_names"):
         raise DomainArtifactError(
             f"{directory} was built with features {manifest.get('feature_names')}; "

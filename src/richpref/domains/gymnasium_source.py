@@ -7,9 +7,11 @@ it and recorded (observations, actions, rewards, infos), Phi is a user's
 and the distance between two trajectories is the largest distance between their
 observations at one time step. Environments must have a bounded ``Box`` action space.
 
-A trajectory that terminates early (a goal reached, a fall) keeps its last observation for
-the remaining steps, with reward 0 and the given actions recorded: every trajectory has the
-same horizon, so features stay comparable.
+The recorded actions are the ones applied, clipped to the action space. A trajectory that
+terminates early (a goal reached, a fall) keeps its last observation for the remaining steps,
+with reward 0 and zero actions recorded (none is applied): every trajectory has the same
+horizon, so features stay comparable; a feature that should count only the steps before the
+end can find it in ``infos`` (each remaining step's info is ``{"terminated": True}``).
 
 Gymnasium is an optional extra: ``pip install 'richpref[gymnasium]'``.
 """
@@ -163,10 +165,11 @@ class GymnasiumSource:
         observations, rewards, infos = [np.asarray(observation, np.float64)], [], []
         frames = [env.render()] if render else []
         done = False
-        for action in actions:
+        applied = np.zeros_like(actions)
+        for t, action in enumerate(actions):
             if not done:
-                clipped = np.clip(action, self.action_low, self.action_high)
-                step = env.step(clipped.astype(env.action_space.dtype))
+                applied[t] = np.clip(action, self.action_low, self.action_high)
+                step = env.step(applied[t].astype(env.action_space.dtype))
                 observation, reward, terminated, truncated, info = step
                 done = bool(terminated or truncated)
                 infos.append(dict(info))
@@ -174,12 +177,12 @@ class GymnasiumSource:
                 if render:
                     frames.append(env.render())
             else:
-                infos.append({})
+                infos.append({"terminated": True})
                 rewards.append(0.0)
                 if render:
                     frames.append(frames[-1])
             observations.append(np.asarray(observation, np.float64))
-        trajectory = Trajectory(np.array(observations), actions, np.array(rewards), tuple(infos))
+        trajectory = Trajectory(np.array(observations), applied, np.array(rewards), tuple(infos))
         return trajectory, frames
 
     def rollout(self, situation: int, actions: np.ndarray) -> Trajectory:
@@ -194,7 +197,8 @@ class GymnasiumSource:
         """The environment's ``rgb_array`` frames of a trajectory, ``(T + 1, h, w, 3)`` uint8."""
         if self._render_env is None:
             gym = _gymnasium()
-            self._render_env = gym.make(self.env_id, render_mode="rgb_array", **self.make_kwargs)
+            kwargs = {k: v for k, v in self.make_kwargs.items() if k != "render_mode"}
+            self._render_env = gym.make(self.env_id, render_mode="rgb_array", **kwargs)
         frames = self._run(self._render_env, situation, actions, render=True)[1]
         return np.asarray(np.stack(frames), dtype=np.uint8)
 

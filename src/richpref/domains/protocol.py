@@ -101,7 +101,14 @@ def check_source(source: object) -> TrajectorySource:
         TypeError: naming the first missing attribute or method.
         ValueError: for inconsistent names, bounds or horizon.
     """
-    for name in ("name", "feature_names", "feature_descriptions", "horizon"):
+    for name in (
+        "name",
+        "feature_names",
+        "feature_descriptions",
+        "horizon",
+        "action_low",
+        "action_high",
+    ):
         if not hasattr(source, name):
             raise TypeError(f"a domain must have {name!r} (see richpref.domains.protocol).")
     for name in ("situations", "rollout", "features", "frames", "distance"):

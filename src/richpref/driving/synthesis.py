@@ -193,8 +193,16 @@ class SynthesizedQuery:
         for name, ndim in (("delta_phi", 1), ("controls", 3), ("start", 1)):
             if arrays[name].ndim != ndim:
                 raise ValueError(f"{name} must have {ndim} dimension(s).")
+            if not np.all(np.isfinite(arrays[name])):
+                raise ValueError(f"{name} must be finite.")
         if arrays["controls"].shape[0] != 2 or arrays["controls"].shape[2] != 2:
             raise ValueError("controls must have shape (2, horizon, 2).")
+        if arrays["start"].shape != (4,):
+            raise ValueError("start must have shape (4,): x, y, heading, speed.")
+        if not isinstance(data["synthesised"], bool):
+            raise ValueError(f"synthesised must be true or false, got {data['synthesised']!r}.")
+        if isinstance(data["env"], bool) or int(data["env"]) != data["env"] or data["env"] < 0:
+            raise ValueError(f"env must be an environment index, got {data['env']!r}.")
         return cls(
             **arrays,
             env=int(data["env"]),

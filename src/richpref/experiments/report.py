@@ -159,7 +159,11 @@ def _regret_diagnosis(preset: str, table: pd.DataFrame, info: dict) -> list[str]
         or is_domain_artifact(artifact_dir)  # the diagnosis reads a driving domain
     ):
         return []
-    arms = [a for a in spec.arms if a.acquisition == "volume_removal" and a.name in set(table.arm)]
+    arms = [  # pool arms only: the diagnosis reads each asked query from the pool
+        a
+        for a in spec.arms
+        if a.acquisition == "volume_removal" and a.synthesis is None and a.name in set(table.arm)
+    ]
     domain = artifact.load(artifact_dir)
     diagnosis = diagnostics.regret_by_feature(table, arms, domain)
     clip = diagnostics.regret_clip(domain, np.unique(table.truth.to_numpy()))

@@ -304,9 +304,9 @@ def _table(task: Task, domain, measures, queries, choices, features) -> pd.DataF
     """The tidy measures table of a task: one row per run and query count."""
     arm, truths = task.arm, np.asarray(task.truths)
     steps, num_runs = queries.shape
-    skips = (
-        np.cumsum((features == NO_FEATURE) & (queries >= 0), axis=0) if arm.learner.is_rich else 0
-    )
+    answered = np.arange(steps)[:, None] > 0  # every step but the first asked a query
+    # (a synthesised query's index is -1: it is not in the pool)
+    skips = np.cumsum((features == NO_FEATURE) & answered, axis=0) if arm.learner.is_rich else 0
     table = pd.DataFrame(
         {
             "run": np.tile(np.arange(num_runs), steps),

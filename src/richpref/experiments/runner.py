@@ -248,9 +248,10 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
 
     num_runs, steps = len(truths), task.num_queries + 1
     measures = {name: np.empty((steps, num_runs)) for name in MEASURES}
-    learned = {name: np.empty((steps, num_runs)) for name in LEARNED_BETAS} if grid else {}
+    # The columns beyond the measures: learned betas, or a synthesising arm's objectives.
+    extra = {name: np.empty((steps, num_runs)) for name in LEARNED_BETAS} if grid else {}
     if arm.synthesis is not None:
-        learned = {name: np.full((steps, num_runs), np.nan) for name in SYNTHESIS_COLUMNS}
+        extra = {name: np.full((steps, num_runs), np.nan) for name in SYNTHESIS_COLUMNS}
     queries = np.full((steps, num_runs), -1)
     choices = np.full((steps, num_runs), -1)
     features = np.full((steps, num_runs), NO_FEATURE)
@@ -268,14 +269,14 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
             measures[name][step] = values[name]
         if grid is not None:  # the online learner's posterior means of beta_c and beta_f
             for column, values in zip(LEARNED_BETAS, learner.expected_betas.T, strict=True):
-                learned[column][step] = values
+                extra[column][step] = values
 
     record(0)
     for step in range(1, steps):
         asked = learner.select()
         if arm.synthesis is not None:  # each run's SynthesizedQuery
             asked_delta = np.stack([q.delta_phi for q in asked])
-            _record_synthesis(learned, step, asked)
+            _record_synthesis(extra, step, asked)
             asked = np.array([-1 if q.synthesised else q.pool_query for q in asked])
         else:
             asked_delta = domain.delta_phi[asked]
@@ -287,7 +288,7 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
         record(step)
 
     beliefs = _final_beliefs(task, learner.probabilities, domain.hypotheses, vectors)
-    table = _table(task, domain, {**measures, **learned}, queries, choices, features)
+    table = _table(task, domain, {**measures, **extra}, queries, choices, features)
     return TaskResult(table, beliefs)
 
 

@@ -20,3 +20,15 @@ def noisy_preset():
     """The noisy preset restricted to its two volume-removal arms."""
     preset = get_preset("noisy")
     return dataclasses.replace(preset, arms=preset.arms[:2])
+
+
+def fast_synthesis(preset):
+    """``preset`` with few Adam steps and restarts in its synthesising arms (same pairing)."""
+    from richpref.driving.synthesis import SynthesisConfig
+
+    fast = SynthesisConfig(steps=8, pool_starts=2, random_starts=2)
+    arms = tuple(
+        dataclasses.replace(arm, synthesis=fast) if arm.synthesis is not None else arm
+        for arm in preset.arms
+    )
+    return dataclasses.replace(preset, arms=arms)

@@ -21,7 +21,16 @@ TINY_JSON = {
 
 
 @pytest.mark.slow
-def test_reproduce_quick_on_a_tiny_domain(tmp_path):
+def test_reproduce_quick_on_a_tiny_domain(tmp_path, monkeypatch):
+    import dataclasses
+
+    from richpref.experiments.presets import PRESETS
+
+    # The synthesis presets' compilations cost a minute here; test_report runs them, and
+    # test_reproduce_runs_the_presets_of_its_scale checks that reproduce would.
+    for name, preset in list(PRESETS.items()):
+        if any(arm.synthesis is not None for arm in preset.arms):
+            monkeypatch.setitem(PRESETS, name, dataclasses.replace(preset, reproduce=()))
     domain = tmp_path / "tiny.json"
     domain.write_text(json.dumps(TINY_JSON))
     out = tmp_path / "runs"

@@ -9,7 +9,7 @@ from richpref.experiments.report import analyze
 from richpref.experiments.runner import make_tasks
 from richpref.experiments.storage import ResultStore
 
-from .conftest import TINY_SCALE
+from .conftest import TINY_SCALE, fast_synthesis
 
 
 @pytest.fixture(scope="module")
@@ -18,6 +18,7 @@ def analyzed(tmp_path_factory, small_artifact):
     out = tmp_path_factory.mktemp("runs")
     store = ResultStore(out)
     for preset in PRESETS.values():
+        preset = fast_synthesis(preset)  # the synthesis presets' report, at a test's cost
         tasks = make_tasks(preset, TINY_SCALE, domain, directory, runs_per_task=8)
         run_tasks(tasks, store, executor="inline")
     return out, analyze(out)

@@ -10,7 +10,7 @@ from richpref.experiments.presets import PRESETS, get_preset
 from richpref.experiments.runner import MEASURES, execute, make_tasks
 from richpref.experiments.storage import ResultStore
 
-from .conftest import TINY_SCALE
+from .conftest import TINY_SCALE, fast_synthesis
 
 
 @pytest.fixture(scope="module")
@@ -348,22 +348,9 @@ def test_particle_arms_are_validated():
         Preset("p", "d", (Arm("x", noisy, noisy),), {"quick": Scale(1, 1)}, truths="cube")
 
 
-def _fast_synthesis_preset(name: str):
-    """A synthesis preset with fast settings (few Adam steps): same arms, same pairing."""
-    from richpref.driving.synthesis import SynthesisConfig
-
-    preset = get_preset(name)
-    fast = SynthesisConfig(steps=8, pool_starts=2, random_starts=2)
-    arms = tuple(
-        dataclasses.replace(arm, synthesis=fast) if arm.synthesis is not None else arm
-        for arm in preset.arms
-    )
-    return dataclasses.replace(preset, arms=arms)
-
-
 def test_synthesis_arms_run_and_never_ask_below_the_pool(small_artifact):
     domain, directory = small_artifact
-    preset = _fast_synthesis_preset("synthesis_noisy")
+    preset = fast_synthesis(get_preset("synthesis_noisy"))
     assert len(preset.arms) == 8
     synthesising = [a for a in preset.arms if a.synthesis is not None]
     assert {a.name for a in synthesising} == {

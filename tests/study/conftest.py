@@ -38,6 +38,45 @@ def study_domain(study_artifacts):
     return study_artifacts[0]
 
 
+PENDULUM_STUDY = StudyConfig(queries_per_block=3, validation_items=2)
+
+
+@pytest.fixture(scope="session")
+def pendulum_artifact(tmp_path_factory):
+    """A tiny Pendulum-v1 domain artifact (any domain's study): ``(domain, directory)``."""
+    from richpref.domains.artifact import load_or_build
+    from richpref.domains.build import FeatureDomainConfig
+    from richpref.domains.classic_control import PENDULUM
+    from richpref.domains.gymnasium_source import GymnasiumSource
+
+    config = FeatureDomainConfig(
+        num_train_situations=4,
+        num_test_situations=2,
+        num_hypotheses=24,
+        num_truths=6,
+        num_plausible=7,
+        scale_samples=8,
+    )
+    source = GymnasiumSource("Pendulum-v1", PENDULUM, horizon=10)
+    domain, directory, _ = load_or_build(source, config, tmp_path_factory.mktemp("pendulum"))
+    return domain, directory
+
+
+@pytest.fixture
+def make_pendulum_study(pendulum_artifact, tmp_path):
+    """Builds studies on the Pendulum domain: make_pendulum_study(config=..., db=...)."""
+    engines = []
+
+    def make(config=PENDULUM_STUDY, db=None):
+        engine, sessions = open_database(str(db or tmp_path / "pendulum.db"))
+        engines.append(engine)
+        return Study(pendulum_artifact[0], sessions, config)
+
+    yield make
+    for engine in engines:
+        engine.dispose()
+
+
 @pytest.fixture
 def make_study(study_domain, tmp_path):
     """Builds studies on fresh SQLite files: make_study(config=..., db=...)."""

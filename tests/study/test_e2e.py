@@ -193,6 +193,8 @@ def test_a_participant_completes_a_short_study_in_chromium(server, page):
     assert "script-src 'self'" in page.request.get(server.url).headers["content-security-policy"]
     expect(page.locator("#consent")).to_be_visible()
     expect(page.locator("#feature-list")).to_contain_text("Right lane")
+    expect(page.locator("#intro-driving")).to_be_visible()
+    expect(page.locator("#intro-domain")).to_be_hidden()
     expect(page.locator("#privacy-online")).to_be_hidden()
     expect(page.locator("#start")).to_be_disabled()
     page.check("#consent-box")
@@ -621,3 +623,58 @@ def test_another_process_synthesises_the_queries_the_server_stored(
                 stored = json.loads(row.synthesised)
                 assert query.to_json() | {"seconds": 0} == stored | {"seconds": 0}
     engine.dispose()
+
+
+@pytest.fixture(scope="module")
+def pendulum_server(pendulum_artifact, tmp_path_factory):
+    """A study server on the Pendulum-v1 domain artifact (the browser shows its frames)."""
+    directory = pendulum_artifact[1]
+    folder = tmp_path_factory.mktemp("e2e-pendulum")
+    running = Server(folder / "study.db", folder, directory, "--validation-items", "2")
+    yield running.start()
+    running.stop()
+
+
+FRAMES = """() => ['left', 'right'].map((side) => {
+  const img = document.getElementById('frames-' + side);
+  const canvas = document.getElementById('canvas-' + side);
+  return { shown: !img.hidden && img.getBoundingClientRect().width > 0,
+           canvas: canvas.getBoundingClientRect().width, loaded: img.complete && img.naturalWidth,
+           frame: Number(img.dataset.frame), src: img.getAttribute('src') || '' };
+})"""
+
+
+def test_a_participant_answers_a_pendulum_query_shown_as_animated_frames(pendulum_server, page):
+    problems = []  # script errors and console errors (a Content-Security-Policy violation)
+    page.on("pageerror", lambda error: problems.append(str(error)))
+    page.on("console", lambda m: problems.append(m.text) if m.type == "error" else None)
+    page.goto(pendulum_server.url)
+    expect(page.locator("#feature-list")).to_contain_text("Upright")
+    expect(page.locator("#feature-list")).to_contain_text("keeping the pendulum pointing up")
+    expect(page.locator("h1")).to_have_text("Teaching a computer what you want")
+    expect(page.locator("#intro-domain")).to_be_visible()
+    expect(page.locator("#intro-driving")).to_be_hidden()
+    page.check("#consent-box")
+    page.click("#start")
+    expect(page.locator("#query")).to_be_visible()
+    first = page.evaluate(FRAMES)
+    seen = {side["frame"] for side in first}
+    for _ in range(12):  # the animation moves on (10 frames a second)
+        page.wait_for_timeout(150)
+        seen |= {side["frame"] for side in page.evaluate(FRAMES)}
+    shown = page.evaluate(FRAMES)
+    for side in shown:
+        assert side["shown"] and side["canvas"] == 0 and side["loaded"] > 0
+        assert side["src"].startswith("data:image/png;base64,")
+    assert len(seen) > 3
+    expect(page.locator("#choice-set legend")).to_have_text("Which trajectory do you prefer?")
+    state = state_of(page)
+    feature = "spin" if state["block"] == "rich" else None
+    page.check("input[name=choice][value=left]")
+    if feature:
+        page.check(f"input[name=feature][value={feature}]")
+    before = page.locator("#query-title").inner_text()
+    page.click("#submit-query")
+    expect(page.locator("#query-title")).not_to_have_text(before)
+    assert state_of(page)["position"] == 1
+    assert problems == []

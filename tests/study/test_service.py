@@ -13,6 +13,7 @@ from tests.study.conftest import SMALL_STUDY
 from richpref.driving.world import CAR_LENGTH, CAR_WIDTH, FEATURE_NAMES
 from richpref.study import (
     _credentials,
+    _domains,
     _errors,
     _exports,
     _learners,
@@ -347,7 +348,7 @@ def _defined_names(module) -> set[str]:
 
 @pytest.mark.parametrize(
     "module",
-    [_credentials, _errors, _exports, _learners, _participants, _synthesis, answers],
+    [_credentials, _domains, _errors, _exports, _learners, _participants, _synthesis, answers],
     ids=lambda m: m.__name__,
 )
 def test_the_service_re_exports_every_public_name_of_its_modules(module):

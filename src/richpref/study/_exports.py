@@ -7,6 +7,8 @@ pseudonymous code; token hashes and seeds never leave the database.
 
 from __future__ import annotations
 
+import json
+
 import pandas as pd
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
@@ -16,7 +18,13 @@ from richpref.learning import NO_FEATURE
 from richpref.study._errors import UnknownParticipantError
 from richpref.study.answers import SIDES, UNKNOWN
 from richpref.study.config import POST_ITEMS, VALIDATION_ITEMS
-from richpref.study.models import Participant, PostAnswer, TrainingQuery, ValidationItem
+from richpref.study.models import (
+    Participant,
+    PostAnswer,
+    Setting,
+    TrainingQuery,
+    ValidationItem,
+)
 
 METHODS = ("rich", "comparison")
 """The two learning methods a validation item compares (its rating columns' prefixes)."""
@@ -71,6 +79,7 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
         warm start, not the query shown.
     """
     with sessions() as session:
+        names = _stored_feature_names(session)
         people = session.scalars(select(Participant).order_by(Participant.id)).all()
         codes = {p.id: p.code for p in people}
         participants = pd.DataFrame(
@@ -113,7 +122,7 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
                     "a_on_left": q.a_on_left,
                     "choice": None if q.choice is None else "AB"[q.choice],
                     "side": None if q.choice is None else SIDES[int(q.a_on_left == bool(q.choice))],
-                    "feature": _feature_name(q.feature),
+                    "feature": _feature_name(q.feature, names),
                     "shown_at": q.shown_at,
                     "answered_at": q.answered_at,
                 }
@@ -181,7 +190,15 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
     }
 
 
-def _feature_name(index: int | None) -> str | None:
+def _stored_feature_names(session: Session) -> tuple[str, ...]:
+    """The study's feature names: a domain other than driving stores its own."""
+    stored = session.get(Setting, "domain_source")
+    if stored is None:
+        return FEATURE_NAMES
+    return tuple(json.loads(stored.value)["feature_names"])
+
+
+def _feature_name(index: int | None, names: tuple[str, ...]) -> str | None:
     if index is None:
         return None
-    return UNKNOWN if index == NO_FEATURE else FEATURE_NAMES[index]
+    return UNKNOWN if index == NO_FEATURE else names[index]

@@ -55,7 +55,13 @@ from richpref.study.models import (
 
 
 class StudyContent(Protocol):
-    """What participants are shown, as the state machine asks for it."""
+    """What participants are shown, as the state machine asks for it.
+
+    Attributes:
+        feature_names: the features a rich answer may name, in the learner's order.
+    """
+
+    feature_names: tuple[str, ...]
 
     def next_query(
         self, block: Block, answers: Sequence[Answer], participant: int | None = None
@@ -415,14 +421,14 @@ class Participants:
             raise InvalidAnswerError(f"choice must be 'left' or 'right', got {choice!r}.")
         if block == "comparison" and feature is not None:
             raise InvalidAnswerError("the comparison block asks no feature; send feature=null.")
-        if block == "rich" and feature not in (*FEATURE_NAMES, UNKNOWN):
+        names = tuple(getattr(self._content, "feature_names", FEATURE_NAMES))
+        if block == "rich" and feature not in (*names, UNKNOWN):
             raise InvalidAnswerError(
-                f"feature must be one of {[*FEATURE_NAMES, UNKNOWN]} in the rich block, "
-                f"got {feature!r}."
+                f"feature must be one of {[*names, UNKNOWN]} in the rich block, got {feature!r}."
             )
         feature_index = None
         if block == "rich":
-            feature_index = NO_FEATURE if feature == UNKNOWN else FEATURE_NAMES.index(feature)
+            feature_index = NO_FEATURE if feature == UNKNOWN else names.index(feature)
 
         def find(session, participant) -> TrainingQuery:
             row = session.scalar(

@@ -84,6 +84,34 @@ def _domain_config(scale: str, domain_file: Path | None):
         _fail(f"--domain {error}")
 
 
+def _feature_domain_dir(domain_file: Path | None) -> Path | None:
+    """``--domain`` when it is a folder: a built domain artifact's (any domain); else None.
+
+    A folder that holds no domain artifact fails on one line.
+    """
+    from richpref.domains.artifact import DomainArtifactError, read_manifest
+
+    if domain_file is None or not domain_file.is_dir():
+        return None
+    try:
+        read_manifest(domain_file)
+    except DomainArtifactError as error:
+        _fail(f"--domain {error}")
+    return domain_file
+
+
+def _load_feature_domain(directory: Path, stages: _Stages):
+    from richpref.domains.artifact import DomainArtifactError, load
+
+    stages(f"loading the domain artifact {directory}")
+    try:
+        domain = load(directory)
+    except DomainArtifactError as error:
+        _fail(f"--domain {error}")
+    stages(f"{domain.source.name}: {domain.delta_phi.shape[0]} pool queries")
+    return domain
+
+
 def _check_out_folder(out: Path) -> None:
     """Fails on one line when the output folder ``out`` cannot be made or written."""
     from richpref.paths import OutputPathError, check_output_folder
@@ -117,7 +145,12 @@ def serve(
     host: str = typer.Option("127.0.0.1", "--host", help="Address to bind (loopback only)."),
     port: int = typer.Option(8000, "--port", min=0, max=65535),
     scale: str = typer.Option("paper", "--scale", help="Driving domain: paper or quick."),
-    domain_file: Path | None = typer.Option(None, "--domain", help="JSON DomainConfig file."),
+    domain_file: Path | None = typer.Option(
+        None,
+        "--domain",
+        help="JSON DomainConfig file (driving), or a built domain artifact's folder (any "
+        "domain: `richpref pool build`), whose rendered frames the browser shows.",
+    ),
     artifacts: Path = typer.Option(Path("artifacts"), "--artifacts", help="Artifact folder."),
     queries: int = typer.Option(20, "--queries-per-block", min=1),
     validation: int = typer.Option(10, "--validation-items", min=1),
@@ -139,6 +172,13 @@ def serve(
         min=0.0,
         help="... and in which each car travels at least this far (world units; default 0: "
         "a car that brakes to a stop is a drive to show). Synthesised drives may travel little.",
+    ),
+    min_distance: float = typer.Option(
+        0.0,
+        "--min-distance",
+        min=0.0,
+        help="A domain artifact (--domain DIR): show only queries whose two trajectories are "
+        "at least this far apart (the domain's own distance; default 0: all of them).",
     ),
     seed: int = typer.Option(0, "--seed"),
     completion_code: str | None = typer.Option(
@@ -201,8 +241,23 @@ def serve(
     stages = _Stages()
     stages(f"opening the database {db}")
     engine, sessions = _open(db)
-    domain_config = _domain_config(scale, domain_file)
-    domain = _load_domain(domain_config, artifacts, stages)
+    feature_domain = _feature_domain_dir(domain_file)
+    if feature_domain is not None:
+        if synthesise:
+            _fail(
+                "--synthesise runs on the driving domain only; serve this domain's pool "
+                "queries (--pool-queries)."
+            )
+        domain_config = None
+        domain = _load_feature_domain(feature_domain, stages)
+    else:
+        if min_distance:
+            _fail(
+                "--min-distance applies to a domain artifact (--domain DIR); the driving "
+                "study's criterion is --min-separation and --min-travel."
+            )
+        domain_config = _domain_config(scale, domain_file)
+        domain = _load_domain(domain_config, artifacts, stages)
     try:
         synthesis = None
         if synthesise:
@@ -216,6 +271,7 @@ def serve(
             acquisition=objective,
             min_separation=min_separation,
             min_travel=min_travel,
+            min_distance=min_distance,
             seed=seed,
             beta_factors=DEFAULT_FACTORS if learn_beta else None,
             synthesis=synthesis,
@@ -226,7 +282,8 @@ def serve(
     settings = {
         "db": db,
         "artifacts": str(artifacts),
-        "domain_config": artifact.config_to_dict(domain_config),
+        "domain_config": None if domain_config is None else artifact.config_to_dict(domain_config),
+        "feature_domain": None if feature_domain is None else str(feature_domain),
         "study_config": config.to_json(),
         "completion": completion.to_dict(),
         "allowed_hosts": sorted({*LOOPBACK, host, *allowed_host}),
@@ -236,11 +293,13 @@ def serve(
         study = _make_study(domain, sessions, settings, stages)
     except (StudyMismatchError, ValueError) as error:
         _fail(error)
-    stages(
-        f"{len(study.queries)} of {domain.delta_phi.shape[0]} pool queries pass the "
-        f"perceptibility criterion (min_separation={config.min_separation}, "
+    criterion = (
+        f"min_distance={config.min_distance}"
+        if feature_domain is not None
+        else f"perceptibility criterion (min_separation={config.min_separation}, "
         f"min_travel={config.min_travel})"
     )
+    stages(f"{len(study.queries)} of {domain.delta_phi.shape[0]} pool queries pass the {criterion}")
     password = study.make_admin_password()
     if password is not None:
         console.print(
@@ -299,8 +358,11 @@ def worker_app():
     settings = json.loads(os.environ[SERVER_ENV])
     stages = _Stages(prefix=f"worker {os.getpid()}: ")
     _, sessions = open_database(settings["db"])
-    config = artifact.config_from_dict(settings["domain_config"])
-    domain = _load_domain(config, Path(settings["artifacts"]), stages)
+    if settings.get("feature_domain"):
+        domain = _load_feature_domain(Path(settings["feature_domain"]), stages)
+    else:
+        config = artifact.config_from_dict(settings["domain_config"])
+        domain = _load_domain(config, Path(settings["artifacts"]), stages)
     study = _make_study(domain, sessions, settings, stages)
     stages("ready")
     return create_app(study, allowed_hosts=settings["allowed_hosts"])

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from dataclasses import dataclass, field
 
 from richpref import paper
@@ -71,6 +72,9 @@ class StudyConfig:
             time at least this far apart (world units; default one car length); see
             :mod:`richpref.driving.perceptibility`.
         min_travel: ... and in which each user car travels at least this far (default 0).
+        min_distance: on a domain other than driving, show only pool queries whose two
+            trajectories are at least this far apart (the domain's ``distance``, in its own
+            units; default 0: all of them). Not part of the stored config while 0.
         beta_factors: ``None``: the learners model the participant with the block's betas,
             fixed (the paper); else they learn the participant's beta online, over the block
             model's betas times these factors (:class:`~richpref.learning.BetaGrid`, prior
@@ -98,6 +102,7 @@ class StudyConfig:
     acquisition: str = "volume_removal"
     min_separation: float = CAR_LENGTH
     min_travel: float = 0.0
+    min_distance: float = 0.0
     seed: int = 0
     beta_factors: tuple[float, ...] | None = None
     synthesis: SynthesisConfig | None = None
@@ -112,6 +117,10 @@ class StudyConfig:
         if self.rich_model.query != "rich":
             raise ValueError("rich_model must ask rich queries.")
         self.criterion()  # validates min_separation and min_travel
+        if not (isinstance(self.min_distance, (int, float)) and 0 <= self.min_distance < math.inf):
+            raise ValueError(
+                f"min_distance must be a finite number >= 0, got {self.min_distance!r}."
+            )
         if self.acquisition not in ACQUISITIONS:
             raise ValueError(
                 f"acquisition must be one of {sorted(ACQUISITIONS)}, got {self.acquisition!r}."
@@ -183,6 +192,8 @@ class StudyConfig:
         for key in ("beta_factors", "synthesis"):
             if data[key] is None:  # as before these options: older databases still match
                 del data[key]
+        if not data["min_distance"]:  # likewise
+            del data["min_distance"]
         return json.dumps(data, sort_keys=True)
 
     @classmethod

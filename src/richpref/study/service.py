@@ -3,8 +3,13 @@
 A :class:`Study` ties a driving domain to a database: it chooses what participants are shown
 (the perceptible pool queries, each block's learner, the validation situations, the drives
 to draw) and serves the participant state machine, the admin's credentials and the
-researcher's exports. Each concern has its own private module, re-exported here:
+researcher's exports. On any other built domain (a :class:`~richpref.domains.FeatureDomain`)
+it shows the pool queries far enough apart, as the domain's own rendered frames
+(:mod:`~richpref.study._domains`); all else is the same. Each concern has its own private
+module, re-exported here:
 
+* :mod:`~richpref.study._domains`: what a study on a domain other than driving shows (its
+  rendered frames, the queries far enough apart, its features' labels);
 * :mod:`~richpref.study._participants`: the participant state machine (registration and
   resume, the current state, answers, validation items);
 * :mod:`~richpref.study._credentials`: token and password hashing, the admin password, the
@@ -46,6 +51,7 @@ import pandas as pd
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
+from richpref.domains.build import FeatureDomain
 from richpref.driving import artifact
 from richpref.driving.perceptibility import DomainPaths, perceptible_queries, visibility
 from richpref.driving.pool import DomainConfig, DrivingDomain
@@ -61,6 +67,13 @@ from richpref.study._credentials import (
     set_admin_password,
     shared_secret,
     verify_password,
+)
+from richpref.study._domains import (
+    CACHED_TRAJECTORIES,
+    MAX_WIDTH,
+    FrameContent,
+    feature_label,
+    png_data_url,
 )
 from richpref.study._errors import (
     InvalidAnswerError,
@@ -98,8 +111,10 @@ from richpref.study.models import Setting, TrainingQuery, ValidationItem
 
 __all__ = [
     "BLOCKS",
+    "CACHED_TRAJECTORIES",
     "DEFAULT_CACHED_LEARNERS",
     "EXTERNAL_ID",
+    "MAX_WIDTH",
     "METHODS",
     "SIDES",
     "SYNTHESIS_STREAM",
@@ -107,6 +122,7 @@ __all__ = [
     "Answer",
     "Block",
     "CacheCounts",
+    "FrameContent",
     "InvalidAnswerError",
     "LearnerCache",
     "Participants",
@@ -125,11 +141,13 @@ __all__ = [
     "check_external_id",
     "delete_participant",
     "export_tables",
+    "feature_label",
     "has_admin_password",
     "hash_password",
     "hash_token",
     "make_admin_password",
     "participants_table",
+    "png_data_url",
     "set_admin_password",
     "shared_secret",
     "stored_delta_phi",
@@ -166,7 +184,7 @@ class Study:
 
     def __init__(
         self,
-        domain: DrivingDomain,
+        domain: DrivingDomain | FeatureDomain,
         sessions: sessionmaker[Session],
         config: StudyConfig | None = None,
         *,
@@ -185,21 +203,53 @@ class Study:
                 f"validation_items={self.config.validation_items} exceeds the domain's "
                 f"{domain.test_features.shape[1]} test situations."
             )
-        report("rolling out every drive of the domain")
-        self.paths = DomainPaths.of(domain)
-        report("choosing the queries people can tell apart")
-        self.queries = perceptible_queries(domain, self.config.criterion(), self.paths)
-        """The pool queries the study shows (:mod:`~richpref.driving.perceptibility`), ``(Q,)``."""
-        if self.config.queries_per_block > len(self.queries):
-            raise ValueError(
-                f"queries_per_block={self.config.queries_per_block} exceeds the "
-                f"{len(self.queries)} queries of the pool ({domain.delta_phi.shape[0]}) whose "
-                f"drives pass the perceptibility criterion (min_separation="
-                f"{self.config.min_separation}, min_travel={self.config.min_travel}); ask fewer "
-                "queries, lower the criterion, or build a larger domain."
-            )
+        self.frames: FrameContent | None = None
+        """For a domain other than driving (a :class:`~richpref.domains.FeatureDomain`): what
+        the study shows of it, its rendered frames (:mod:`~richpref.study._domains`)."""
+        if isinstance(domain, FeatureDomain):
+            if self.config.synthesis is not None:
+                raise ValueError(
+                    "query synthesis runs on the driving domain only: serve this domain with "
+                    "pool queries."
+                )
+            report("checking that the domain renders its trajectories")
+            self.frames = FrameContent(domain, self.config.min_distance)
+            self.feature_names = tuple(domain.feature_names)
+            self.paths = None
+            report("choosing the queries whose trajectories are far enough apart")
+            self.queries = self.frames.queries()
+            if self.config.queries_per_block > len(self.queries):
+                raise ValueError(
+                    f"queries_per_block={self.config.queries_per_block} exceeds the "
+                    f"{len(self.queries)} queries of the pool ({domain.delta_phi.shape[0]}) "
+                    f"whose trajectories are at least min_distance={self.config.min_distance} "
+                    "apart; ask fewer queries, lower --min-distance, or build a larger domain."
+                )
+            settings = self.frames.settings()
+        else:
+            if self.config.min_distance:
+                raise ValueError(
+                    "min_distance applies to rendered domains; the driving study's criterion "
+                    "is min_separation and min_travel."
+                )
+            self.feature_names = FEATURE_NAMES
+            report("rolling out every drive of the domain")
+            self.paths = DomainPaths.of(domain)
+            report("choosing the queries people can tell apart")
+            self.queries = perceptible_queries(domain, self.config.criterion(), self.paths)
+            if self.config.queries_per_block > len(self.queries):
+                raise ValueError(
+                    f"queries_per_block={self.config.queries_per_block} exceeds the "
+                    f"{len(self.queries)} queries of the pool ({domain.delta_phi.shape[0]}) whose "
+                    f"drives pass the perceptibility criterion (min_separation="
+                    f"{self.config.min_separation}, min_travel={self.config.min_travel}); ask "
+                    "fewer queries, lower the criterion, or build a larger domain."
+                )
+            settings = _driving_settings(domain.config)
+        # self.queries: the pool queries the study shows, ``(Q,)``: the perceptible ones
+        # (:mod:`~richpref.driving.perceptibility`), or those far enough apart.
         self._position = {int(q): k for k, q in enumerate(self.queries)}
-        _check_settings(sessions, self.config, domain.config)
+        _check_settings(sessions, self.config, settings)
         self.scorers: dict[Block, PoolScorer] = {}
         for block in BLOCKS:
             report(f"building the selection tables of the {block} block")
@@ -484,8 +534,11 @@ class Study:
         """The test situations in the order the validation phase shows them.
 
         One situation per test environment (a random start of it, the environments in a
-        random order) before any environment repeats.
+        random order) before any environment repeats; on a domain other than driving, the
+        test situations in a random order.
         """
+        if self.frames is not None:
+            return self.frames.validation_situations(rng)
         spe = self.domain.config.test_starts_per_env
         num_envs = self.domain.test_features.shape[1] // spe
         starts = rng.permuted(np.tile(np.arange(spe), (num_envs, 1)), axis=1)
@@ -500,8 +553,11 @@ class Study:
         """A training query's drives as the browser draws them, left and right.
 
         A synthesised query's drives are its controls rolled out from its start state, beside
-        the other car of its training environment.
+        the other car of its training environment. On a domain other than driving, the two
+        trajectories' rendered frames (``frames``: ``left`` and ``right`` PNG data URLs).
         """
+        if self.frames is not None:
+            return self.frames.query_payload(int(row.query_index), bool(row.a_on_left))
         domain = self.domain
         sign = 1.0 if row.a_on_left else -1.0
         if getattr(row, "synthesised", None) is not None:
@@ -527,6 +583,8 @@ class Study:
         s = item.situation
         hyps = {"rich": item.rich_hypothesis, "comparison": item.comparison_hypothesis}
         left, right = ("rich", "comparison") if item.rich_on_left else ("comparison", "rich")
+        if self.frames is not None:
+            return self.frames.validation_payload(s, hyps[left], hyps[right])
         return {
             "kind": str(self.domain.test.kinds[s]),
             "left": _states(self.paths.test[hyps[left], s]),
@@ -538,18 +596,26 @@ class Study:
         }
 
     def meta(self) -> dict:
-        """What the front end needs once: the features in plain words, items, the road."""
+        """What the front end needs once: the features in plain words, items, the road.
+
+        A domain other than driving has no road (``world``): the browser shows its frames.
+        """
+        common = {
+            "validation_items": list(VALIDATION_ITEMS),
+            "post_items": list(POST_ITEMS),
+            "likert_points": LIKERT_POINTS,
+            "queries_per_block": self.config.queries_per_block,
+            "validation_total": self.config.validation_items,
+        }
+        if self.frames is not None:
+            return {"features": self.frames.features(), **common}
         world = self.domain.config.world
         return {
             "features": [
                 {"name": name, "label": FEATURE_LABELS[name][0], "text": FEATURE_LABELS[name][1]}
                 for name in FEATURE_NAMES
             ],
-            "validation_items": list(VALIDATION_ITEMS),
-            "post_items": list(POST_ITEMS),
-            "likert_points": LIKERT_POINTS,
-            "queries_per_block": self.config.queries_per_block,
-            "validation_total": self.config.validation_items,
+            **common,
             "world": {
                 "lane_centers": list(world.lane_centers),
                 "lane_width": world.lane_width,
@@ -604,15 +670,19 @@ def _states(array: np.ndarray) -> list[list[float]]:
     return np.round(np.asarray(array, dtype=np.float64), 6).tolist()
 
 
-def _check_settings(
-    sessions: sessionmaker[Session], config: StudyConfig, domain_config: DomainConfig
-) -> None:
-    """Stores the study's config and domain on first use; refuses another study's database."""
-    wanted = {
-        "study_config": config.to_json(),
+def _driving_settings(domain_config: DomainConfig) -> dict[str, str]:
+    """The settings a study database records for a driving domain."""
+    return {
         "domain": artifact.config_hash(domain_config),
         "domain_config": json.dumps(artifact.config_to_dict(domain_config)),
     }
+
+
+def _check_settings(
+    sessions: sessionmaker[Session], config: StudyConfig, domain_settings: dict[str, str]
+) -> None:
+    """Stores the study's config and domain on first use; refuses another study's database."""
+    wanted = {"study_config": config.to_json(), **domain_settings}
     try:
         _claim_settings(sessions, wanted)
     except IntegrityError:  # another server process stored them at the same moment
@@ -643,6 +713,12 @@ def stored_domain_config(sessions: sessionmaker[Session]) -> DomainConfig:
     """
     with sessions() as session:
         stored = session.get(Setting, "domain_config")
+        other = session.get(Setting, "domain_source")
+    if stored is None and other is not None:
+        raise StudyMismatchError(
+            "this database holds a study on a domain other than driving; its analysis needs "
+            "the driving domain (export its answers with `richpref study export`)."
+        )
     if stored is None:
         raise StudyMismatchError("this database holds no study yet: serve it once first.")
     return artifact.config_from_dict(json.loads(stored.value))

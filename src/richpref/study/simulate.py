@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from richpref import paper
+from richpref.domains.build import FeatureDomain
 from richpref.driving.pool import DrivingDomain
 from richpref.driving.world import FEATURE_NAMES
 from richpref.experiments.users import SimulatedUser
@@ -111,7 +112,9 @@ class SimulatedParticipant:
         return np.clip(np.rint(noisy), 1, 7).astype(int).tolist()
 
 
-def participant_for(domain: DrivingDomain, number: int, seed: int = 0) -> SimulatedParticipant:
+def participant_for(
+    domain: DrivingDomain | FeatureDomain, number: int, seed: int = 0
+) -> SimulatedParticipant:
     """Simulated participant ``number``: a ground truth of ``domain`` and its own stream.
 
     Ground truths cycle through the domain's ``truths``; each stream comes from
@@ -119,7 +122,8 @@ def participant_for(domain: DrivingDomain, number: int, seed: int = 0) -> Simula
     """
     truth = domain.hypotheses[domain.truths[number % len(domain.truths)]]
     rng = np.random.default_rng(np.random.SeedSequence([seed, number]))
-    return SimulatedParticipant(np.asarray(truth), rng, FEATURE_NAMES)
+    names = tuple(domain.feature_names) if isinstance(domain, FeatureDomain) else FEATURE_NAMES
+    return SimulatedParticipant(np.asarray(truth), rng, names)
 
 
 def run_participant(

@@ -1,4 +1,5 @@
-// The participant's page: talks to the JSON API, draws drives on canvases.
+// The participant's page: talks to the JSON API, draws drives on canvases (or, for a domain
+// other than driving, animates the frames it rendered in two images).
 // No inline handlers or eval anywhere (the page is served under a Content-Security-Policy).
 "use strict";
 
@@ -7,6 +8,8 @@ const OWNER_KEY = "richpref-study-token-owner"; // the external id the stored to
 const EXTERNAL_KEY = "richpref-study-external"; // sessionStorage: the recruitment platform's ids
 const ID_PATTERN = /^[A-Za-z0-9_.-]{1,128}$/;    // the server's rule for external ids
 const STEP_MS = 700;           // one time step of a drive (0.2 s of simulated time), slowed down
+const FRAME_MS = 100;          // one rendered frame of another domain's trajectory (10 fps)
+const HOLD_STEPS = 10;         // frames' animations hold the last frame this long, then loop
 const RETRY_MS = [800, 1600, 3200]; // back-off before each retry of a failed request
 const REDIRECT_S = 4;          // seconds on the done page before going back to the platform
 const COLORS = { you: "#1f77b4", other: "#4d4d4d", youTrail: "#aec7e8", otherTrail: "#c8c8c8" };
@@ -241,12 +244,33 @@ function at(path, t) {
 }
 
 const sceneOf = (state) => state && (state.query || state.item);
-const stepsOf = (scene) => scene.left.length - 1;
+const stepsOf = (scene) => (scene.frames ? scene.frames.left.length : scene.left.length) - 1;
+const stepMsOf = (scene) => (scene && scene.frames ? FRAME_MS : STEP_MS);
+
+// Shows the canvases (drives) or the images (another domain's frames) of `scene`.
+function showMode(scene) {
+  const frames = Boolean(scene && scene.frames);
+  for (const side of ["left", "right"]) {
+    $(`canvas-${side}`).hidden = frames;
+    $(`frames-${side}`).hidden = !frames;
+  }
+}
+
+function drawFrames(scene, t) {
+  const k = Math.max(0, Math.min(Math.floor(t), stepsOf(scene)));
+  for (const side of ["left", "right"]) {
+    const img = $(`frames-${side}`);
+    const src = scene.frames[side][k];
+    if (img.getAttribute("src") !== src) img.setAttribute("src", src);
+    img.dataset.frame = String(k);
+  }
+}
 
 function drawScene(t) {
   const scene = sceneOf(current);
   if (!scene || $("query").hidden) return;
   view = null;
+  if (scene.frames) { drawFrames(scene, t); return; }
   for (const side of ["left", "right"]) {
     const { ctx, width, height } = prepare($(`canvas-${side}`));
     if (!width || !height) return;
@@ -270,7 +294,10 @@ function showTime(t) {
   drawScene(t);
   const slider = $("time");
   slider.value = String(t);
-  $("time-label").textContent = `${(t * meta.world.dt).toFixed(1)} s`;
+  const scene = sceneOf(current);
+  $("time-label").textContent = scene && scene.frames
+    ? `step ${Math.floor(t)} of ${stepsOf(scene)}`
+    : `${(t * meta.world.dt).toFixed(1)} s`;
 }
 
 function tick(now) {
@@ -278,7 +305,13 @@ function tick(now) {
   if (!scene || !animation.playing) return;
   const steps = stepsOf(scene);
   // A frame's timestamp may precede the performance.now() of the replay that scheduled it.
-  const t = Math.max(0, (now - animation.start) / STEP_MS);
+  const t = Math.max(0, (now - animation.start) / stepMsOf(scene));
+  if (scene.frames && t >= steps) {   // hold the last frame a moment, then loop
+    if (t >= steps + HOLD_STEPS) animation.start = now;
+    showTime(t >= steps + HOLD_STEPS ? 0 : steps);
+    animation.frame = requestAnimationFrame(tick);
+    return;
+  }
   if (t >= steps) {
     showTime(steps);
     stopPlaying();
@@ -290,7 +323,7 @@ function tick(now) {
 
 function playFrom(t) {
   cancelAnimationFrame(animation.frame);
-  animation.start = performance.now() - t * STEP_MS;
+  animation.start = performance.now() - t * stepMsOf(sceneOf(current));
   animation.playing = true;
   $("play").textContent = "Pause";
   showTime(t);
@@ -394,24 +427,27 @@ function render(state) {
     show("query");
     for (const input of document.querySelectorAll("#query input[type=radio]")) input.checked = false;
     const training = state.phase === "training";
+    const noun = sceneOf(state).frames ? "trajectory" : "drive";
     $("feature-set").hidden = !(training && state.block === "rich");
     $("ratings").hidden = training;
     if (training) {
       const kind = state.block === "rich" ? "Rich questions" : "Comparison questions";
       $("query-title").textContent = `Block ${state.block_number} of 2 (${kind}): question ${state.position + 1} of ${state.total}`;
       $("progress").textContent = `block ${state.block_number} of 2`;
-      $("choice-set").querySelector("legend").textContent = "Which drive do you prefer?";
+      $("choice-set").querySelector("legend").textContent = `Which ${noun} do you prefer?`;
     } else {
-      $("query-title").textContent = `What the car learned: situation ${state.position + 1} of ${state.total}`;
+      const learner = meta.world ? "the car" : "the computer";
+      $("query-title").textContent = `What ${learner} learned: situation ${state.position + 1} of ${state.total}`;
       $("progress").textContent = "validation";
-      $("choice-set").querySelector("legend").textContent = "Which of these two drives do you prefer?";
+      $("choice-set").querySelector("legend").textContent = `Which of these two ${noun}s do you prefer?`;
       const items = meta.validation_items;
       const about = (side) => items.map((t) =>
-        t.replace("trajectory X", `the ${side} drive`).replace("Trajectory X", `The ${side} drive`));
+        t.replace("trajectory X", `the ${side} ${noun}`).replace("Trajectory X", `The ${side} ${noun}`));
       $("ratings").innerHTML =
-        likertTable("left", about("left"), "The left drive (1 = strongly disagree, 7 = strongly agree)") +
-        likertTable("right", about("right"), "The right drive (1 = strongly disagree, 7 = strongly agree)");
+        likertTable("left", about("left"), `The left ${noun} (1 = strongly disagree, 7 = strongly agree)`) +
+        likertTable("right", about("right"), `The right ${noun} (1 = strongly disagree, 7 = strongly agree)`);
     }
+    showMode(sceneOf(state));
     $("time").max = String(stepsOf(sceneOf(state)));
     $("submit-query").disabled = true;
     replay();
@@ -539,6 +575,14 @@ async function init() {
   $("feature-options").innerHTML =
     meta.features.map((f) => `<label><input type="radio" name="feature" value="${f.name}"> ${f.label} <span class="muted">(${f.text})</span></label>`).join("") +
     `<label><input type="radio" name="feature" value="unknown"> I don't know</label>`;
+  if (!meta.world) {   // a domain other than driving: its own frames, in general words
+    document.title = $("site-title").textContent = "Teaching a computer what you want";
+    $("intro-driving").hidden = true;
+    $("intro-domain").hidden = false;
+    $("aspects-title").textContent = "The aspects of a trajectory";
+    for (const el of document.querySelectorAll(".drive-word")) el.textContent = "trajectory";
+    for (const el of document.querySelectorAll(".learner-word")) el.textContent = "the computer";
+  }
   for (const el of document.querySelectorAll(".n-queries")) el.textContent = meta.queries_per_block;
   for (const el of document.querySelectorAll(".n-validation")) el.textContent = meta.validation_total;
   $("consent-box").addEventListener("change", (e) => ($("start").disabled = !e.target.checked));

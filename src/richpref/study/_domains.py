@@ -1,0 +1,159 @@
+"""The study on any built domain (:class:`~richpref.domains.FeatureDomain`): what it shows.
+
+The driving study draws the cars' states on canvases; any other domain is shown by its own
+rendered frames (:meth:`~richpref.domains.protocol.TrajectorySource.frames`), downscaled to at
+most :data:`MAX_WIDTH` pixels wide and sent as PNG data URLs, which the browser animates side
+by side. :class:`FrameContent` gives the :class:`~richpref.study.service.Study` of such a
+domain the queries it may show (those whose two trajectories are at least
+``StudyConfig.min_distance`` apart by the domain's own ``distance``), the validation
+situations, the payloads and the features' labels; the rest of the study is the driving one's.
+
+Rendered frames are kept in a bounded in-memory cache (:data:`CACHED_TRAJECTORIES`): they can
+always be rendered again, and the database never holds them. The server's threads render one
+at a time (a source renders through one environment).
+"""
+
+from __future__ import annotations
+
+import base64
+import functools
+import io
+import json
+import threading
+
+import numpy as np
+from PIL import Image
+
+from richpref.domains.artifact import config_to_dict, describe_source, domain_hash
+from richpref.domains.build import FeatureDomain
+
+MAX_WIDTH = 240
+"""The widest frame sent to the browser, in pixels (larger ones are downscaled)."""
+CACHED_TRAJECTORIES = 64
+"""How many trajectories' rendered frames a server process keeps."""
+
+
+def feature_label(name: str) -> str:
+    """A feature name as a participant reads it: ``"upright_time"`` -> ``"Upright time"``."""
+    text = name.replace("_", " ").strip()
+    return text[:1].upper() + text[1:]
+
+
+def png_data_url(frame: np.ndarray, max_width: int = MAX_WIDTH) -> str:
+    """One ``(h, w, 3)`` uint8 frame as a PNG data URL, at most ``max_width`` pixels wide."""
+    image = Image.fromarray(np.asarray(frame, dtype=np.uint8))
+    if image.width > max_width:
+        height = max(1, round(image.height * max_width / image.width))
+        image = image.resize((max_width, height), Image.Resampling.LANCZOS)
+    buffer = io.BytesIO()
+    image.save(buffer, format="PNG", optimize=True)
+    return "data:image/png;base64," + base64.b64encode(buffer.getvalue()).decode("ascii")
+
+
+class FrameContent:
+    """What a study on a :class:`~richpref.domains.FeatureDomain` shows.
+
+    Args:
+        domain: the built domain; its source must render frames.
+        min_distance: the study shows only pool queries whose two trajectories are at least
+            this far apart (``source.distance``, the domain's own units); 0 shows them all.
+
+    Raises:
+        ValueError: when the source renders no frames.
+    """
+
+    def __init__(self, domain: FeatureDomain, min_distance: float = 0.0) -> None:
+        self.domain = domain
+        self.min_distance = float(min_distance)
+        self._frames = functools.lru_cache(maxsize=CACHED_TRAJECTORIES)(self._render)
+        self._rendering = threading.Lock()  # a source's renderer is one environment
+        situation = int(domain.train_situations[0])
+        if domain.source.frames(situation, domain.train_actions[0, 0]) is None:
+            raise ValueError(
+                f"{domain.source.name} renders no frames: the study cannot show its trajectories."
+            )
+
+    # ------------------------------------------------------------------ settings
+    def settings(self) -> dict[str, str]:
+        """The settings a study database records for this domain (a restart must match)."""
+        description = describe_source(self.domain.source)
+        return {
+            "domain": "feature-domain:" + domain_hash(description, self.domain.config),
+            "domain_source": json.dumps(
+                {
+                    "source": description,
+                    "config": config_to_dict(self.domain.config),
+                    "feature_names": list(self.domain.feature_names),
+                },
+                sort_keys=True,
+            ),
+        }
+
+    # --------------------------------------------------------------- what is shown
+    def queries(self) -> np.ndarray:
+        """The pool queries whose trajectories are at least ``min_distance`` apart, ``(Q,)``."""
+        domain = self.domain
+        count = domain.delta_phi.shape[0]
+        if self.min_distance <= 0:
+            return np.arange(count)
+        keep = [
+            q
+            for q in range(count)
+            if domain.source.distance(*domain.query_trajectories(q)) >= self.min_distance
+        ]
+        return np.asarray(keep, dtype=np.int64)
+
+    def features(self) -> list[dict]:
+        """The features as ``meta()`` lists them: name, label and plain-language text."""
+        descriptions = self.domain.source.feature_descriptions
+        return [
+            {"name": name, "label": feature_label(name), "text": descriptions[name]}
+            for name in self.domain.feature_names
+        ]
+
+    def validation_situations(self, rng: np.random.Generator) -> list[int]:
+        """The test situations in a random order."""
+        return [int(s) for s in rng.permutation(self.domain.test_features.shape[1])]
+
+    def query_payload(self, query: int, a_on_left: bool) -> dict:
+        """A pool query's frames, left and right, and its ``delta_phi`` left minus right."""
+        domain = self.domain
+        env, (a, b) = int(domain.query_env[query]), domain.query_pair[query]
+        left, right = (int(a), int(b)) if a_on_left else (int(b), int(a))
+        sign = 1.0 if a_on_left else -1.0
+        return {
+            "frames": {
+                "left": list(self._frames("train", env, left)),
+                "right": list(self._frames("train", env, right)),
+            },
+            # The learner's view of the query, left minus right (for simulated participants).
+            "delta_phi": np.round(sign * domain.delta_phi[query], 9).tolist(),
+        }
+
+    def validation_payload(self, situation: int, left: int, right: int) -> dict:
+        """The frames of hypotheses ``left``'s and ``right``'s optima in a test situation."""
+        features = self.domain.test_features
+        return {
+            "frames": {
+                "left": list(self._frames("test", situation, left)),
+                "right": list(self._frames("test", situation, right)),
+            },
+            # Each trajectory's features (the units of the learner), for simulated participants.
+            "left_features": np.round(features[left, situation], 9).tolist(),
+            "right_features": np.round(features[right, situation], 9).tolist(),
+        }
+
+    def _render(self, split: str, where: int, which: int) -> tuple[str, ...]:
+        """The data URLs of one trajectory's frames.
+
+        ``split`` ``"train"``: training situation ``where``'s plausible reward ``which``;
+        ``"test"``: test situation ``where``'s hypothesis ``which``.
+        """
+        domain = self.domain
+        if split == "train":
+            situation, actions = domain.train_situations[where], domain.train_actions[where, which]
+        else:
+            situation, actions = domain.test_situations[where], domain.test_actions[which, where]
+        with self._rendering:
+            frames = domain.source.frames(int(situation), actions)
+        return tuple(png_data_url(frame) for frame in frames)

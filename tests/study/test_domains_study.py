@@ -1,0 +1,256 @@
+"""The study on any domain: a Pendulum-v1 artifact's rendered frames instead of drives."""
+
+import base64
+import io
+import json
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from PIL import Image
+from tests.conftest import one_line_error
+from tests.study.conftest import PENDULUM_STUDY
+from typer.testing import CliRunner
+
+from richpref.cli import app
+from richpref.study._domains import MAX_WIDTH, feature_label, png_data_url
+from richpref.study.config import VALIDATION_ITEMS, StudyConfig
+from richpref.study.db import open_database
+from richpref.study.models import Setting
+from richpref.study.security import CONTENT_SECURITY_POLICY
+from richpref.study.service import StudyMismatchError, export_tables
+from richpref.study.simulate import participant_for, run_participant
+from richpref.study.web import create_app
+
+runner = CliRunner()
+PREFIX = "data:image/png;base64,"
+
+
+def _image(url: str) -> Image.Image:
+    assert url.startswith(PREFIX)
+    image = Image.open(io.BytesIO(base64.b64decode(url[len(PREFIX) :], validate=True)))
+    assert image.format == "PNG"
+    return image
+
+
+def _check_frames(payload: dict, steps: int) -> None:
+    assert set(payload["frames"]) == {"left", "right"}
+    for side in ("left", "right"):
+        frames = payload["frames"][side]
+        assert len(frames) == steps + 1
+        for url in (frames[0], frames[-1]):
+            assert 0 < _image(url).width <= MAX_WIDTH
+    for key in ("left", "right", "other", "kind"):
+        assert key not in payload  # no driving state arrays
+
+
+def test_a_participant_goes_through_the_pendulum_study(make_pendulum_study, pendulum_artifact):
+    domain = pendulum_artifact[0]
+    study = make_pendulum_study()
+    assert len(study.queries) == domain.delta_phi.shape[0]  # min_distance 0: all of them
+    token, _ = study.create_participant()
+    state = study.state(token)
+    steps = domain.source.horizon
+    seen = 0
+    while state["phase"] == "training":
+        query = state["query"]
+        _check_frames(query, steps)
+        assert len(query["delta_phi"]) == len(domain.feature_names)
+        feature = "spin" if state["block"] == "rich" else None
+        state = study.answer_query(token, state["block"], state["position"], "left", feature)
+        seen += 1
+    assert seen == 2 * PENDULUM_STUDY.queries_per_block
+    n = len(VALIDATION_ITEMS)
+    while state["phase"] == "validation":
+        item = state["item"]
+        _check_frames(item, steps)
+        assert len(item["left_features"]) == len(domain.feature_names)
+        state = study.answer_validation(token, state["position"], "right", [4] * n, [5] * n)
+    assert state["phase"] == "post"
+    state = study.answer_post(token, [4] * len(state["items"]), "fine")
+    assert state["phase"] == "done"
+    tables = study.tables()
+    assert len(tables["training"]) == 6 and len(tables["validation"]) == 2
+    rich = tables["training"][tables["training"]["block"] == "rich"]
+    assert set(rich["feature"]) == {"spin"}
+
+
+def test_a_rich_answer_must_name_a_feature_of_the_domain(make_pendulum_study):
+    from richpref.study.service import InvalidAnswerError
+
+    study = make_pendulum_study()
+    token, _ = study.create_participant()
+    state = study.state(token)
+    if state["block"] != "rich":  # answer the comparison block first
+        for _ in range(PENDULUM_STUDY.queries_per_block):
+            state = study.answer_query(token, "comparison", state["position"], "left")
+    with pytest.raises(InvalidAnswerError, match="upright"):
+        study.answer_query(token, "rich", state["position"], "left", "speed")  # a driving one
+
+
+def test_simulated_participants_answer_from_the_payloads(make_pendulum_study, pendulum_artifact):
+    study = make_pendulum_study()
+    for number in range(2):
+        run_participant(study, participant_for(pendulum_artifact[0], number))
+    people = export_tables(study.sessions)["participants"]
+    assert len(people) == 2 and people["completed_at"].notna().all()
+
+
+def test_meta_lists_the_domains_features_and_no_road(make_pendulum_study, pendulum_artifact):
+    source = pendulum_artifact[0].source
+    meta = make_pendulum_study().meta()
+    assert "world" not in meta
+    assert [f["name"] for f in meta["features"]] == list(source.feature_names)
+    for feature in meta["features"]:
+        assert feature["text"] == source.feature_descriptions[feature["name"]]
+        assert feature["label"] == feature_label(feature["name"])
+    assert meta["features"][0]["label"] == "Upright"
+    assert feature_label("upright_time") == "Upright time"
+
+
+def test_frames_are_downscaled_png_data_urls():
+    frame = np.zeros((500, 600, 3), np.uint8)
+    frame[:, :300] = 255
+    image = _image(png_data_url(frame))
+    assert image.size == (MAX_WIDTH, 200)
+    assert _image(png_data_url(frame[:100, :120])).size == (120, 100)  # small ones as they are
+
+
+def test_min_distance_filters_the_queries(make_pendulum_study, pendulum_artifact, tmp_path):
+    domain = pendulum_artifact[0]
+    distances = np.array(
+        [
+            domain.source.distance(*domain.query_trajectories(q))
+            for q in range(domain.delta_phi.shape[0])
+        ]
+    )
+    threshold = float(np.median(distances))
+    config = StudyConfig(queries_per_block=1, validation_items=2, min_distance=threshold)
+    study = make_pendulum_study(config, db=tmp_path / "median.db")
+    assert study.queries.tolist() == np.flatnonzero(distances >= threshold).tolist()
+    too_far = StudyConfig(queries_per_block=1, validation_items=2, min_distance=1e6)
+    with pytest.raises(ValueError, match="lower --min-distance"):
+        make_pendulum_study(too_far, db=tmp_path / "far.db")
+
+
+def test_min_distance_is_stored_only_when_set():
+    assert "min_distance" not in StudyConfig().to_json()
+    config = StudyConfig(min_distance=0.5)
+    assert json.loads(config.to_json())["min_distance"] == 0.5
+    assert StudyConfig.from_json(config.to_json()) == config
+    with pytest.raises(ValueError, match="min_distance"):
+        StudyConfig(min_distance=-1.0)
+
+
+def test_a_database_refuses_another_domain(make_pendulum_study, make_study, tmp_path):
+    db = tmp_path / "one.db"
+    study = make_pendulum_study(db=db)
+    with study.sessions() as session:
+        assert session.get(Setting, "domain").value.startswith("feature-domain:")
+        assert session.get(Setting, "domain_config") is None
+    make_pendulum_study(db=db)  # the same domain again is fine
+    with pytest.raises(StudyMismatchError, match="another domain"):
+        make_study(PENDULUM_STUDY, db=db)
+    other = tmp_path / "driving.db"
+    make_study(PENDULUM_STUDY, db=other)
+    with pytest.raises(StudyMismatchError, match="another domain"):
+        make_pendulum_study(db=other)
+
+
+def test_synthesis_and_min_distance_are_refused_where_they_do_not_apply(
+    make_pendulum_study, make_study
+):
+    from richpref.driving.synthesis import SynthesisConfig
+
+    with pytest.raises(ValueError, match="driving domain only"):
+        make_pendulum_study(
+            StudyConfig(queries_per_block=3, validation_items=2, synthesis=SynthesisConfig())
+        )
+    with pytest.raises(ValueError, match="min_separation"):
+        make_study(StudyConfig(queries_per_block=3, validation_items=3, min_distance=0.1))
+
+
+def test_the_csp_allows_data_images_only_as_images():
+    directives = dict(
+        d.strip().split(" ", 1) for d in CONTENT_SECURITY_POLICY.split(";") if d.strip()
+    )
+    assert directives["img-src"] == "'self' data:"
+    for name, value in directives.items():
+        if name != "img-src":
+            assert "data:" not in value and "*" not in value, name
+
+
+def test_the_web_app_serves_the_pendulum_study(make_pendulum_study):
+    study = make_pendulum_study()
+    with TestClient(create_app(study), base_url="http://127.0.0.1") as client:
+        meta = client.get("/api/meta").json()
+        assert "world" not in meta and meta["features"][0]["name"] == "upright"
+        response = client.get("/")
+        assert "img-src 'self' data:" in response.headers["content-security-policy"]
+
+
+def _serve(db, directory, *extra):
+    return runner.invoke(
+        app,
+        [
+            "study",
+            "serve",
+            "--db",
+            str(db),
+            "--domain",
+            str(directory),
+            "--queries-per-block",
+            "3",
+            "--validation-items",
+            "2",
+            "--no-serve",
+            *extra,
+        ],
+    )
+
+
+def test_serve_a_domain_artifact_without_serving(pendulum_artifact, tmp_path):
+    directory = pendulum_artifact[1]
+    db = tmp_path / "cli.db"
+    result = _serve(db, directory, "--simulate", "1")
+    assert result.exit_code == 0, result.output
+    assert "min_distance=0.0" in result.output and "admin password" in result.output
+    engine, sessions = open_database(str(db))
+    assert len(export_tables(sessions)["participants"]) == 1
+    engine.dispose()
+    result = _serve(db, directory, "--seed", "3")
+    assert result.exit_code == 1 and "another study config" in result.output
+
+
+def test_serve_refuses_synthesis_on_a_domain_artifact(pendulum_artifact, tmp_path):
+    result = _serve(tmp_path / "s.db", pendulum_artifact[1], "--synthesise")
+    one_line_error(result, "--synthesise", "driving domain only")
+    one_line_error(_serve(tmp_path / "t.db", tmp_path), "--domain", "not an artifact")
+
+
+def test_a_worker_process_serves_the_domain_artifact(pendulum_artifact, tmp_path, monkeypatch):
+    from richpref.study.commands import SERVER_ENV, worker_app
+
+    settings = {
+        "db": str(tmp_path / "workers.db"),
+        "artifacts": str(tmp_path),
+        "domain_config": None,
+        "feature_domain": str(pendulum_artifact[1]),
+        "study_config": PENDULUM_STUDY.to_json(),
+        "completion": {"code": None, "url": None},
+        "allowed_hosts": ["127.0.0.1"],
+        "cached_learners": 4,
+    }
+    monkeypatch.setenv(SERVER_ENV, json.dumps(settings))
+    with TestClient(worker_app(), base_url="http://127.0.0.1") as client:
+        meta = client.get("/api/meta").json()
+    assert [f["name"] for f in meta["features"]][:2] == ["upright", "spin"]
+
+
+def test_analyze_says_it_needs_the_driving_domain(pendulum_artifact, tmp_path):
+    db = tmp_path / "analyze.db"
+    assert _serve(db, pendulum_artifact[1]).exit_code == 0
+    result = runner.invoke(app, ["study", "analyze", "--db", str(db), "--out", str(tmp_path)])
+    one_line_error(result, "domain other than driving", "study export")
+    result = runner.invoke(app, ["study", "export", "--db", str(db), "--out", str(tmp_path / "x")])
+    assert result.exit_code == 0, result.output

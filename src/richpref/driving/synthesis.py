@@ -69,7 +69,7 @@ from richpref.driving.pool import DrivingDomain, rollout_batch
 from richpref.driving.world import World
 from richpref.learning import belief as belief_lib
 from richpref.learning.acquisition import Acquisition, get_acquisition, score_queries
-from richpref.learning.learner import run_seeds
+from richpref.learning.learner import RunCounts, run_seeds
 from richpref.learning.observation import ObservationModel, check_answers
 from richpref.learning.scoring import PoolScorer
 
@@ -672,7 +672,7 @@ class SynthesisStep:
     features: np.ndarray
 
 
-class SynthesisLearner:
+class SynthesisLearner(RunCounts):
     """An active learner that asks synthesised queries instead of pool queries.
 
     The belief is the exact one over the domain's hypotheses (eq. 2), updated with each asked
@@ -721,20 +721,9 @@ class SynthesisLearner:
         self._pending: tuple[SynthesizedQuery, ...] | None = None
 
     @property
-    def num_runs(self) -> int:
-        """Number of runs in the batch (1 when unbatched)."""
-        return self.asked.shape[0]
-
-    @property
-    def num_observed(self) -> int:
-        """Number of answers observed so far in each run."""
-        return len(self.history)
-
-    @property
     def probabilities(self) -> np.ndarray:
         """The belief, ``(H,)`` or ``(num_runs, H)``."""
-        probs = belief_lib.probabilities(self.log_belief)
-        return probs if self._batched else probs[0]
+        return self._out(belief_lib.probabilities(self.log_belief))
 
     def select(self) -> SynthesizedQuery | list[SynthesizedQuery]:
         """Synthesises each run's next query; :meth:`observe` expects its answer next."""

@@ -45,16 +45,13 @@ class Observation:
     features: np.ndarray
 
 
-class BatchedRuns:
-    """What learners advancing a batch of runs share: run counts and query selection.
+class RunCounts:
+    """The counts of a batch of runs, shared by every learner.
 
-    A subclass sets ``acquisition``, ``asked`` (``(num_runs, num_queries)`` booleans),
-    ``history``, ``_rngs`` (each run's random stream), ``_batched`` and ``_pending``, and
-    defines ``_masked_scores()`` ``(num_runs, num_queries)`` and ``_best_queries(scores)``
-    ``(num_runs,)``.
+    A subclass sets ``asked`` (``(num_runs, num_queries)`` booleans), ``history`` (one entry
+    per observed step) and ``_batched`` (whether it takes and returns arrays).
     """
 
-    acquisition: Acquisition
     asked: np.ndarray
     history: list
 
@@ -70,6 +67,18 @@ class BatchedRuns:
 
     def _out(self, array: np.ndarray):
         return array if self._batched else array[0]
+
+
+class BatchedRuns(RunCounts):
+    """What learners advancing a batch of runs share: run counts and query selection.
+
+    A subclass sets ``acquisition``, ``asked`` (``(num_runs, num_queries)`` booleans),
+    ``history``, ``_rngs`` (each run's random stream), ``_batched`` and ``_pending``, and
+    defines ``_masked_scores()`` ``(num_runs, num_queries)`` and ``_best_queries(scores)``
+    ``(num_runs,)``.
+    """
+
+    acquisition: Acquisition
 
     def select(self) -> int | np.ndarray:
         """Chooses the next query of each run; it is the one :meth:`observe` expects next.

@@ -4,7 +4,7 @@ Everything here is pure array math on ``hypotheses`` ``(num_hypotheses, num_feat
 pool of feature differences ``delta_phi`` ``(num_queries, num_features)``; no files, no printing.
 """
 
-from richpref.learning import anatomy, belief, online_beta, particles
+from richpref.learning import anatomy, belief, fused, online_beta, particles
 from richpref.learning.acquisition import (
     ACQUISITIONS,
     Acquisition,
@@ -88,6 +88,7 @@ __all__ = [
     "estimate_beta_f",
     "feature_log_probabilities",
     "feature_scores",
+    "fused",
     "get_acquisition",
     "map_alignment",
     "objective_anatomy",

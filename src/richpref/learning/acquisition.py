@@ -135,8 +135,8 @@ class VolumeRemoval(Acquisition):
         return _flat(answer_probabilities(model, hypotheses, delta_phi, xp)[0])
 
     def score(self, model, expected, xp=np):
-        """See :meth:`Acquisition.score`."""
-        return xp.sum(expected * (1.0 - expected), axis=-1)
+        """See :meth:`Acquisition.score`: ``sum_a p̄_a - sum_a p̄_a^2`` (two passes, no copy)."""
+        return xp.sum(expected, axis=-1) - xp.einsum("...k,...k->...", expected, expected)
 
 
 @dataclass(frozen=True)

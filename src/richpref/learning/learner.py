@@ -21,7 +21,7 @@ Example:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +34,48 @@ from richpref.learning.scoring import Kernel, PoolScorer
 
 EXACT_TIE = 1e-12
 """Exactly re-scored candidates within this (relative) of the best are ties: lowest index wins."""
+
+
+def best_queries(
+    scores: np.ndarray,
+    near_tie: float,
+    exact_scores: Callable[[np.ndarray, np.ndarray], np.ndarray],
+) -> np.ndarray:
+    """Each run's best query, independent of the batch the run is in.
+
+    The candidates of a run are the queries within ``near_tie * max(1, |best|)`` of its best
+    (float32) score; where there are several, they are re-scored exactly (float64, fixed
+    order) and the lowest index within :data:`EXACT_TIE` of the exact best wins.
+
+    Args:
+        scores: shape ``(num_runs, num_queries)``; asked queries ``-inf``.
+        near_tie: the scorer's relative window (:attr:`PoolScorer.near_tie`).
+        exact_scores: maps ``(runs, queries)``, two ``(P,)`` index arrays naming (run,
+            candidate) pairs, to their exact scores ``(P,)``; each pair's value must depend on
+            that run's belief and that query only (e.g. :meth:`PoolScorer.exact_pair_scores`).
+
+    Returns:
+        Query indices, shape ``(num_runs,)``.
+    """
+    best = np.argmax(scores, axis=1)
+    top = scores[np.arange(scores.shape[0]), best]
+    window = near_tie * np.maximum(1.0, np.abs(top))
+    near = scores >= (top - window)[:, None]
+    near[near.sum(axis=1) < 2] = False
+    runs, queries = np.nonzero(near)  # by run, then by query
+    if runs.size == 0:
+        return best
+    exact = np.asarray(exact_scores(runs, queries), dtype=np.float64)
+    starts = np.flatnonzero(np.r_[True, runs[1:] != runs[:-1]])
+    group = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, runs.size]))
+    peak = np.maximum.reduceat(exact, starts)[group]
+    tied = exact >= peak - EXACT_TIE * np.maximum(1.0, np.abs(peak))
+    # the lowest index among each run's ties: the first tied pair of its group (every group
+    # holds its peak)
+    tied = np.flatnonzero(tied)
+    first = tied[np.r_[True, group[tied][1:] != group[tied][:-1]]]
+    best[runs[first]] = queries[first]
+    return best
 
 
 @dataclass(frozen=True)
@@ -233,17 +275,9 @@ class Learner(BatchedRuns):
         Candidates within float32 rounding of the maximum are re-scored in float64 in a fixed
         order (:meth:`PoolScorer.exact_scores`), and the lowest index among exact ties wins.
         """
-        best = np.argmax(scores, axis=1)
         probs = belief_lib.probabilities(self.log_belief)
-        for run in range(scores.shape[0]):
-            top = scores[run, best[run]]
-            window = self._scorer.near_tie * max(1.0, abs(top))
-            candidates = np.flatnonzero(scores[run] >= top - window)
-            if candidates.size > 1:
-                exact = self._scorer.exact_scores(probs[run], candidates)
-                peak = exact.max()
-                best[run] = candidates[np.argmax(exact >= peak - EXACT_TIE * max(1.0, abs(peak)))]
-        return best
+        exact = lambda runs, queries: self._scorer.exact_pair_scores(probs, runs, queries)  # noqa: E731
+        return best_queries(scores, self._scorer.near_tie, exact)
 
     def observe(self, choice, feature=None, query_index=None) -> None:
         """Updates the belief with answers (eq. 2, by :func:`~richpref.learning.belief.replay`).

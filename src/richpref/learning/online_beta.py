@@ -45,9 +45,9 @@ from richpref.learning import belief as belief_lib
 from richpref.learning._validation import check_delta_phi, check_hypotheses
 from richpref.learning.acquisition import Acquisition, get_acquisition
 from richpref.learning.learner import (
-    EXACT_TIE,
     BatchedRuns,
     Observation,
+    best_queries,
     checked_answers,
     run_seeds,
 )
@@ -275,21 +275,15 @@ class OnlineBetaLearner(BatchedRuns):
         return np.where(self.asked, -np.inf, scores)
 
     def _best_queries(self, scores: np.ndarray) -> np.ndarray:
-        best = np.argmax(scores, axis=1)
         probs = np.exp(self.log_belief)
-        near_tie = max(s.near_tie for s in self.scorers)
-        for run in range(scores.shape[0]):
-            top = scores[run, best[run]]
-            candidates = np.flatnonzero(scores[run] >= top - near_tie * max(1.0, abs(top)))
-            if candidates.size > 1:
-                expected = sum(
-                    s.exact_expected_moments(probs[run, b], candidates)
-                    for b, s in enumerate(self.scorers)
-                )
-                exact = self._score(expected)
-                peak = exact.max()
-                best[run] = candidates[np.argmax(exact >= peak - EXACT_TIE * max(1.0, abs(peak)))]
-        return best
+
+        def exact(runs: np.ndarray, queries: np.ndarray) -> np.ndarray:
+            expected = sum(
+                s.exact_pair_moments(probs[:, b], runs, queries) for b, s in enumerate(self.scorers)
+            )
+            return self._score(expected)
+
+        return best_queries(scores, max(s.near_tie for s in self.scorers), exact)
 
     # ------------------------------------------------------------------ updates
     def observe(self, choice, feature=None, query_index=None) -> None:

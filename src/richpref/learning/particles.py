@@ -57,7 +57,7 @@ from richpref.learning._validation import (
 )
 from richpref.learning.acquisition import Acquisition, get_acquisition
 from richpref.learning.belief import ImpossibleObservationError
-from richpref.learning.learner import EXACT_TIE, Observation
+from richpref.learning.learner import Observation, best_queries
 from richpref.learning.metrics import CLOSE_THRESHOLD, close_mass, map_alignment
 from richpref.learning.observation import (
     NO_FEATURE,
@@ -786,14 +786,8 @@ class ParticleLearner:
         """The best unasked query; near-ties re-scored in float64, lowest index among ties."""
         scorer, weights = self._scorer()
         scores = self._masked_scores(scorer, weights)
-        best = int(np.argmax(scores))
-        top = scores[best]
-        candidates = np.flatnonzero(scores >= top - scorer.near_tie * max(1.0, abs(top)))
-        if candidates.size > 1:
-            exact = scorer.exact_scores(weights, candidates)
-            peak = exact.max()
-            best = int(candidates[np.argmax(exact >= peak - EXACT_TIE * max(1.0, abs(peak)))])
-        return best
+        exact = lambda _, queries: scorer.exact_scores(weights, queries)  # noqa: E731
+        return int(best_queries(scores[None], scorer.near_tie, exact)[0])
 
     def select(self) -> int:
         """Chooses the next query; it is the one :meth:`observe` expects next.

@@ -23,6 +23,7 @@ from typing import Literal
 
 import numpy as np
 
+from richpref.learning import fused
 from richpref.learning._validation import check_delta_phi, check_hypotheses
 from richpref.learning.acquisition import Acquisition, get_acquisition
 from richpref.learning.observation import ObservationModel
@@ -31,10 +32,12 @@ from richpref.resources import default_memory_budget
 Kernel = Literal["auto", "jax", "numpy"]
 CHUNK_BYTES = 64 * 2**20
 """Target size of one float64 chunk of moments computed on the fly by NumPy."""
-STREAM_QUERIES = 16
-"""Queries per call of the compiled streaming kernel (its intermediates stay in cache)."""
+STREAM_QUERIES = 64
+"""Queries per iteration of the compiled streaming kernel (its intermediates stay in cache)."""
 STREAM_GROUP = 64
-"""Compiled chunks dispatched together before their scores are finished."""
+"""Iterations per call of the compiled kernel; each call's expectations are then finished."""
+FUSED_ARRAY_BYTES = 4 * 2**20
+"""Target size of one ``(queries, hypotheses)`` float64 array of the NumPy fused kernel."""
 _HYPOTHESIS_BUCKET = 256
 NEAR_TIE = 1e-6
 """The smallest near-tie window (relative to ``max(1, |best score|)``): scores this close to a
@@ -100,6 +103,12 @@ class PoolScorer:
         if kernel not in ("auto", "jax", "numpy"):
             raise ValueError(f"kernel must be 'auto', 'jax' or 'numpy', got {kernel!r}.")
         self.kernel = _resolve_kernel(kernel, self.acquisition, model)
+        # The fused kernel (richpref.learning.fused) where it covers the objective, the model
+        # and the logits' range: compiled in float32, and in float64 for NumPy and re-scoring.
+        self._fused = {
+            dtype: fused.supports(self.acquisition, model, self.hypotheses, self.delta_phi, dtype)
+            for dtype in (np.float32, np.float64)
+        }
         self.num_moments = self.acquisition.num_moments(model, self.num_features)
         self.table_bytes = self.num_hypotheses * self.num_queries * self.num_moments
         self.table_bytes *= self.dtype.itemsize
@@ -132,6 +141,22 @@ class PoolScorer:
     def cached(self) -> bool:
         """Whether the moment table is held in memory."""
         return self._table is not None
+
+    @property
+    def stream_kernel(self) -> str | None:
+        """How uncached moments are computed at every call; ``None`` when the table is cached.
+
+        ``"fused"``: :mod:`~richpref.learning.fused` compiled (float32); ``"traced"``:
+        :meth:`Acquisition.moments` compiled (float32); ``"fused-numpy"``: the fused kernel in
+        float64 NumPy; ``"numpy"``: :meth:`Acquisition.moments` in float64 NumPy. Exact
+        re-scoring (:meth:`exact_scores`) uses the fused kernel in float64 wherever it covers
+        the problem.
+        """
+        if self.cached or self.num_moments == 0:
+            return None
+        if self.kernel == "jax":
+            return "fused" if self._fused[np.float32] else "traced"
+        return "fused-numpy" if self._fused[np.float64] else "numpy"
 
     def _calibrate_near_tie(self) -> float:
         """The near-tie window of :attr:`near_tie`, from the rounding error measured here.
@@ -180,8 +205,9 @@ class PoolScorer:
         Unlike :meth:`scores`, whose float32 matrix product rounds differently for different
         batch sizes, the result depends only on the belief and the query: identical queries
         get identical scores. It uses the cached table when there is one (float32 moments,
-        float64 sums), else recomputes the moments in float64. :class:`~richpref.learning.
-        Learner` uses it to break near-ties reproducibly.
+        float64 sums), else recomputes the moments in float64 (by :mod:`~richpref.learning.
+        fused` where it covers the problem). :class:`~richpref.learning.Learner` uses it
+        (through :meth:`exact_pair_scores`) to break near-ties reproducibly.
 
         Args:
             belief_probs: shape ``(num_hypotheses,)``.
@@ -193,6 +219,86 @@ class PoolScorer:
         expected = self.exact_expected_moments(belief_probs, queries)
         return self.acquisition.score(self.model, expected)
 
+    def exact_pair_scores(
+        self, belief_probs: np.ndarray, runs: np.ndarray, queries: np.ndarray
+    ) -> np.ndarray:
+        """:meth:`exact_scores` of (run, query) pairs of a batch: each the same as alone.
+
+        Args:
+            belief_probs: the batch's beliefs, shape ``(num_runs, num_hypotheses)``.
+            runs: the run of each pair, shape ``(P,)``.
+            queries: the query of each pair, shape ``(P,)``.
+
+        Returns:
+            Shape ``(P,)``: pair ``p`` scores ``queries[p]`` under ``belief_probs[runs[p]]``.
+        """
+        expected = self.exact_pair_moments(belief_probs, runs, queries)
+        return self.acquisition.score(self.model, expected)
+
+    def exact_pair_moments(
+        self, belief_probs: np.ndarray, runs: np.ndarray, queries: np.ndarray
+    ) -> np.ndarray:
+        """The expectations behind :meth:`exact_pair_scores`: ``(P, num_moments)``, float64.
+
+        Pair ``p`` gets exactly :meth:`exact_expected_moments` of ``belief_probs[runs[p]]``
+        and ``queries[p]``. With a cached table and beliefs spread over most hypotheses, the
+        table rows of the pairs' queries are converted to float64 once for the batch
+        (NumPy's conversion costs several times the float64 sums that follow) and the pairs
+        are summed query by query (a query's rows stay in cache while its runs are summed),
+        each pair by the same fixed-shape einsum as alone.
+        """
+        runs = np.asarray(runs, dtype=np.int64)
+        queries = np.asarray(queries, dtype=np.int64)
+        out = np.empty((runs.size, self.num_moments))
+        dense = np.zeros(runs.size, dtype=bool)
+        if self._table is not None and self.num_moments > 0:
+            spread = self._spread_runs(belief_probs)
+            dense = spread[runs]
+        for run in np.unique(runs[~dense]):
+            mine = np.flatnonzero((runs == run) & ~dense)
+            out[mine] = self.exact_expected_moments(belief_probs[run], queries[mine])
+        if dense.any():
+            pairs = np.flatnonzero(dense)
+            out[pairs] = self._dense_pair_moments(belief_probs, runs[pairs], queries[pairs])
+        return out
+
+    def _live(self, belief_probs: np.ndarray) -> np.ndarray:
+        """Hypotheses whose weight counts (exact zeros and negligible ones do not)."""
+        return np.flatnonzero(belief_probs > NEGLIGIBLE_WEIGHT * belief_probs.max())
+
+    def _spread_runs(self, belief_probs: np.ndarray) -> np.ndarray:
+        """Which runs' beliefs are read through whole table rows (vs gathered hypotheses)."""
+        peak = belief_probs.max(axis=1, keepdims=True)
+        live = (belief_probs > NEGLIGIBLE_WEIGHT * peak).sum(axis=1)
+        return (live > _GATHER_FRACTION * self.num_hypotheses) & (peak[:, 0] > 0)
+
+    def _dense_weights(self, belief_probs: np.ndarray) -> np.ndarray:
+        """``belief_probs`` with the negligible weights set to zero, float64, ``(H,)``."""
+        weights = _aligned_zeros(1, self.num_hypotheses)[0, : self.num_hypotheses]
+        live = self._live(belief_probs)
+        weights[live] = belief_probs[live]
+        return weights
+
+    def _dense_pair_moments(self, belief_probs, runs, queries) -> np.ndarray:
+        """Exact moments of pairs whose beliefs are spread, from float64 copies of the rows.
+
+        Each pair is one float64 ``(K, H) @ (H,)`` product. Every query's block and every
+        weight vector starts on a 64-byte boundary, so each product has the same shape and
+        alignment whichever queries and runs share the batch: BLAS then takes the same path
+        and rounds the same way.
+        """
+        k, h = self.num_moments, self.num_hypotheses
+        union, position = np.unique(queries, return_inverse=True)
+        columns = (union[:, None] * k + np.arange(k)).ravel()
+        rows = _aligned_zeros(union.size, k * h)
+        rows[:, : k * h] = self._table[columns].reshape(union.size, k * h)
+        blocks = [rows[i, : k * h].reshape(k, h) for i in range(union.size)]
+        weights = {run: self._dense_weights(belief_probs[run]) for run in np.unique(runs)}
+        out = np.empty((runs.size, k))
+        for p in np.lexsort((runs, position)):  # query by query: its block stays in cache
+            out[p] = blocks[position[p]] @ weights[runs[p]]
+        return out
+
     def exact_expected_moments(self, belief_probs: np.ndarray, queries: np.ndarray) -> np.ndarray:
         """The expectations behind :meth:`exact_scores`: ``(k, num_moments)``, float64.
 
@@ -201,35 +307,60 @@ class PoolScorer:
         expectations of its components' unnormalised slices.
         """
         k = self.num_moments
+        queries = np.asarray(queries, dtype=np.int64)
         if not np.any(belief_probs > 0):
             return np.zeros((queries.size, k))
+        if self._table is not None and self._spread_runs(belief_probs[None])[0]:
+            # Most hypotheses count: each query's K rows, converted to float64, are summed
+            # against the belief (the others weight zero) by one fixed-shape einsum, so a
+            # query's value does not depend on the other queries or runs.
+            return self._dense_pair_moments(belief_probs[None], np.zeros_like(queries), queries)
         # Exact zeros contribute exactly nothing; negligible weights nothing measurable.
-        rows = np.flatnonzero(belief_probs > NEGLIGIBLE_WEIGHT * belief_probs.max())
-        weights = belief_probs[rows]
+        live = self._live(belief_probs)
+        weights = belief_probs[live]
         if self._table is not None:
+            # With oracle models most of the belief is exactly zero, and near-ties can span
+            # the whole pool once the belief has collapsed: gather only the hypotheses still
+            # believed possible.
             columns = (queries[:, None] * k + np.arange(k)).ravel()
-            if rows.size > _GATHER_FRACTION * self.num_hypotheses:
-                # Most hypotheses count: copy the candidates' contiguous rows whole (a fast
-                # copy; a 2-D gather costs 3x more) and give the others weight zero.
-                block = self._table[columns]
-                weights = np.zeros(self.num_hypotheses)
-                weights[rows] = belief_probs[rows]
-            else:
-                # With oracle models most of the belief is exactly zero, and near-ties can
-                # span the whole pool once the belief has collapsed: gather only the
-                # hypotheses still believed possible.
-                block = self._table[np.ix_(columns, rows)]
-            # float32 moments, float64 products and sums, in einsum's fixed order.
+            block = self._table[np.ix_(columns, live)]
             expected = np.einsum("ch,h->c", block, weights, dtype=np.float64)
             return expected.reshape(queries.size, k)
+        if self._fused[np.float64]:
+            return self._fused_numpy(live, weights[None], queries)[0]
         out = []
         for start in range(0, queries.size, 128):
             chunk = queries[start : start + 128]
             moments = self.acquisition.moments(
-                self.model, self.hypotheses[rows], self.delta_phi[chunk]
+                self.model, self.hypotheses[live], self.delta_phi[chunk]
             )
             out.append(np.einsum("h,hqk->qk", weights, moments))
         return np.concatenate(out) if out else np.empty((0, k))
+
+    def _fused_numpy(self, rows: np.ndarray, weights: np.ndarray, queries) -> np.ndarray:
+        """Expectations by the fused kernel in float64 NumPy, in query chunks.
+
+        Args:
+            rows: the hypotheses that count, shape ``(A,)``.
+            weights: their beliefs, shape ``(num_runs, A)``, float64.
+            queries: indices into the pool, shape ``(k,)``, or a slice of it.
+
+        Returns:
+            Shape ``(num_runs, k, num_moments)``; each sum over the hypotheses in a fixed
+            order, so a query's value does not depend on the other queries asked for.
+        """
+        hypotheses_t = np.ascontiguousarray(self.hypotheses[rows].T)
+        delta_phi = self.delta_phi[queries]
+        size = max(1, FUSED_ARRAY_BYTES // (8 * max(1, rows.size)))
+        out = [
+            fused.expected_moments(
+                self.acquisition, self.model, hypotheses_t, delta_phi[s : s + size], weights
+            )
+            for s in range(0, delta_phi.shape[0], size)
+        ]
+        if not out:
+            return np.empty((weights.shape[0], 0, self.num_moments))
+        return np.concatenate(out, axis=1)
 
     def expected_moments(self, belief_probs: np.ndarray) -> np.ndarray:
         """Belief expectations of the moments, ``sum_theta b_r(theta) M[theta, q, k]``.
@@ -275,6 +406,13 @@ class PoolScorer:
             return np.asarray(finish(expected), dtype=np.float64)
         if self._table is None and self.kernel == "jax" and k > 0:
             return self._stream(active, weights, finish, self.delta_phi)
+        if self._table is None and self._fused[np.float64] and k > 0:
+            probs = weights.astype(np.float64)
+            out = [
+                np.asarray(finish(self._fused_numpy(active, probs, chunk)), dtype=np.float64)
+                for chunk in self._query_chunks(active.size)
+            ]
+            return np.concatenate(out, axis=1)
         out = []
         for chunk in self._query_chunks(active.size):
             if self._table is not None:
@@ -293,16 +431,21 @@ class PoolScorer:
         if self._table is not None:
             columns = (sample[:, None] * k + np.arange(k)).ravel()
             block = self._table[columns][:, active].T
+        elif self._fused[np.float64] and k > 0:
+            expected = self._fused_numpy(active, weights.astype(np.float64), sample)
+            return np.asarray(finish(expected), np.float64)
         else:
             block = self._moments(active, sample)
         return np.asarray(finish((weights @ block).reshape(weights.shape[0], -1, k)), np.float64)
 
     def _stream(self, active: np.ndarray, weights: np.ndarray, finish, delta_phi) -> np.ndarray:
-        """The moments' expectations streamed through the compiled kernel, chunk by chunk.
+        """The moments' expectations streamed through a compiled kernel, group by group.
 
-        The active hypotheses are padded to a multiple of 256 (weight zero) and the pool to a
-        multiple of :data:`STREAM_QUERIES` (zero differences, dropped), so that the kernel is
-        compiled for few shapes.
+        The fused kernel (:mod:`~richpref.learning.fused`) where it covers the problem, else
+        :meth:`Acquisition.moments` traced. The active hypotheses are padded to a multiple of
+        256 (weight zero) and the queries to a multiple of :data:`STREAM_QUERIES` (zero
+        differences, dropped), so that the kernel is compiled for few shapes; each call
+        computes :data:`STREAM_GROUP` chunks of queries in one compiled loop.
 
         Args:
             active: indices of the hypotheses that count, shape ``(A,)``.
@@ -322,21 +465,31 @@ class PoolScorer:
         padded = np.zeros((weights.shape[0], size), np.float32)
         padded[:, : active.size] = weights
         step, num_queries = STREAM_QUERIES, delta_phi.shape[0]
-        queries = -(-num_queries // step) * step
-        padded_delta = np.zeros((queries, self.num_features), np.float32)
+        chunks = -(-num_queries // step)
+        padded_delta = np.zeros((chunks * step, self.num_features), np.float32)
         padded_delta[:num_queries] = delta_phi
-        kernel = _compiled_chunk(self.acquisition, self.model)
-        hypotheses, padded, delta_phi = map(jnp.asarray, (hypotheses, padded, padded_delta))
+        padded_delta = padded_delta.reshape(chunks, step, self.num_features)
+        if self._fused[np.float32]:
+            kernel = _compiled_fused(self.acquisition, self.model)
+            hypotheses = jnp.asarray(hypotheses.T.copy())
+        else:
+            kernel = _compiled_reference(self.acquisition, self.model)
+            hypotheses = jnp.asarray(hypotheses)
+        padded = jnp.asarray(padded)
         out = []
-        for group in range(0, queries, step * STREAM_GROUP):
-            stop = min(group + step * STREAM_GROUP, queries)
-            parts = [
-                kernel(hypotheses, delta_phi[s : s + step], padded)
-                for s in range(group, stop, step)
-            ]
-            expected = np.concatenate([np.asarray(part) for part in parts], axis=1)
+        for group in range(0, chunks, STREAM_GROUP):
+            part = jnp.asarray(padded_delta[group : group + STREAM_GROUP])
+            expected = np.asarray(kernel(hypotheses, part, padded))
             out.append(np.asarray(finish(expected), dtype=np.float64))
         return np.concatenate(out, axis=1)[:, :num_queries]
+
+
+def _aligned_zeros(num_rows: int, row_size: int) -> np.ndarray:
+    """Float64 zeros ``(num_rows, >= row_size)`` whose every row starts on a 64-byte boundary."""
+    stride = -(-row_size // 8) * 8
+    flat = np.zeros(num_rows * stride + 8)
+    offset = (-flat.ctypes.data % 64) // 8
+    return flat[offset : offset + num_rows * stride].reshape(num_rows, stride)
 
 
 def _resolve_kernel(kernel: Kernel, acquisition: Acquisition, model: ObservationModel) -> str:
@@ -352,19 +505,52 @@ def _resolve_kernel(kernel: Kernel, acquisition: Acquisition, model: Observation
     return "jax"
 
 
-@functools.cache
-def _compiled_chunk(acquisition: Acquisition, model: ObservationModel):
-    """The acquisition's moments for a chunk of queries, weighted by beliefs, under ``jax.jit``.
+def _compiled_loop(chunk_moments):
+    """``jax.jit`` of ``chunk_moments`` mapped over chunks of queries: one call, one loop.
 
-    The function maps hypotheses ``(H, d)``, differences ``(Q_chunk, d)`` and weights ``(R,
-    H)`` (float32) to the expectations ``(R, Q_chunk, K)``; the moments are
-    :meth:`Acquisition.moments` itself, traced with ``xp=jax.numpy``: one kernel, not a copy.
+    ``chunk_moments(hypotheses, delta_phi (c, d), weights (R, H))`` gives ``(R, c, K)``; the
+    compiled function maps ``(n, c, d)`` chunks to ``(R, n c, K)`` with ``jax.lax.map``, so
+    that each chunk's temporaries stay in cache and Python dispatches once per group.
     """
     import jax
+    import jax.numpy as jnp
+
+    def run(hypotheses, chunks, weights):
+        out = jax.lax.map(lambda delta: chunk_moments(hypotheses, delta, weights), chunks)
+        out = jnp.moveaxis(out, 1, 0)  # (R, n, c, K)
+        return out.reshape(out.shape[0], -1, out.shape[-1])
+
+    return jax.jit(run)
+
+
+@functools.cache
+def _compiled_fused(acquisition: Acquisition, model: ObservationModel):
+    """:func:`richpref.learning.fused.expected_moments` compiled (float32).
+
+    Maps hypotheses transposed ``(d, H)``, chunks of differences ``(n, c, d)`` and weights
+    ``(R, H)`` to the expectations ``(R, n c, K)``.
+    """
+    import jax.numpy as jnp
+
+    def chunk(hypotheses_t, delta_phi, weights):
+        return fused.expected_moments(acquisition, model, hypotheses_t, delta_phi, weights, jnp)
+
+    return _compiled_loop(chunk)
+
+
+@functools.cache
+def _compiled_reference(acquisition: Acquisition, model: ObservationModel):
+    """The acquisition's own moments, weighted by beliefs, compiled (float32).
+
+    Maps hypotheses ``(H, d)``, chunks of differences ``(n, c, d)`` and weights ``(R, H)`` to
+    the expectations ``(R, n c, K)``; the moments are :meth:`Acquisition.moments` itself,
+    traced with ``xp=jax.numpy``: one kernel, not a copy. For what :mod:`~richpref.learning.
+    fused` does not cover.
+    """
     import jax.numpy as jnp
 
     def chunk(hypotheses, delta_phi, weights):
         moments = acquisition.moments(model, hypotheses, delta_phi, xp=jnp)
         return jnp.einsum("rh,hqk->rqk", weights, moments)
 
-    return jax.jit(chunk)
+    return _compiled_loop(chunk)

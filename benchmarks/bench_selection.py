@@ -15,7 +15,8 @@ Each case runs in its own subprocess so that its thread count and peak memory ar
   bare ``(Q K, H) @ (H, 100)`` float32 product (the GEMM bound) of the same shapes.
 * ``stream``: 8000 hypotheses x 4775 queries; one selection step with the table cached and
   one with the budget forced just below the table's size, so that the moments are streamed
-  through the compiled kernel (and once through the NumPy kernel), all cores.
+  through the compiled kernel (and once through the NumPy kernel), all cores; for volume
+  removal, then for information gain.
 * ``half``: is a half-precision table safe? The paper-size table's moments rounded to float16
   and bfloat16 (and float32, for reference): the largest score error against float64 and how
   often the best query changes, over the beliefs of 10 runs x 20 steps (noisy users); and the
@@ -176,40 +177,55 @@ def case_batch(repeats: int, num_runs: int = 100) -> dict:
 
 
 def case_stream(repeats: int, num_hypotheses: int = 8000, num_queries: int = 4775) -> dict:
-
     from richpref.learning import Learner, PoolScorer
 
     hypotheses, delta_phi = _problem(num_hypotheses, num_queries)
     model = _model()
-    start = time.perf_counter()
-    cached = PoolScorer(hypotheses, delta_phi, model, "volume_removal", memory_budget=2**40)
-    build = time.perf_counter() - start
-    below = cached.table_bytes - 1
-    out = {"table_gib": cached.table_bytes / 2**30, "table_build_s": build}
-    cached_step = _median_time(Learner(None, None, model, scorer=cached).select, repeats)
-    del cached
-    scorers = {
-        kernel: PoolScorer(
-            hypotheses, delta_phi, model, "volume_removal", memory_budget=below, kernel=kernel
+    out = {}
+    for acquisition, prefix in (("volume_removal", ""), ("information_gain", "information_gain_")):
+        start = time.perf_counter()
+        cached = PoolScorer(hypotheses, delta_phi, model, acquisition, memory_budget=2**40)
+        build = time.perf_counter() - start
+        below = cached.table_bytes - 1
+        out[prefix + "table_gib"] = cached.table_bytes / 2**30
+        out[prefix + "table_build_s"] = build
+        cached_step = _median_time(
+            Learner(None, None, model, acquisition, scorer=cached).select, repeats
         )
-        for kernel in ("jax", "numpy")
-    }
-    jax_learner = Learner(None, None, model, scorer=scorers["jax"])
-    jax_learner.select()  # compiles the kernel
-    jax_step = _median_time(jax_learner.select, repeats)
-    numpy_learner = Learner(None, None, model, scorer=scorers["numpy"])
-    numpy_step = _median_time(numpy_learner.select, 1)
-    # both re-score their near-ties exactly, so they must choose the same query
-    same = jax_learner.select() == numpy_learner.select()
-    out.update(
-        cached_select_s=cached_step,
-        streamed_select_s=jax_step,
-        streamed_over_cached=jax_step / cached_step,
-        numpy_streamed_select_s=numpy_step,
-        numpy_over_cached=numpy_step / cached_step,
-        streamed_near_tie_window=scorers["jax"].near_tie,
-        same_query_selected=bool(same),
-    )
+        del cached
+        kernels = ("jax", "numpy") if not prefix else ("jax",)
+        scorers = {
+            kernel: PoolScorer(
+                hypotheses, delta_phi, model, acquisition, memory_budget=below, kernel=kernel
+            )
+            for kernel in kernels
+        }
+        jax_learner = Learner(None, None, model, acquisition, scorer=scorers["jax"])
+        jax_learner.select()  # compiles the kernel
+        jax_step = _median_time(jax_learner.select, repeats)
+        out.update(
+            {
+                prefix + "cached_select_s": cached_step,
+                prefix + "streamed_select_s": jax_step,
+                prefix + "streamed_over_cached": jax_step / cached_step,
+                prefix + "stream_kernel": scorers["jax"].stream_kernel,
+                prefix + "streamed_near_tie_window": scorers["jax"].near_tie,
+            }
+        )
+        if "numpy" in scorers:
+            numpy_learner = Learner(None, None, model, acquisition, scorer=scorers["numpy"])
+            numpy_step = _median_time(numpy_learner.select, 1)
+            # both re-score their near-ties exactly, so they must choose the same query
+            same = jax_learner.select() == numpy_learner.select()
+            out.update(
+                {
+                    prefix + "numpy_streamed_select_s": numpy_step,
+                    prefix + "numpy_over_cached": numpy_step / cached_step,
+                    prefix + "numpy_stream_kernel": scorers["numpy"].stream_kernel,
+                    prefix + "same_query_selected": bool(same),
+                }
+            )
+        del scorers, jax_learner
     return out
 
 

@@ -1,4 +1,4 @@
-"""What the machine has to spare: the memory budget of the selection tables, the cores.
+"""What the machine has to spare: the memory budget of the selection tables.
 
 The learning core does no I/O and imports no ``os``; it asks this bottom layer how many bytes
 a cached moment table may take (:func:`default_memory_budget`). The budget follows the memory
@@ -63,14 +63,3 @@ def default_memory_budget() -> int:
     free = available_memory()
     return FALLBACK_BUDGET if free is None else int(MEMORY_FRACTION * free)
 
-
-def usable_cores() -> int:
-    """How many CPU cores this process may run on (its affinity mask where the system has one).
-
-    The learning core re-scores the near-ties of a batch of runs on this many threads
-    (:func:`richpref.learning.learner.best_queries`).
-    """
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)

@@ -477,10 +477,14 @@ class PoolScorer:
             hypotheses = jnp.asarray(hypotheses)
         padded = jnp.asarray(padded)
         out = []
-        for group in range(0, chunks, STREAM_GROUP):
-            part = jnp.asarray(padded_delta[group : group + STREAM_GROUP])
-            expected = np.asarray(kernel(hypotheses, part, padded))
-            out.append(np.asarray(finish(expected), dtype=np.float64))
+        # Every group is dispatched before the first is read: JAX runs them asynchronously,
+        # so the next group computes while this one is finished.
+        pending = [
+            kernel(hypotheses, jnp.asarray(padded_delta[group : group + STREAM_GROUP]), padded)
+            for group in range(0, chunks, STREAM_GROUP)
+        ]
+        for expected in pending:
+            out.append(np.asarray(finish(np.asarray(expected)), dtype=np.float64))
         return np.concatenate(out, axis=1)[:, :num_queries]
 
 

@@ -62,4 +62,3 @@ def default_memory_budget() -> int:
             raise ValueError(f"{BUDGET_VARIABLE}: {error}") from None
     free = available_memory()
     return FALLBACK_BUDGET if free is None else int(MEMORY_FRACTION * free)
-

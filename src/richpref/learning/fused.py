@@ -167,7 +167,7 @@ def pair_moments(
     terms = [(e, factor_a) for e in soft_a.exps] + [(e, factor_b) for e in soft_b.exps]
     if name == "information_gain":
         if len(softmaxes) == 1:
-            own = choice.entropy() + soft_a.entropy()
+            own = choice.entropy_with(soft_a)
         else:
             own = choice.entropy() + choice.p_a * soft_a.entropy() + choice.p_b * soft_b.entropy()
         terms.append((own, None))
@@ -199,6 +199,18 @@ class _Choice:
         """``-sum_c P(c) log P(c) = log1p(t) + |z| t / (1 + t)``."""
         return self._xp.log1p(self._t) + self._z_abs * self._other
 
+    def entropy_with(self, softmax: _Softmax):
+        """This entropy plus a choice-independent softmax's, with one logarithm per pair.
+
+        ``log1p(t) + log S = log((1 + t) S)``: a logarithm is as dear as an exponential here.
+        """
+        xp = self._xp
+        return (
+            xp.log((1.0 + self._t) * softmax.total)
+            + self._z_abs * self._other
+            - softmax.weighted_logits() * softmax.inverse
+        )
+
 
 def _choice(model: ObservationModel, hypotheses_t, delta_phi, xp) -> _Choice:
     num_features = delta_phi.shape[-1]
@@ -217,12 +229,14 @@ class _Softmax:
         self.total = functools.reduce(lambda a, b: a + b, self.exps)
         self.inverse = 1.0 / self.total
 
+    def weighted_logits(self):
+        """``sum_i e_i l_i``."""
+        products = [e * logit for e, logit in zip(self.exps, self.logits, strict=True)]
+        return functools.reduce(lambda a, b: a + b, products)
+
     def entropy(self):
         """``-sum_i p_i log p_i = log S - sum_i e_i l_i / S``."""
-        weighted = functools.reduce(
-            lambda a, b: a + b, [e * logit for e, logit in zip(self.exps, self.logits, strict=True)]
-        )
-        return self._xp.log(self.total) - weighted * self.inverse
+        return self._xp.log(self.total) - self.weighted_logits() * self.inverse
 
     def square_sum(self):
         """``sum_i p_i^2``."""

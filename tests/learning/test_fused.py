@@ -96,12 +96,13 @@ def test_fused_float32_kernel_is_accurate_when_compiled(name, model_id):
         np.testing.assert_allclose(got, expected[: len(weights)], rtol=0, atol=3e-6)
 
 
-def test_logits_at_the_edge_of_the_range_neither_overflow_nor_underflow():
+@pytest.mark.parametrize("name", fused.FUSED_ACQUISITIONS)
+def test_logits_at_the_edge_of_the_range_neither_overflow_nor_underflow(name):
     """The shift keeps every exponent in [-2 s_q, 0]: finite and exact up to the bound."""
     jax = pytest.importorskip("jax")
     import jax.numpy as jnp
 
-    acquisition = get_acquisition("information_gain")
+    acquisition = get_acquisition(name)
     hypotheses = np.vstack([np.eye(3), -np.ones((1, 3)) / math.sqrt(3)])
     # beta_f max |delta_phi| = 39.5 = s_0, and for the last hypothesis (every weighted
     # difference against it under eq. 4 as printed) the largest logit of query 0 is -62
@@ -121,6 +122,38 @@ def test_logits_at_the_edge_of_the_range_neither_overflow_nor_underflow():
     wider = ObservationModel("rich", beta_c=0.5, beta_f=1.1, feature_score="paper")
     assert not fused.supports(acquisition, wider, hypotheses, delta_phi, np.float32)
     assert fused.supports(acquisition, wider, hypotheses, delta_phi, np.float64)
+
+
+@pytest.mark.parametrize("feature_score", ["paper", "signed"])
+@pytest.mark.parametrize("name", fused.FUSED_ACQUISITIONS)
+def test_every_moment_is_exact_where_the_largest_logit_is_far_below_zero(name, feature_score):
+    """Squares, entropies and products hold to the edge of the range supports() allows.
+
+    The last hypothesis has every weighted difference of query 0 against it: its largest
+    shifted logit is -1.58 s_q = -548, beyond the -372 where e_i^2 underflows in float64.
+    """
+    acquisition = get_acquisition(name)
+    hypotheses = np.vstack([np.eye(3), -np.ones((1, 3)) / math.sqrt(3)])
+    delta_phi = np.array([[39.5, 39.5, 39.5], [3.0, -2.0, 1.0]])
+    model = ObservationModel("rich", beta_c=0.0, beta_f=8.8, feature_score=feature_score)
+    assert fused.supports(acquisition, model, hypotheses, delta_phi, np.float64)
+    weights = np.full((1, 4), 1 / 4)
+    expected = np.einsum("rh,hqk->rqk", weights, acquisition.moments(model, hypotheses, delta_phi))
+    got = fused.expected_moments(acquisition, model, hypotheses.T, delta_phi, weights)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+
+
+def test_a_huge_beta_c_gives_no_nan():
+    acquisition = get_acquisition("information_gain")
+    hypotheses = np.array([[1.0, 0.0], [0.0, 1.0], [0.6, -0.8]])
+    delta_phi = np.array([[3.0, 0.0], [0.0, -2.0], [0.5, 0.5]])  # beta_c u overflows to inf
+    belief = np.array([0.2, 0.3, 0.5])
+    model = ObservationModel("comparison", beta_c=1e308)
+    with np.errstate(over="ignore"):
+        got = fused.expected_moments(acquisition, model, hypotheses.T, delta_phi, belief[None])
+        expected = np.einsum("h,hqk->qk", belief, acquisition.moments(model, hypotheses, delta_phi))
+    assert np.all(np.isfinite(got))
+    np.testing.assert_allclose(got[0], expected, rtol=0, atol=1e-12)
 
 
 def test_what_the_fused_kernel_does_not_cover():

@@ -26,7 +26,8 @@ exp(-|z|)``:
   per-query bound ``s_q = beta_f max_i |delta_phi_qi| max_theta |theta_i|`` rather than by each
   pair's maximum: every logit is ``<= 0`` and the largest ``>= -2 s_q``, so nothing overflows
   and, where :func:`supports` allows it (``2 s_q`` within :data:`EXP_RANGE`), nothing
-  underflows; with ``e_i = exp(beta_f g_i - s_q)`` and ``S = sum_i e_i``, ``P(f = i) = e_i / S``
+  underflows (squares are formed from ``e_i / S``, never from ``e_i``); with ``e_i = exp(beta_f
+  g_i - s_q)`` and ``S = sum_i e_i``, ``P(f = i) = e_i / S``
   and the feature entropy is ``log S - sum_i e_i (beta_f g_i - s_q) / S``;
 * eq. 5: ``P(c, i) = P(c) e_i / S`` (the ``"signed"`` score has one softmax per choice); a
   hypothesis' own answer entropy is ``H(c) + sum_c P(c) H(f | c)`` (the chain rule), the sum of
@@ -44,6 +45,7 @@ import math
 
 import numpy as np
 
+from richpref.learning._math import errstate
 from richpref.learning.acquisition import Acquisition
 from richpref.learning.observation import ObservationModel
 
@@ -92,9 +94,12 @@ def expected_moments(
     """The belief expectations of the acquisition's moments, ``sum_theta b_r(theta) M``.
 
     Equal (to rounding) to ``einsum("rh,hqk->rqk", weights, acquisition.moments(model,
-    hypotheses_t.T, delta_phi))``, in the same moment order. With NumPy it computes in float64
-    and each sum runs over the hypotheses in a fixed order; ``xp=jax.numpy`` traces it (float32)
-    for :class:`~richpref.learning.scoring.PoolScorer`'s compiled streaming path.
+    hypotheses_t.T, delta_phi))``, in the same moment order. With NumPy it computes in float64;
+    for one run (``num_runs == 1``, the exact re-scoring's case) each sum runs over the
+    hypotheses row by row in NumPy's fixed pairwise order, so a query's value does not depend
+    on the other queries of the call (several runs use a matrix product, which does not promise
+    that). ``xp=jax.numpy`` traces it (float32) for :class:`~richpref.learning.scoring.
+    PoolScorer`'s compiled streaming path.
 
     Args:
         acquisition: one of :data:`FUSED_ACQUISITIONS` (check :func:`supports` first).
@@ -195,9 +200,14 @@ class _Choice:
         self.p_a = xp.where(positive, likelier, self._other)
         self.p_b = xp.where(positive, self._other, likelier)
 
+    def _surprise(self):
+        """``|z| t / (1 + t)``, zero where ``t`` underflows (``inf * 0`` for a huge ``beta_c``)."""
+        with errstate(self._xp, invalid="ignore"):
+            return self._xp.where(self._t > 0, self._z_abs * self._other, 0.0)
+
     def entropy(self):
         """``-sum_c P(c) log P(c) = log1p(t) + |z| t / (1 + t)``."""
-        return self._xp.log1p(self._t) + self._z_abs * self._other
+        return self._xp.log1p(self._t) + self._surprise()
 
     def entropy_with(self, softmax: _Softmax):
         """This entropy plus a choice-independent softmax's, with one logarithm per pair.
@@ -207,7 +217,7 @@ class _Choice:
         xp = self._xp
         return (
             xp.log((1.0 + self._t) * softmax.total)
-            + self._z_abs * self._other
+            + self._surprise()
             - softmax.weighted_logits() * softmax.inverse
         )
 
@@ -239,9 +249,12 @@ class _Softmax:
         return self._xp.log(self.total) - self.weighted_logits() * self.inverse
 
     def square_sum(self):
-        """``sum_i p_i^2``."""
-        squares = functools.reduce(lambda a, b: a + b, [e * e for e in self.exps])
-        return squares * self.inverse * self.inverse
+        """``sum_i p_i^2``, squared from the probabilities.
+
+        Squaring ``e_i`` itself would need twice the exponent range :func:`supports` guarantees.
+        """
+        squares = [(e * self.inverse) * (e * self.inverse) for e in self.exps]
+        return functools.reduce(lambda a, b: a + b, squares)
 
 
 def _feature_softmaxes(model: ObservationModel, hypotheses_t, delta_phi, products, xp) -> list:

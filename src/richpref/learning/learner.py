@@ -70,11 +70,13 @@ def best_queries(
     group = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, runs.size]))
     peak = np.maximum.reduceat(exact, starts)[group]
     tied = exact >= peak - EXACT_TIE * np.maximum(1.0, np.abs(peak))
-    # the lowest index among each run's ties: the first tied pair of its group (every group
-    # holds its peak)
+    # the lowest index among each run's ties: the first tied pair of its group; a group with
+    # no tie (its exact scores NaN) takes its first candidate, as a NaN peak always did
+    choice = starts.copy()
     tied = np.flatnonzero(tied)
-    first = tied[np.r_[True, group[tied][1:] != group[tied][:-1]]]
-    best[runs[first]] = queries[first]
+    groups, first = np.unique(group[tied], return_index=True)
+    choice[groups] = tied[first]
+    best[runs[choice]] = queries[choice]
     return best
 
 

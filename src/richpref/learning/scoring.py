@@ -6,8 +6,10 @@ once, keeps them as one ``(num_queries * num_moments, num_hypotheses)`` matrix w
 memory budget, and scores ``num_runs`` beliefs with a single matrix product of it with the
 ``(num_hypotheses, num_runs)`` beliefs. The budget follows the memory the machine has free
 (:func:`richpref.resources.default_memory_budget`, overridable). When the table does not fit,
-the moments are streamed: recomputed in query chunks at every call, by the same kernel
-compiled with ``jax.jit`` (float32, fused) where that is exact enough, so memory stays bounded.
+the moments are streamed: recomputed in query chunks at every call, so memory stays bounded,
+by :mod:`richpref.learning.fused` (the same equations laid out feature by feature, compiled
+with ``jax.jit`` in float32) where it covers the problem, else by the acquisition's own moments
+traced by JAX, or in float64 NumPy where JAX is absent or float32 is not exact enough.
 Hypotheses whose probability is at most ``prune_tol`` times the run's largest, in every run,
 are left out of the product (with the default ``prune_tol = 0`` only exact zeros are, which
 changes nothing; with ``prune_tol = 1e-12`` the scores change by at most ~1e-12 per hypothesis
@@ -36,6 +38,8 @@ STREAM_QUERIES = 64
 """Queries per iteration of the compiled streaming kernel (its intermediates stay in cache)."""
 STREAM_GROUP = 64
 """Iterations per call of the compiled kernel; each call's expectations are then finished."""
+EXACT_ROWS_BYTES = 256 * 2**20
+"""The most memory the float64 copies of candidates' table rows take at once (re-scoring)."""
 FUSED_ARRAY_BYTES = 4 * 2**20
 """Target size of one ``(queries, hypotheses)`` float64 array of the NumPy fused kernel."""
 _HYPOTHESIS_BUCKET = 256
@@ -245,7 +249,7 @@ class PoolScorer:
         table rows of the pairs' queries are converted to float64 once for the batch
         (NumPy's conversion costs several times the float64 sums that follow) and the pairs
         are summed query by query (a query's rows stay in cache while its runs are summed),
-        each pair by the same fixed-shape einsum as alone.
+        each pair by the same fixed-shape, 64-byte-aligned float64 product as alone.
         """
         runs = np.asarray(runs, dtype=np.int64)
         queries = np.asarray(queries, dtype=np.int64)
@@ -289,14 +293,20 @@ class PoolScorer:
         """
         k, h = self.num_moments, self.num_hypotheses
         union, position = np.unique(queries, return_inverse=True)
-        columns = (union[:, None] * k + np.arange(k)).ravel()
-        rows = _aligned_zeros(union.size, k * h)
-        rows[:, : k * h] = self._table[columns].reshape(union.size, k * h)
-        blocks = [rows[i, : k * h].reshape(k, h) for i in range(union.size)]
         weights = {run: self._dense_weights(belief_probs[run]) for run in np.unique(runs)}
         out = np.empty((runs.size, k))
-        for p in np.lexsort((runs, position)):  # query by query: its block stays in cache
-            out[p] = blocks[position[p]] @ weights[runs[p]]
+        order = np.lexsort((runs, position))  # query by query: its block stays in cache
+        # the float64 copies are made a slice of the union at a time, within EXACT_ROWS_BYTES
+        per_slice = max(1, EXACT_ROWS_BYTES // (8 * k * h))
+        for first in range(0, union.size, per_slice):
+            held = union[first : first + per_slice]
+            columns = (held[:, None] * k + np.arange(k)).ravel()
+            rows = _aligned_zeros(held.size, k * h)
+            rows[:, : k * h] = self._table[columns].reshape(held.size, k * h)
+            blocks = [rows[i, : k * h].reshape(k, h) for i in range(held.size)]
+            mine = order[(position[order] >= first) & (position[order] < first + held.size)]
+            for p in mine:
+                out[p] = blocks[position[p] - first] @ weights[runs[p]]
         return out
 
     def exact_expected_moments(self, belief_probs: np.ndarray, queries: np.ndarray) -> np.ndarray:
@@ -312,7 +322,7 @@ class PoolScorer:
             return np.zeros((queries.size, k))
         if self._table is not None and self._spread_runs(belief_probs[None])[0]:
             # Most hypotheses count: each query's K rows, converted to float64, are summed
-            # against the belief (the others weight zero) by one fixed-shape einsum, so a
+            # against the belief (the others weight zero) by one fixed-shape product, so a
             # query's value does not depend on the other queries or runs.
             return self._dense_pair_moments(belief_probs[None], np.zeros_like(queries), queries)
         # Exact zeros contribute exactly nothing; negligible weights nothing measurable.
@@ -346,8 +356,9 @@ class PoolScorer:
             queries: indices into the pool, shape ``(k,)``, or a slice of it.
 
         Returns:
-            Shape ``(num_runs, k, num_moments)``; each sum over the hypotheses in a fixed
-            order, so a query's value does not depend on the other queries asked for.
+            Shape ``(num_runs, k, num_moments)``. For one run each sum runs over the
+            hypotheses in a fixed order, so a query's value does not depend on the other
+            queries asked for (the exact re-scoring relies on it).
         """
         hypotheses_t = np.ascontiguousarray(self.hypotheses[rows].T)
         delta_phi = self.delta_phi[queries]

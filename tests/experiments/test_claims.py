@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
-from richpref.experiments import claims
+from richpref.experiments import claims, statistics
 from richpref.experiments.presets import get_preset
 from richpref.paper import MEASURES
 
@@ -22,14 +21,24 @@ NO_CURVES = claims.curve_means(pd.DataFrame())
 
 def _stats(*rows: dict) -> pd.DataFrame:
     """A stats table with the columns the judge reads; unspecified values are neutral."""
-    base = {"final_a": 0.0, "final_b": 0.0, "F": 1.0, "df2": 100}
+    base = {"final_a": 0.0, "final_b": 0.0, "F": 1.0, "df2": 100, "p": 0.5, "unit": "truth"}
     return pd.DataFrame([{**base, **row} for row in rows])
 
 
-def _pair(claim, mean_a, mean_b, p, **extra) -> pd.DataFrame:
+def _pair(claim, mean_a, mean_b, p, units=20, paper_p=0.5, **extra) -> pd.DataFrame:
+    """One stats row whose judge (truth-level) test has p-value ``p``, the paper's ``paper_p``."""
     a, b = claim.arms
     row = {"preset": claim.preset, "measure": claim.measures[0], "arm_a": a, "arm_b": b}
-    return _stats({**row, "mean_a": mean_a, "mean_b": mean_b, "p": p, **extra})
+    judge = {
+        "effect_units": mean_b - mean_a,
+        "F_units": 10.0 if math.isfinite(p) else math.nan,
+        "p_units": p,
+        "units": units,
+        "df_units": units - 1,
+        "wins_units": units if mean_b > mean_a else 0,
+        "mde_units": 0.01,
+    }
+    return _stats({**row, "mean_a": mean_a, "mean_b": mean_b, "p": paper_p, **judge, **extra})
 
 
 def _verdict(claim, stats=None, curves=None) -> str:
@@ -74,8 +83,78 @@ def test_alpha_is_the_papers_per_claim():
 def test_final_point_uses_the_last_query():
     claim = dataclasses.replace(BY_ID["noisy-p_truth"], at="final")
     stats = _pair(claim, 0.2, 0.1, 1e-5, final_a=0.1, final_b=0.3)
+    stats["effect_units_final"], stats["F_units_final"], stats["p_units_final"] = 0.2, 40.0, 1e-5
     assert _verdict(claim, stats) == "yes"
     assert _verdict(BY_ID["noisy-p_truth"], stats) == "no"
+
+
+def test_the_judge_is_the_truth_level_test_not_the_papers():
+    claim = BY_ID["noisy-p_truth"]
+    rows_only = claims.judge(claim, _pair(claim, 0.1, 0.2, 0.3, paper_p=1e-9), NO_CURVES)
+    assert rows_only.reproduces == "partly"  # the paper's test alone cannot make it a yes
+    assert rows_only.cause == "insufficient evidence"
+    assert "p = .30" in rows_only.measured
+    assert "the paper's test (mixed model over rows)" in rows_only.measured
+    assert rows_only.paper_test_p == 1e-9 and rows_only.p == 0.3
+    truth_only = claims.judge(claim, _pair(claim, 0.1, 0.2, 1e-6, paper_p=0.4), NO_CURVES)
+    assert truth_only.reproduces == "yes" and truth_only.cause == ""
+    # The judge's direction is the mean over truths, not the rows' means.
+    mixed = _pair(claim, 0.1, 0.2, 1e-6, effect_units=-0.05)
+    assert _verdict(claim, mixed) == "no"
+
+
+@pytest.mark.parametrize(
+    ("p", "alpha", "verdict", "at_05"),
+    [(0.01, 1e-4, "partly", "yes"), (0.2, 1e-4, "partly", "no"), (1e-5, 1e-4, "yes", "yes")],
+)
+def test_alpha_and_the_conventional_level_are_both_reported(p, alpha, verdict, at_05):
+    claim = BY_ID["noisy-close_mass"]
+    assert claim.alpha == alpha
+    judged = claims.judge(claim, _pair(claim, 0.1, 0.2, p), NO_CURVES)
+    assert (judged.reproduces, judged.holds_at_05) == (verdict, at_05)
+    assert judged.alpha == alpha and judged.alpha_source == "the paper's reported level"
+    wrong = claims.judge(claim, _pair(claim, 0.2, 0.1, 1e-9), NO_CURVES)
+    assert (wrong.reproduces, wrong.holds_at_05) == ("no", "no")
+
+
+def test_identical_streams_are_not_testable():
+    claim = BY_ID["noisy-close_mass"]
+    judged = claims.judge(
+        claim, _pair(claim, 0.1, 0.2, 1e-9, paper_p=1e-9, identical_streams=True), NO_CURVES
+    )
+    assert judged.reproduces == "not testable" and judged.cause == "not testable"
+    assert "same queries and got the same answers" in judged.shown_by
+    assert judged.holds_at_05 == "n/a"
+
+
+def test_a_skip_claim_without_skips_is_not_testable():
+    claim = BY_ID["authors-skip-helps"]
+    assert claim.needs_skips
+    none = _pair(claim, 0.1, 0.2, 1e-9, skips_b=0, answers_b=16000)
+    judged = claims.judge(claim, none, NO_CURVES)
+    assert judged.reproduces == "not testable"
+    assert "skipped no feature answer (0 of 16000)" in judged.shown_by
+    some = _pair(claim, 0.1, 0.2, 1e-9, skips_b=3, answers_b=16000)
+    assert _verdict(claim, some) == "yes"
+    # A claim that is not about skipping is judged whatever the skips.
+    assert (
+        _verdict(BY_ID["noisy-close_mass"], _pair(BY_ID["noisy-close_mass"], 0.1, 0.2, 1e-9))
+        == "yes"
+    )
+
+
+def test_every_verdict_but_yes_has_a_cause():
+    claim = BY_ID["fig4-converges-faster"]  # no record cause
+    assert claim.cause is None
+    for stats, expected in [
+        (_pair(claim, 0.1, 0.2, 0.3), ("partly", "insufficient evidence")),
+        (_pair(claim, 0.2, 0.1, 0.3), ("no", "undetermined")),
+        (_pair(claim, 0.1, 0.2, 1e-3), ("yes", "")),
+    ]:
+        judged = claims.judge(claim, stats, NO_CURVES)
+        assert (judged.reproduces, judged.cause) == expected
+        assert bool(judged.shown_by) == bool(judged.cause)
+        assert judged.cause == "" or judged.cause in claims.JUDGED_CAUSES
 
 
 def test_missing_arm_or_preset_is_not_run():
@@ -167,7 +246,7 @@ def _paper_verdicts() -> dict[str, str]:
     verdicts = {}
     for line in (PAPER_SCALE / "claims.md").read_text().splitlines()[2:]:
         cells = [c.strip() for c in line.strip("|").split(" | ")]
-        verdicts[cells[0]] = cells[3].strip("*")
+        verdicts[cells[0]] = cells[4].strip("*")
     return verdicts
 
 
@@ -188,44 +267,16 @@ def test_registry_is_well_formed():
             assert isinstance(name, str) and isinstance(value, float), claim.id
         assert claim.cause is None or claim.cause in claims.CAUSES, claim.id
         assert (claim.cause is None) == (claim.shown_by is None), claim.id
-        # A cause exactly for the claims that do not reproduce at paper scale.
-        assert (claim.cause is None) == (paper[claim.statement] == "yes"), claim.id
+        # A record's cause only for claims that do not reproduce at paper scale (the judge
+        # finds "insufficient evidence" and "not testable" itself).
+        if claim.cause is not None:
+            assert paper[claim.statement] != "yes", claim.id
     assert set(paper) == {c.statement for c in claims.CLAIMS}
-
-
-def _p(text: str) -> float:
-    """A p-value as :func:`format_p` wrote it, as a value inside its interval."""
-    text = text.strip()
-    if text == "n/a":
-        return math.nan
-    bounds = {"< .0001": 5e-5, "< .001": 5e-4, "< .01": 5e-3}
-    return bounds[text] if text in bounds else float(text.removeprefix("= "))
-
-
-def _paper_stats() -> pd.DataFrame:
-    """``docs/paper-scale/stats.md`` back as a stats table."""
-    rows = []
-    for line in (PAPER_SCALE / "stats.md").read_text().splitlines()[2:]:
-        if not line.startswith("| "):  # the note under the table
-            continue
-        cells = [c.strip() for c in line.strip("|").split(" | ")]
-        preset, measure, a, b, ma, mb, fa, fb, mixed, per_run = cells[:10]  # then RM ANOVA
-        test = re.compile(r"F\(1,(\d+)\) = ([\d.na/]+), p (.+)")
-        df2, f, p = test.fullmatch(mixed).groups()
-        runs = test.fullmatch(per_run)
-        df_runs, f_runs, p_runs = runs.groups() if runs else ("0", "nan", "n/a")
-        rows.append(
-            {"preset": preset, "measure": measure, "arm_a": a, "arm_b": b, "mean_a": float(ma)}
-            | {"mean_b": float(mb), "final_a": float(fa), "final_b": float(fb)}
-            | {"F": float(f), "df2": int(df2), "p": _p(p)}
-            | {"F_runs": float(f_runs), "df_runs": int(df_runs), "p_runs": _p(p_runs)}
-        )
-    return pd.DataFrame(rows)
 
 
 def test_paper_scale_verdicts_are_the_committed_ones():
     """The committed paper-scale statistics, judged again, give the committed claims."""
-    stats = _paper_stats()
+    stats = statistics.from_markdown((PAPER_SCALE / "stats.md").read_text())
     # Balanced design: each arm's row mean is its curve average per truth first.
     sweep = stats[stats.preset.str.endswith("beta_sweep")]  # ours and the authors' reading
     curves = pd.concat(
@@ -239,13 +290,11 @@ def test_paper_scale_verdicts_are_the_committed_ones():
         ]
     ).drop_duplicates(["preset", "arm", "measure"])
     paper = _paper_verdicts()
-    lines = (PAPER_SCALE / "claims.md").read_text().splitlines()[2:]
-    measured = {c.strip("| ").split(" | ")[0]: c.split(" | ")[2] for c in lines}
     for claim in claims.CLAIMS:
         verdict = claims.judge(claim, stats, curves)
+        if paper[claim.statement] == "not testable":  # skips are in the report, not stats.md
+            continue
         assert verdict.reproduces == paper[claim.statement], claim.id
-        if claim.direction in ("higher", "lower"):
-            assert verdict.measured == measured[claim.statement], claim.id
 
 
 def test_markdown_has_cause_and_shown_by():
@@ -254,24 +303,21 @@ def test_markdown_has_cause_and_shown_by():
         [dataclasses.asdict(claims.judge(claim, _pair(claim, 0.5, 0.7, 1e-5), NO_CURVES))]
     )
     text = claims.to_markdown(table)
-    assert text.splitlines()[0] == "| claim | paper | measured | reproduces | cause | shown by |"
-    assert "**no** | method property | richpref simulate noisy" in text
+    header = "| claim | paper | measured | alpha | reproduces | at .05 | cause | shown by |"
+    assert text.splitlines()[0] == header
+    assert "| 0.0001 | **no** | no | method property | richpref simulate noisy" in text
     columns = ["id", "claim", "paper", "measured", "reproduces", "cause", "shown_by"]
-    assert list(table.columns) == columns
+    assert list(table.columns[:7]) == columns
+    assert {"alpha", "alpha_source", "holds_at_05", "units", "p", "paper_test_p"} <= set(
+        table.columns
+    )
 
 
-def test_measured_text_shows_the_per_run_test_and_where_it_disagrees():
+def test_measured_text_labels_the_judge_and_the_papers_test():
     claim = BY_ID["noisy-p_truth"]
-    both = _pair(claim, 0.1, 0.2, 1e-5, F_runs=30.0, df_runs=3998, p_runs=1e-6)
-    text = claims.judge(claim, both, NO_CURVES).measured
-    assert "per run F(1,3998) = 30.00, p < .0001" in text and "only" not in text
-    rows_only = _pair(claim, 0.1, 0.2, 1e-5, F_runs=2.0, df_runs=3998, p_runs=0.2)
-    judged = claims.judge(claim, rows_only, NO_CURVES)
-    assert judged.reproduces == "yes"  # the verdict uses the paper's (rows) test
-    assert judged.measured.endswith("(significant at 0.0001 under the rows model only)")
-    runs_only = _pair(claim, 0.1, 0.2, 0.01, F_runs=40.0, df_runs=3998, p_runs=1e-6)
-    judged = claims.judge(claim, runs_only, NO_CURVES)
-    assert judged.reproduces == "partly"
-    assert judged.measured.endswith("under the per-run model only)")
-    wrong_way = _pair(claim, 0.2, 0.1, 1e-5, F_runs=2.0, df_runs=3998, p_runs=0.2)
-    assert "only" not in claims.judge(claim, wrong_way, NO_CURVES).measured
+    stats = _pair(claim, 0.1, 0.2, 1e-6, paper_p=1e-9, F_runs=30.0, df_runs=3998, p_runs=1e-6)
+    text = claims.judge(claim, stats, NO_CURVES).measured
+    assert text.index("judge (truth level)") < text.index("the paper's test")
+    assert "F(1,19) = 10.00, p < .0001, rich better on 20/20 truths" in text
+    assert "per-run model F(1,3998) = 30.00, p < .0001" in text
+    assert "detectable at .05 with 80 % power: |effect| >= 0.01" in text

@@ -120,3 +120,132 @@ def test_markdown_names_both_tests():
     assert "mixed model (rows)" in text and "per-run model" in text
     assert "F(1,46)" in text and statistics.NOTE in text
     assert statistics.NOTE not in statistics.to_markdown(stats, note=False)
+
+
+# ---------------------------------------------------------------- the judge's unit: the truth
+
+
+def truth_interaction_runs(truths=6, seeds=25, steps=6, effect=0.0, interaction_sd=0.05, seed=0):
+    """Two arms whose difference varies by truth (a truth x arm interaction, mean ``effect``).
+
+    The seeds of one truth share its interaction draw, so they are correlated replicates of one
+    truth: with 25 seeds per truth, a test that counts seeds as units sees a spurious effect
+    whenever the truths' draws happen not to cancel.
+    """
+    rng = np.random.default_rng(seed)
+    level = rng.normal(0.5, 0.1, truths)
+    shift = effect + rng.normal(0, interaction_sd, truths)
+    frames = []
+    for a, arm in enumerate(("comparison", "rich")):
+        for t in range(truths):
+            runs = level[t] + a * shift[t] + rng.normal(0, 0.05, (seeds, 1))
+            curve = runs + rng.normal(0, 0.01, (seeds, steps))
+            frames.append(
+                pd.DataFrame(
+                    {
+                        "preset": "noisy",
+                        "arm": arm,
+                        "truth": t,
+                        "seed": np.repeat(np.arange(seeds), steps),
+                        "step": np.tile(np.arange(steps), seeds),
+                        "close_mass": curve.ravel(),
+                    }
+                )
+            )
+    return pd.concat(frames, ignore_index=True)
+
+
+def test_truth_level_test_holds_its_size_with_correlated_seeds():
+    """No arm effect, truths disagree: the judge rejects at about alpha, the per-run model not."""
+    repetitions, alpha = 200, 0.05
+    judge = per_run = 0
+    for repetition in range(repetitions):
+        table = truth_interaction_runs(seed=1000 + repetition)
+        judge += statistics.truth_test(table, "close_mass", "comparison", "rich")["p"] < alpha
+        if repetition < 30:  # the mixed-model fits are slower
+            fit = statistics.run_model(table, "close_mass", "comparison", "rich")
+            per_run += fit["p_runs"] < alpha
+    assert judge / repetitions == pytest.approx(alpha, abs=0.035)  # 200 draws: se 0.015
+    assert per_run / 30 > 0.3  # seeds counted as units: wrongly significant
+
+
+def test_truth_level_test_is_the_paired_test_and_the_rm_anova():
+    from scipy.stats import ttest_rel
+
+    table = truth_interaction_runs(effect=0.03, seed=4)
+    result = statistics.truth_test(table, "close_mass", "comparison", "rich")
+    means = table.groupby(["truth", "arm"])["close_mass"].mean().unstack()
+    paired = ttest_rel(means["rich"], means["comparison"])
+    assert result["p"] == pytest.approx(paired.pvalue, rel=1e-10)
+    assert result["F"] == pytest.approx(paired.statistic**2, rel=1e-10)
+    assert (result["unit"], result["units"], result["df"]) == ("truth", 6, 5)
+    assert result["effect"] == pytest.approx((means["rich"] - means["comparison"]).mean())
+    anova = statistics.rm_anova(table, "close_mass", "comparison", "rich")
+    assert anova["anova_F"] == pytest.approx(result["F"], rel=1e-8)
+    assert result["wins"] == int((means["rich"] > means["comparison"]).sum())
+
+
+def test_truth_level_verdict_flips_with_a_real_effect():
+    table = truth_interaction_runs(effect=0.2, seed=5)
+    result = statistics.truth_test(table, "close_mass", "comparison", "rich")
+    assert result["p"] < 1e-3 and result["effect"] > 0 and result["wins"] == 6
+    assert result["mde"] < 0.2  # the effect is above what 6 truths can detect
+    backwards = statistics.truth_test(table, "close_mass", "rich", "comparison")
+    assert backwards["effect"] == pytest.approx(-result["effect"])
+    assert backwards["p"] == pytest.approx(result["p"])
+
+
+def test_several_domains_make_the_domain_the_unit():
+    tables = [
+        truth_interaction_runs(effect=e, seed=20 + k).assign(domain=k)
+        for k, e in enumerate((0.1, 0.12, -0.05, 0.11, 0.09))
+    ]
+    table = pd.concat(tables, ignore_index=True)
+    result = statistics.truth_test(table, "close_mass", "comparison", "rich")
+    assert (result["unit"], result["units"], result["df"], result["truths"]) == ("domain", 5, 4, 30)
+    per_domain = [
+        statistics.truth_test(t, "close_mass", "comparison", "rich")["effect"] for t in tables
+    ]
+    assert result["effect"] == pytest.approx(np.mean(per_domain))
+    assert result["wins"] == 4
+
+
+def test_answer_counts_and_identical_streams():
+    base = pd.DataFrame(
+        {
+            "preset": "skip",
+            "truth": np.repeat([0, 1], 3),
+            "seed": 0,
+            "step": np.tile([0, 1, 2], 2),
+            "query_type": "rich",
+            "query": [-1, 4, 7, -1, 2, 3],
+            "choice": [-1, 0, 1, -1, 1, 1],
+            "feature": [-1, 2, -1, -1, -1, 0],
+            "close_mass": 0.5,
+        }
+    )
+    no_skip = base.assign(arm="no-skip", skips=0, feature=[-1, 2, 1, -1, 3, 0])
+    skipping = base.assign(arm="skip-allowed", skips=[0, 0, 1, 0, 1, 1])
+    table = pd.concat([no_skip, skipping], ignore_index=True)
+    row = statistics.compare(table, "close_mass", "no-skip", "skip-allowed")
+    assert (row.skips_a, row.answers_a, row.skips_b, row.answers_b) == (0, 4, 2, 4)
+    assert not row.identical_streams
+    same = pd.concat([skipping, skipping.assign(arm="copy")], ignore_index=True)
+    assert statistics.identical_streams(same, "skip-allowed", "copy")
+
+
+def test_markdown_round_trip_keeps_what_the_judge_reads():
+    stats = statistics.analyze(
+        truth_interaction_runs(effect=0.05, seed=8).assign(
+            p_truth=0.1, map_alignment=0.2, regret=0.3
+        )
+    )
+    back = statistics.from_markdown(statistics.to_markdown(stats))
+    assert len(back) == len(stats)
+    row, original = back.iloc[1], stats.iloc[1]
+    assert row.measure == original.measure == "close_mass"
+    assert row.F_units == pytest.approx(original.F_units, abs=0.005)
+    assert (row.units, row.df_units, row.wins_units) == (6, 5, original.wins_units)
+    assert row.df2 == original.df2 and row.F == pytest.approx(original.F, abs=0.005)
+    with pytest.raises(ValueError, match="no statistics table"):
+        statistics.from_markdown("nothing here")

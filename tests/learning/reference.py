@@ -134,6 +134,16 @@ def answer_likelihood(model, theta, dphi, choice, feature):
     return p
 
 
+def skip_evidence_likelihood(model, theta, dphi, choice, feature):
+    """The update factor with the skip as evidence: :func:`answer_likelihood` times eq. 8's
+    P(skip | theta, q, c) for an "I don't know", times 1 - P(skip) for a named feature."""
+    lapse = model.skip_lapse
+    s = (1.0 - lapse) if skips(model, theta, dphi, choice) else lapse
+    return answer_likelihood(model, theta, dphi, choice, feature) * (
+        s if feature == SKIP else 1.0 - s
+    )
+
+
 def answer_log_likelihood(model, theta, dphi, choice, feature):
     """Log of :func:`answer_likelihood` for finite betas, computed in log space."""
     out = choice_log_probs(theta, dphi, model.beta_c)[choice]

@@ -7,6 +7,7 @@ from it: selection moments (:func:`answer_probabilities`), update factors
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -20,6 +21,7 @@ from richpref.learning import (
     NO_FEATURE,
     ObservationModel,
     answer_table,
+    belief,
     comparison_log_probabilities,
     feature_log_probabilities,
     feature_scores,
@@ -419,6 +421,89 @@ def test_skip_updates_with_comparison_only(problem):
     a = observation_log_likelihood(rich, problem.hypotheses, dphi, choices, skipped)
     b = observation_log_likelihood(comparison, problem.hypotheses, dphi, choices, skipped)
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("lapse", [0.0, 1e-3])
+@pytest.mark.parametrize("score", ["magnitude", "paper", "signed"])
+def test_skip_likelihood_matches_loops(problem, score, lapse):
+    """With skip_likelihood, every update factor is the brute-force P(c, f) P(skip | c)."""
+    rng = np.random.default_rng(11)
+    model = ObservationModel(
+        "rich",
+        beta_c=1.3,
+        beta_f=0.6,
+        feature_score=score,
+        epsilon=0.08,
+        skip_likelihood=True,
+        skip_lapse=lapse,
+    )
+    n = 16
+    queries = rng.integers(0, len(problem.delta_phi), n)
+    choices = rng.integers(0, 2, n)
+    features = rng.integers(-1, problem.num_features, n)
+    features[:2] = [NO_FEATURE, 0]
+    dphi = problem.delta_phi[queries]
+    got = np.exp(observation_log_likelihood(model, problem.hypotheses, dphi, choices, features))
+    zeros = ones = 0
+    for r in range(n):
+        for h, theta in enumerate(problem.hyp_lists()):
+            expected = ref.skip_evidence_likelihood(
+                model, theta, dphi[r].tolist(), int(choices[r]), int(features[r])
+            )
+            assert got[r, h] == pytest.approx(expected, rel=1e-12, abs=1e-300)
+            plain = ref.answer_likelihood(
+                model, theta, dphi[r].tolist(), int(choices[r]), int(features[r])
+            )
+            zeros += expected <= 2 * lapse * plain
+            ones += expected > 2 * lapse * plain
+    assert zeros > 0 and ones > 0, "the case must exercise both sides of the indicator"
+
+
+def test_skip_likelihood_needs_epsilon_and_is_off_by_default():
+    assert ObservationModel("rich", epsilon=0.1).skip_likelihood is False
+    with pytest.raises(ValueError, match="needs its threshold: give epsilon"):
+        ObservationModel("rich", skip_likelihood=True)
+    with pytest.raises(TypeError, match="skip_likelihood must be True or False"):
+        ObservationModel("rich", epsilon=0.1, skip_likelihood="yes")
+    with pytest.raises(ValueError, match="skip_lapse must be in"):
+        ObservationModel("rich", epsilon=0.1, skip_likelihood=True, skip_lapse=0.5)
+    with pytest.raises(ValueError, match="only with skip_likelihood=True"):
+        ObservationModel("rich", epsilon=0.1, skip_lapse=0.01)
+
+
+def test_a_lapse_keeps_a_contradicted_belief_alive():
+    """Every hypothesis contradicts the answer: exact eq. 8 raises, a lapse leaves it as it was."""
+    hypotheses = np.array([[1.0, 0.0], [0.8, 0.6]])
+    pool = np.array([[3.0, 0.0]])  # feature 0 stands out for both: neither would skip
+    exact = ObservationModel("rich", beta_c=1.0, beta_f=2.0, epsilon=0.05, skip_likelihood=True)
+    with pytest.raises(belief.ImpossibleObservationError):
+        belief.replay(exact, hypotheses, pool, [0], [0], [NO_FEATURE])
+    lapsed = dataclasses.replace(exact, skip_lapse=1e-6)
+    comparison = ObservationModel("comparison", beta_c=1.0)
+    np.testing.assert_allclose(
+        belief.replay(lapsed, hypotheses, pool, [0], [0], [NO_FEATURE]),
+        belief.replay(comparison, hypotheses, pool, [0], [0], [NO_FEATURE]),
+        atol=1e-12,
+    )
+
+
+def test_skip_likelihood_keeps_the_truth_when_epsilons_agree_and_can_lose_it_otherwise():
+    """A learner with the user's epsilon never zeroes the truth; a smaller epsilon can."""
+    rng = np.random.default_rng(2)
+    hypotheses = rng.normal(size=(300, 4))
+    hypotheses /= np.linalg.norm(hypotheses, axis=1, keepdims=True)
+    pool = rng.normal(size=(400, 4)) * 0.05  # small differences: feature answers near uniform
+    user = ObservationModel("rich", beta_c=5.0, beta_f=2.5, epsilon=0.066)
+    same = dataclasses.replace(user, skip_likelihood=True)
+    smaller = dataclasses.replace(same, epsilon=0.06)
+    lost = 0
+    for truth in range(20):
+        choices, features = sample_answer(user, hypotheses[truth], pool, rng)
+        kept = observation_log_likelihood(same, hypotheses, pool, choices, features)
+        assert np.isfinite(kept[:, truth]).all()
+        other = observation_log_likelihood(smaller, hypotheses, pool, choices, features)
+        lost += not np.isfinite(other[:, truth]).all()
+    assert lost > 0
 
 
 # ---------------------------------------------------------------- sampling (simulated users)

@@ -9,13 +9,14 @@ a claim pass: directions and significance levels are the paper's.
 
 The judging rules:
 
-* ``higher`` / ``lower`` (two arms a, b): the stats row of (preset, a, b, measure) gives the
-  direction (``mean_b`` above / below ``mean_a``; ``final_b`` vs ``final_a`` when judged at
-  the final query count) and the mixed model's p: the paper's own test, over (run, query
-  count) rows. The per-run model's p (runs as the units: honest about the rows' dependence)
-  is shown beside it in the measured text; where the two disagree on significance the text
-  says so. Right direction and p < alpha: **yes**;
-  right direction only: **partly**; wrong direction (or equal): **no**.
+* ``higher`` / ``lower`` (two arms a, b): the **judge** is the truth-level test
+  (:func:`richpref.experiments.statistics.truth_test`): each ground truth is one unit, its
+  arms' means over seeds and the learning curve (or the last query, ``at="final"``) a
+  paired observation; with several domain draws, each domain is the unit. Its direction
+  (the mean difference over units) and its p against the claim's ``alpha`` decide: right
+  direction and p < alpha: **yes**; right direction only: **partly**; wrong direction (or
+  equal): **no**. The paper's own test (the mixed model over (run, query count) rows) and
+  the per-run model are shown beside it, labelled as such; they never decide.
 * ``increasing`` (a sweep of arms, in order): each arm's measure averaged over the learning
   curve (per truth first); Spearman rho over the sweep > 0.5 and last > first: **yes**, else
   **no**.
@@ -24,6 +25,14 @@ The judging rules:
   the trend without the ends: **partly**; no trend: **no**.
 * A claim on several measures: **yes** if every measure says yes, **no** if every one says
   no, else **partly**. **not run** when an arm (or the preset) is missing from the results.
+* **not testable** when the two arms cannot differ: they asked the same queries and got the
+  same answers in every run, or the claim is about skipping (``needs_skips``) and the arm
+  that allows it skipped no answer.
+
+Every verdict but **yes** carries a cause: the record's (what was found at paper scale), else
+``insufficient evidence`` for a right direction below significance, ``not testable`` for
+arms that cannot differ, and ``undetermined`` otherwise. Each row also says whether it holds
+at .05, beside its own alpha.
 """
 
 from __future__ import annotations
@@ -55,8 +64,12 @@ arms; ``between``: rises along the arms from the first arm's level to the last's
 POINTS = ("curve average", "final")
 """Where on the learning curve a claim is judged (every claim today: the curve's average)."""
 CAUSES = ("method property", "authors' setting", "authors' defect", "our choice", "undetermined")
-"""Why a claim does not reproduce at paper scale."""
-VERDICTS = ("yes", "partly", "no", "not run")
+"""Why a claim does not reproduce at paper scale (a record's ``cause``)."""
+JUDGED_CAUSES = (*CAUSES, "insufficient evidence", "not testable")
+"""Every cause a verdict may carry: a record's, or one the judge finds itself."""
+VERDICTS = ("yes", "partly", "no", "not run", "not testable")
+ALPHA_CONVENTIONAL = 0.05
+"""The level every row is also read at (``holds_at_05``), beside the claim's own alpha."""
 
 
 @dataclass(frozen=True)
@@ -81,6 +94,9 @@ class PaperClaim:
         cause: One of :data:`CAUSES` for a claim that does not reproduce at paper scale, None
             for one that does.
         shown_by: The command and arms that show the cause (None without a cause).
+        needs_skips: The claim is about users skipping: it is ``not testable`` when arm b's
+            users skipped no feature answer (the arms then differ in nothing that happened).
+        alpha_source: Where ``alpha`` comes from (the paper's reported level by default).
     """
 
     id: str
@@ -96,19 +112,44 @@ class PaperClaim:
     parameter: str | None = None
     cause: str | None = None
     shown_by: str | None = None
+    needs_skips: bool = False
+    alpha_source: str = "the paper's reported level"
 
 
 @dataclass(frozen=True)
 class Claim:
-    """One claim and its verdict: a row of ``claims.csv``."""
+    """One claim and its verdict: a row of ``claims.csv``.
+
+    Attributes:
+        id: The record's identifier.
+        claim: The statement.
+        paper: What the paper reports.
+        measured: The judge's test, then the paper's test and the per-run model, as text.
+        reproduces: One of :data:`VERDICTS`.
+        cause: One of :data:`JUDGED_CAUSES` for any verdict but ``yes``; empty for ``yes``.
+        shown_by: What shows the cause.
+        alpha: The level the judge used (NaN for trend claims).
+        alpha_source: Where that level comes from.
+        holds_at_05: ``yes``/``no``: the same judge at .05 (``n/a`` for trends and
+            claims not run or not testable).
+        units: Independent units of the judge's test (truths, or domains), 0 for trends.
+        p: The judge's p-value (NaN for trends).
+        paper_test_p: The paper's own test's p-value (the mixed model over rows), NaN if none.
+    """
 
     id: str
     claim: str
     paper: str
     measured: str
-    reproduces: str  # "yes", "no", "partly", "not run"
+    reproduces: str
     cause: str = ""
     shown_by: str = ""
+    alpha: float = float("nan")
+    alpha_source: str = ""
+    holds_at_05: str = "n/a"
+    units: int = 0
+    p: float = float("nan")
+    paper_test_p: float = float("nan")
 
 
 _WORDS = {
@@ -227,6 +268,7 @@ _AUTHORS_CLAIMS: tuple[PaperClaim, ...] = (
         "higher",
         0.05,
         paper_values=(("close_mass no-skip", 0.6), ("close_mass skip-allowed", 0.8)),
+        needs_skips=True,
     ),
     PaperClaim(
         "authors-skip-modeling-hurts",
@@ -373,6 +415,7 @@ CLAIMS: tuple[PaperClaim, ...] = (
         paper_values=(("close_mass no-skip", 0.6), ("close_mass skip-allowed", 0.8)),
         cause="method property",
         shown_by=_SKIP_RULE,
+        needs_skips=True,
     ),
     PaperClaim(
         "skip-allowed-p-truth",
@@ -386,6 +429,7 @@ CLAIMS: tuple[PaperClaim, ...] = (
         paper_values=(("p_truth no-skip", 0.012), ("p_truth skip-allowed", 0.016)),
         cause="method property",
         shown_by=_SKIP_RULE,
+        needs_skips=True,
     ),
     PaperClaim(
         "skip-modeling-hurts",
@@ -453,28 +497,89 @@ def _combine(verdicts: list[str]) -> str:
     return "no" if set(verdicts) == {"no"} else "partly"
 
 
-def _pairwise(claim: PaperClaim, stats: pd.DataFrame, measure: str) -> tuple[str, str]:
+def _paper_test_text(row) -> str:
+    """The paper's test (and the per-run model) of a stats row, labelled as not the judge."""
+    text = (
+        f"the paper's test (mixed model over rows): F(1,{row.df2}) = {row.F:.2f}, "
+        f"p {format_p(row.p)}"
+    )
+    f_runs = getattr(row, "F_runs", np.nan)
+    if np.isfinite(f_runs):
+        text += f"; per-run model F(1,{row.df_runs}) = {f_runs:.2f}, p {format_p(row.p_runs)}"
+    return text
+
+
+def _judge_test(row, at: str) -> tuple[float, float, float]:
+    """``(effect, F, p)`` of the judge's test in a stats row (NaN where the row has none)."""
+    suffix = "_final" if at == "final" else ""
+    return tuple(
+        float(getattr(row, f"{name}{suffix}", np.nan))
+        for name in ("effect_units", "F_units", "p_units")
+    )
+
+
+def _untestable(claim: PaperClaim, row) -> str:
+    """Why the claim's two arms cannot differ in this row's results, or ``""``."""
+    a, b = claim.arms
+    if bool(getattr(row, "identical_streams", False)):
+        return f"arms {a} and {b} asked the same queries and got the same answers in every run"
+    answers = int(getattr(row, "answers_b", 0) or 0)
+    if claim.needs_skips and answers and int(getattr(row, "skips_b", 0)) == 0:
+        return (
+            f"arm {b}'s users skipped no feature answer (0 of {answers}): the arms differ only "
+            "in a skip that never happened, so they are the same process"
+        )
+    return ""
+
+
+def _pairwise(claim: PaperClaim, stats: pd.DataFrame, measure: str) -> tuple[str, str, dict]:
     a, b = claim.arms
     row = _row(stats, claim.preset, a, b, measure)
     if row is None:
-        return "not run", ""
-    measured = (
-        f"mean {a} {row.mean_a:.4g} vs {b} {row.mean_b:.4g} (after the last query "
-        f"{row.final_a:.4g} vs {row.final_b:.4g}); mixed model F(1,{row.df2}) = {row.F:.2f}, "
-        f"p {format_p(row.p)}"
-    )
+        return "not run", "", {}
     value_a, value_b = (
         (row.final_a, row.final_b) if claim.at == "final" else (row.mean_a, row.mean_b)
     )
-    right = value_b > value_a if claim.direction == "higher" else value_b < value_a
-    significant = bool(np.isfinite(row.p) and row.p < claim.alpha)
-    f_runs = getattr(row, "F_runs", np.nan)
-    if np.isfinite(f_runs):
-        measured += f"; per run F(1,{row.df_runs}) = {f_runs:.2f}, p {format_p(row.p_runs)}"
-        if right and significant != bool(row.p_runs < claim.alpha):
-            only = "rows" if significant else "per-run"
-            measured += f" (significant at {claim.alpha:g} under the {only} model only)"
-    return ("yes" if right and significant else ("partly" if right else "no")), measured
+    means = (
+        f"mean {a} {row.mean_a:.4g} vs {b} {row.mean_b:.4g} (after the last query "
+        f"{row.final_a:.4g} vs {row.final_b:.4g})"
+    )
+    paper_test = _paper_test_text(row)
+    facts = {"paper_test_p": float(row.p)}
+    untestable = _untestable(claim, row)
+    if untestable:
+        return "not testable", f"{means}; not testable: {untestable}; {paper_test}", facts
+    effect, f_value, p = _judge_test(row, claim.at)
+    units = int(getattr(row, "units", 0) or 0)
+    if not np.isfinite(effect):  # statistics without the truth-level columns
+        effect = value_b - value_a
+    higher = claim.direction == "higher"
+    right = effect > 0 if higher else effect < 0
+    better = int(getattr(row, "wins_units", 0))
+    better = better if higher else units - better
+    unit = "domains" if getattr(row, "unit", "truth") == "domain" else "truths"
+    judge = f"judge (truth level): {b} - {a} = {effect:.4g}"
+    if unit == "domains":
+        judge = judge.replace("truth level", f"over {units} domains")
+    if np.isfinite(f_value):
+        judge += f", F(1,{units - 1}) = {f_value:.2f}, p {format_p(p)}"
+        if int(getattr(row, "wins_units", -1)) >= 0:  # -1: unknown (an old stats.md)
+            judge += f", {b} better on {better}/{units} {unit}"
+        mde = float(getattr(row, "mde_units", np.nan))
+        if np.isfinite(mde) and claim.at != "final":
+            judge += f"; detectable at .05 with 80 % power: |effect| >= {mde:.3g}"
+    else:
+        judge += ", no test (no spread between units, or fewer than two)"
+    significant = bool(np.isfinite(p) and p < claim.alpha)
+    at_05 = bool(np.isfinite(p) and p < ALPHA_CONVENTIONAL)
+    facts.update(
+        p=p,
+        units=units,
+        holds_at_05="yes" if right and at_05 else "no",
+        better=better,
+    )
+    verdict = "yes" if right and significant else ("partly" if right else "no")
+    return verdict, f"{means}; {judge}; {paper_test}", facts
 
 
 def _trend(claim: PaperClaim, curves: pd.DataFrame, measure: str) -> tuple[str, str]:
@@ -510,6 +615,28 @@ def _trend(claim: PaperClaim, curves: pd.DataFrame, measure: str) -> tuple[str, 
     return ("yes" if trend and ends else ("partly" if trend else "no")), measured
 
 
+def _cause(claim: PaperClaim, verdict: str, judged: list[tuple[str, str, dict]]) -> tuple[str, str]:
+    """``(cause, shown_by)`` of a verdict other than ``yes`` (empty for ``yes``)."""
+    if verdict in ("yes", "not run"):
+        return "", ""
+    if verdict == "not testable":
+        reasons = [
+            m.split("not testable: ", 1)[1].split(";")[0] for v, m, _ in judged if v == verdict
+        ]
+        return "not testable", reasons[0] if reasons else ""
+    if claim.cause is not None:
+        return claim.cause, claim.shown_by or ""
+    if verdict == "partly" and claim.direction in ("higher", "lower"):
+        weak = [f for v, _, f in judged if v == "partly"]
+        units = min((f.get("units", 0) for f in weak), default=0)
+        return "insufficient evidence", (
+            f"the right direction, but the truth-level test is not significant at "
+            f"{claim.alpha:g} with {units} independent units; more ground truths (or domain "
+            "draws) decide it, not more seeds"
+        )
+    return "undetermined", "no cause has been established at this scale"
+
+
 def judge(claim: PaperClaim, stats: pd.DataFrame, curves: pd.DataFrame) -> Claim:
     """The verdict on one claim (the rules are in the module docstring).
 
@@ -519,14 +646,16 @@ def judge(claim: PaperClaim, stats: pd.DataFrame, curves: pd.DataFrame) -> Claim
         curves: :func:`curve_means` of the results (used by trend claims only).
 
     Returns:
-        The claim's row of ``claims.csv``; ``cause`` and ``shown_by`` are filled in only when
-        the verdict is ``no`` or ``partly``.
+        The claim's row of ``claims.csv``; ``cause`` and ``shown_by`` are filled in for every
+        verdict but ``yes`` and ``not run``.
     """
     pairwise = claim.direction in ("higher", "lower")
     judged = [
-        _pairwise(claim, stats, m) if pairwise else _trend(claim, curves, m) for m in claim.measures
+        _pairwise(claim, stats, m) if pairwise else (*_trend(claim, curves, m), {})
+        for m in claim.measures
     ]
-    verdict = _combine([v for v, _ in judged])
+    verdicts = [v for v, _, _ in judged]
+    verdict = "not testable" if "not testable" in verdicts else _combine(verdicts)
     if verdict == "not run":
         present = set(stats.preset) if not stats.empty else set()
         present |= set(curves.preset) if not curves.empty else set()
@@ -536,17 +665,33 @@ def judge(claim: PaperClaim, stats: pd.DataFrame, curves: pd.DataFrame) -> Claim
             else f"arm(s) of {', '.join(claim.arms)} in preset {claim.preset!r} not run"
         )
     else:
-        measured = "; ".join(m for _, m in judged)
-    failing = verdict in ("no", "partly")
+        measured = "; ".join(m for _, m, _ in judged)
+    cause, shown_by = _cause(claim, verdict, judged)
+    facts = [f for _, _, f in judged if f]
+    tested = pairwise and verdict not in ("not run", "not testable") and len(facts) == len(judged)
     return Claim(
         claim.id,
         claim.statement,
         claim.paper,
         measured,
         verdict,
-        (claim.cause or "") if failing else "",
-        (claim.shown_by or "") if failing else "",
+        cause,
+        shown_by,
+        alpha=float(claim.alpha) if claim.alpha is not None else float("nan"),
+        alpha_source=claim.alpha_source if claim.alpha is not None else "",
+        holds_at_05=(
+            ("yes" if all(f["holds_at_05"] == "yes" for f in facts) else "no") if tested else "n/a"
+        ),
+        units=min((f.get("units", 0) for f in facts), default=0),
+        p=_largest(f.get("p") for f in facts),
+        paper_test_p=_largest(f.get("paper_test_p") for f in facts),
     )
+
+
+def _largest(values) -> float:
+    """The largest finite value (a claim on several measures holds as its weakest), else NaN."""
+    finite = [float(v) for v in values if v is not None and np.isfinite(v)]
+    return max(finite) if finite else float("nan")
 
 
 def evaluate(stats: pd.DataFrame, results: pd.DataFrame) -> pd.DataFrame:
@@ -558,13 +703,16 @@ def evaluate(stats: pd.DataFrame, results: pd.DataFrame) -> pd.DataFrame:
 def to_markdown(claims: pd.DataFrame) -> str:
     """A Markdown table of :func:`evaluate`'s output."""
     lines = [
-        "| claim | paper | measured | reproduces | cause | shown by |",
-        "|---|---|---|---|---|---|",
+        "| claim | paper | measured | alpha | reproduces | at .05 | cause | shown by |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for row in claims.itertuples():
+        alpha = getattr(row, "alpha", float("nan"))
+        alpha = f"{alpha:g}" if isinstance(alpha, float) and np.isfinite(alpha) else ""
         lines.append(
-            f"| {row.claim} | {row.paper} | {row.measured} | **{row.reproduces}** | "
-            f"{_cell(row.cause)} | {_cell(row.shown_by)} |"
+            f"| {row.claim} | {row.paper} | {row.measured} | {alpha} | **{row.reproduces}** | "
+            f"{_cell(getattr(row, 'holds_at_05', ''))} | {_cell(row.cause)} | "
+            f"{_cell(row.shown_by)} |"
         )
     return "\n".join(lines) + "\n"
 

@@ -145,6 +145,9 @@ class Arm:
             out[f"beta_f_{who}"] = model.beta_f if model.is_rich else math.nan
             out[f"epsilon_{who}"] = math.nan if model.epsilon is None else model.epsilon
             out[f"feature_score_{who}"] = model.feature_score
+            if model.skip_likelihood:  # only when set: the other arms keep their seeds
+                out[f"skip_likelihood_{who}"] = True
+                out[f"skip_lapse_{who}"] = model.skip_lapse
         if self.user_skip_rule != "eq8":  # only when set: the default arms keep their seeds
             out["user_skip_rule"] = self.user_skip_rule
         if self.beta_factors is not None:  # likewise
@@ -255,6 +258,41 @@ def _synthesis_arms(comparison: ObservationModel, rich: ObservationModel) -> tup
     return tuple(arms)
 
 
+SKIP_USERS = ("never", "eq8")
+"""The skip factorial's users: they never skip, or skip by eq. 8 at the pilot's epsilon_s."""
+SKIP_LEARNERS = ("vr", "eq10", "eq10-lik", "eq10-lik-eps0.06")
+"""The skip factorial's learners: plain volume removal (eq. 7, skips not modelled); the
+skip-aware objective (eq. 10, epsilon_m = epsilon_s), which changes only the query choice; the
+same with the skip as evidence in the update (``ObservationModel.skip_likelihood``); and that
+with the authors' code's epsilon_m = 0.06 against the users' 0.066."""
+SKIP_LAPSE = 1e-6
+"""The skip factorial's lapse in the skip likelihood (``ObservationModel.skip_lapse``): with
+epsilon_m = 0.06 against the users' 0.066, every hypothesis can contradict a skip (a quick-scale
+run did, and eq. 8's exact indicator leaves no belief); each contradiction still costs a
+hypothesis a factor of a million."""
+
+
+def _skip_factorial(beta_c: float, beta_f: float) -> tuple[Arm, ...]:
+    """Every (user skip rule, learner) pair of :data:`SKIP_USERS` x :data:`SKIP_LEARNERS`."""
+    never = _rich(beta_c, beta_f)
+    eq8 = _rich(beta_c, beta_f, PILOT_EPSILON)
+    with_evidence = dataclasses.replace(eq8, skip_likelihood=True, skip_lapse=SKIP_LAPSE)
+    learners = {
+        "vr": (never, "volume_removal"),
+        "eq10": (eq8, "skip_volume_removal"),
+        "eq10-lik": (with_evidence, "skip_volume_removal"),
+        "eq10-lik-eps0.06": (
+            dataclasses.replace(with_evidence, epsilon=AUTHORS_EPSILON),
+            "skip_volume_removal",
+        ),
+    }
+    return tuple(
+        Arm(f"{user_name}-{name}", user, learner, acquisition)
+        for user_name, user in (("never", never), ("eq8", eq8))
+        for name, (learner, acquisition) in learners.items()
+    )
+
+
 def _presets() -> dict[str, Preset]:
     beta_c1, beta_c2, beta_f = PILOT_BETA_C_COMPARISON, PILOT_BETA_C_RICH, NOISY_BETA_F
     oracle_c, oracle_r = _comparison(INF), _rich(INF, INF)
@@ -333,6 +371,16 @@ def _presets() -> dict[str, Preset]:
                 Arm("skip-allowed", skipping, noisy_r),
                 Arm("skip-modeled", skipping, skipping, "skip_volume_removal"),
             ),
+            {"quick": Scale(6, 4, 30), "paper": Scale(20, 25, 40)},
+        ),
+        Preset(
+            "skip_factorial",
+            "'I don't know', every combination: users who never skip or skip by eq. 8 "
+            f"(epsilon_s = {PILOT_EPSILON:g}; beta_c = {beta_c2:g}, beta_f = {beta_f:g}) x "
+            "learners with plain volume removal, the skip-aware objective (eq. 10, "
+            "epsilon_m = epsilon_s), eq. 10 with the skip as evidence in the update, and that "
+            f"with the authors' code's epsilon_m = {AUTHORS_EPSILON:g}.",
+            _skip_factorial(beta_c2, beta_f),
             {"quick": Scale(6, 4, 30), "paper": Scale(20, 25, 40)},
         ),
         Preset(
@@ -422,11 +470,21 @@ def _presets() -> dict[str, Preset]:
         Preset(
             "authors_noisy",
             "The authors' reading of the noisy runs (Figs. 3-4): comparison-only beta_c = "
-            f"{AUTHORS_BETA_C_COMPARISON:g}; rich beta_c = {AUTHORS_BETA_C_RICH:g}, beta_f = "
-            f"{AUTHORS_BETA_F:g}; user = model; on the authors' domain.",
+            f"{AUTHORS_BETA_C_COMPARISON:g} (baseline.py); rich queries as cirlf_eps.py runs "
+            f"them, beta_c = {AUTHORS_BETA_C_RICH:g}, beta_f = {AUTHORS_BETA_F:g}, its skip-aware "
+            f"objective with epsilon = {AUTHORS_EPSILON:g} and a user who never skips (arm "
+            "rich); the same betas by plain volume removal, which no committed script of "
+            "theirs runs (arm rich-plain-vr); on the authors' domain.",
             (
                 _same("comparison", code_c),
-                _same("rich", code_r),
+                Arm(
+                    "rich",
+                    code_skip,
+                    code_skip,
+                    "authors_code_skip_volume_removal",
+                    user_skip_rule="authors-code",
+                ),
+                _same("rich-plain-vr", code_r),
                 _same("comparison-information_gain", code_c, "information_gain"),
                 _same("rich-information_gain", code_r, "information_gain"),
             ),

@@ -12,11 +12,22 @@ component per run) gives nearly the same test but takes about 2 s per comparison
 (800 runs of 41 rows) against 0.04 s, which would add minutes to the paper run.
 :func:`rm_anova` runs the repeated-measures ANOVA (ground truth as subject, arm and query count
 within) on the per-truth means when the design is balanced.
+
+:func:`truth_test` is the test the claims are judged by (:mod:`richpref.experiments.claims`):
+the ground truth is what was independently replicated (the seeds of one truth share its
+domain, its queries and its answers' structure), so each truth's two arm means, averaged over
+its seeds and query counts, form one paired observation, and the test is the paired t-test
+over truths, reported as ``F(1, T - 1) = t^2``. In a balanced design it equals
+:func:`rm_anova`'s arm effect. Results of several domain draws (a ``domain`` column) make the
+domain the unit instead: each domain's mean of its truths' differences, a one-sample t-test
+over domains with ``K - 1`` degrees of freedom (the exact test of the mean effect in a
+balanced design with domains and truths within them as random levels).
 """
 
 from __future__ import annotations
 
 import math
+import re
 import warnings
 from dataclasses import asdict, dataclass
 
@@ -56,6 +67,24 @@ class Comparison:
     F_runs: float
     df_runs: int
     p_runs: float
+    unit: str = "truth"
+    units: int = 0
+    effect_units: float = math.nan
+    F_units: float = math.nan
+    df_units: int = 0
+    p_units: float = math.nan
+    wins_units: int = 0
+    mde_units: float = math.nan
+    effect_units_final: float = math.nan
+    F_units_final: float = math.nan
+    p_units_final: float = math.nan
+    truths: int = 0
+    domains: int = 1
+    skips_a: int = 0
+    skips_b: int = 0
+    answers_a: int = 0
+    answers_b: int = 0
+    identical_streams: bool = False
 
     @property
     def b_better(self) -> bool:
@@ -180,8 +209,139 @@ def rm_anova(table: pd.DataFrame, measure: str, arm_a: str, arm_b: str) -> dict:
     }
 
 
+UNITS = ("truth", "domain")
+"""The independent units of :func:`truth_test`: ground truths, or domain draws when the results
+hold several (a ``domain`` column)."""
+
+
+def unit_differences(
+    table: pd.DataFrame, measure: str, arm_a: str, arm_b: str, at: str = "curve average"
+) -> pd.DataFrame:
+    """Per ground truth (within its domain), arm b's mean minus arm a's.
+
+    Args:
+        table: one preset's results.
+        measure: the measure.
+        arm_a: the reference arm.
+        arm_b: the arm the claim is about.
+        at: ``"curve average"`` (each arm's mean over its seeds and every query count) or
+            ``"final"`` (over its seeds at the last query count).
+
+    Returns:
+        One row per (domain, truth) both arms ran: columns ``domain``, ``truth``, ``a``,
+        ``b`` and ``difference`` (``b - a``).
+    """
+    data = _pair(table, arm_a, arm_b)
+    if at == "final":
+        data = data[data["step"] == data["step"].max()]
+    if "domain" not in data:
+        data = data.assign(domain=0)
+    means = data.groupby(["domain", "truth", "arm"])[measure].mean().unstack("arm")
+    means = means.dropna().rename(columns={arm_a: "a", arm_b: "b"})[["a", "b"]]
+    means["difference"] = means["b"] - means["a"]
+    return means.reset_index()
+
+
+def _one_sample(values: np.ndarray, alpha: float = 0.05) -> dict:
+    """t-test of ``mean(values) = 0`` as ``F(1, n-1)``, with the effect detectable at ``alpha``.
+
+    Returns:
+        ``effect``, ``F``, ``df``, ``p`` and ``mde``: the smallest true mean difference the
+        test detects with 80 % power at ``alpha`` (two-sided), given the values' spread.
+    """
+    from scipy.stats import t as t_dist
+
+    n = len(values)
+    effect = float(values.mean()) if n else math.nan
+    out = {"effect": effect, "F": math.nan, "df": max(n - 1, 0), "p": math.nan, "mde": math.nan}
+    if n < 2:
+        return out
+    sd = float(values.std(ddof=1))
+    if not sd > 0:
+        if effect != 0:  # every unit moved by the same amount: no doubt left about the sign
+            out.update(F=math.inf, p=0.0, mde=0.0)
+        return out
+    t = effect / (sd / math.sqrt(n))
+    critical = t_dist.isf(alpha / 2, n - 1) + t_dist.isf(0.2, n - 1)
+    out.update(F=t * t, p=float(2 * t_dist.sf(abs(t), n - 1)), mde=critical * sd / math.sqrt(n))
+    return out
+
+
+def truth_test(
+    table: pd.DataFrame,
+    measure: str,
+    arm_a: str,
+    arm_b: str,
+    at: str = "curve average",
+    alpha: float = 0.05,
+) -> dict:
+    """The judge's test: arm b against arm a with the ground truth (or domain) as the unit.
+
+    With one domain, the paired t-test over truths of their per-truth means; with several
+    (a ``domain`` column), the one-sample t-test over domains of each domain's mean
+    difference over its truths (see the module docstring).
+
+    Args:
+        table: one preset's results.
+        measure: the measure.
+        arm_a: the reference arm.
+        arm_b: the arm the claim is about.
+        at: ``"curve average"`` or ``"final"`` (see :func:`unit_differences`).
+        alpha: the level at which ``mde`` (the detectable effect) is computed.
+
+    Returns:
+        ``unit`` (``"truth"`` or ``"domain"``), ``units`` (their number), ``effect`` (mean
+        of b - a), ``F`` = t^2, ``df`` = units - 1, ``p`` (two-sided; NaN without spread or
+        with fewer than two units), ``wins`` (units where b's mean is above a's), ``mde``,
+        ``truths`` and ``domains``.
+    """
+    diffs = unit_differences(table, measure, arm_a, arm_b, at)
+    domains = int(diffs["domain"].nunique())
+    if domains > 1:
+        unit = "domain"
+        values = diffs.groupby("domain")["difference"].mean().to_numpy()
+    else:
+        unit = "truth"
+        values = diffs["difference"].to_numpy()
+    test = _one_sample(values, alpha)
+    return {
+        "unit": unit,
+        "units": len(values),
+        **test,
+        "wins": int((values > 0).sum()),
+        "truths": len(diffs),
+        "domains": domains,
+    }
+
+
+def _answer_counts(data: pd.DataFrame, arm: str) -> tuple[int, int]:
+    """``(skipped feature answers, answers)`` of an arm's runs (rich arms; else ``(0, 0)``)."""
+    rows = data[data["arm"] == arm]
+    if "skips" not in rows or "query_type" not in rows or (rows["query_type"] != "rich").any():
+        return 0, 0
+    keys = [k for k in ("domain", "truth", "seed") if k in rows]
+    last = rows.sort_values("step").groupby(keys).tail(1)
+    return int(last["skips"].sum()), int(last["step"].sum())
+
+
+def identical_streams(table: pd.DataFrame, arm_a: str, arm_b: str) -> bool:
+    """Whether both arms asked the same queries and got the same answers in every run.
+
+    Runs are matched by (domain, truth, seed); ``False`` when the answer columns are absent
+    or the arms' runs differ.
+    """
+    columns = ["query", "choice", "feature"]
+    data = _pair(table, arm_a, arm_b)
+    if not set(columns) <= set(data.columns):
+        return False
+    keys = [k for k in ("domain", "truth", "seed", "step") if k in data]
+    a = data[data["arm"] == arm_a].sort_values(keys)[keys + columns].reset_index(drop=True)
+    b = data[data["arm"] == arm_b].sort_values(keys)[keys + columns].reset_index(drop=True)
+    return len(a) == len(b) and len(a) > 0 and bool((a.to_numpy() == b.to_numpy()).all())
+
+
 def compare(table: pd.DataFrame, measure: str, arm_a: str, arm_b: str) -> Comparison:
-    """Both tests and the means of one measure for two arms of one preset's results."""
+    """Every test and the means of one measure for two arms of one preset's results."""
     data = _pair(table, arm_a, arm_b)
     final = data[data["step"] == data["step"].max()]
     means = data.groupby("arm")[measure].mean()
@@ -199,7 +359,32 @@ def compare(table: pd.DataFrame, measure: str, arm_a: str, arm_b: str) -> Compar
         **mixed_model(table, measure, arm_a, arm_b),
         **rm_anova(table, measure, arm_a, arm_b),
         **run_model(table, measure, arm_a, arm_b),
+        **_unit_columns(table, measure, arm_a, arm_b),
+        **dict(zip(("skips_a", "answers_a"), _answer_counts(data, arm_a), strict=True)),
+        **dict(zip(("skips_b", "answers_b"), _answer_counts(data, arm_b), strict=True)),
+        identical_streams=identical_streams(table, arm_a, arm_b),
     )
+
+
+def _unit_columns(table: pd.DataFrame, measure: str, arm_a: str, arm_b: str) -> dict:
+    """:func:`truth_test` over the curve and at the last query, as :class:`Comparison` fields."""
+    curve = truth_test(table, measure, arm_a, arm_b)
+    final = truth_test(table, measure, arm_a, arm_b, at="final")
+    return {
+        "unit": curve["unit"],
+        "units": curve["units"],
+        "effect_units": curve["effect"],
+        "F_units": curve["F"],
+        "df_units": curve["df"],
+        "p_units": curve["p"],
+        "wins_units": curve["wins"],
+        "mde_units": curve["mde"],
+        "effect_units_final": final["effect"],
+        "F_units_final": final["F"],
+        "p_units_final": final["p"],
+        "truths": curve["truths"],
+        "domains": curve["domains"],
+    }
 
 
 def default_pairs(arms: list[str]) -> list[tuple[str, str]]:
@@ -217,6 +402,14 @@ def default_pairs(arms: list[str]) -> list[tuple[str, str]]:
         ("skip-allowed", "skip-modeled"),
         ("skip-allowed", "skip-modeled-eq10"),
         ("comparison", "rich-oracle"),
+        ("comparison", "rich-plain-vr"),
+        ("rich-plain-vr", "rich"),
+        *(
+            (f"{user}-{a}", f"{user}-{b}")
+            for user in ("never", "eq8")
+            for a, b in (("vr", "eq10"), ("eq10", "eq10-lik"), ("eq10-lik", "eq10-lik-eps0.06"))
+        ),
+        ("never-vr", "eq8-vr"),
         *(
             (f"{query}{suffix}", f"{query}{suffix}-synthesised")
             for query in ("comparison", "rich")
@@ -252,9 +445,13 @@ def format_p(p: float) -> str:
 
 
 NOTE = (
-    "*Mixed model (rows)* is the paper's test: every (run, query count) row counts as an "
-    "observation, so its p-values are optimistic. *Per-run model* fits one row per run (its "
-    "mean over the curve, ground truth as random effect): the honest p-value."
+    "*Truth level* is the test the claims are judged by: the paired t-test over ground truths "
+    "of each truth's mean (over its seeds and the learning curve), as F(1, truths - 1); with "
+    "several domain draws, over domains. *Mixed model (rows)* is the paper's test: every (run, "
+    "query count) row counts as an observation, so its p-values are optimistic. *Per-run "
+    "model* fits one row per run (ground truth as random effect): it still counts the seeds "
+    "of one truth as independent. *RM ANOVA* is the repeated-measures ANOVA on per-truth "
+    "means (equal to the truth-level test in a balanced design)."
 )
 
 
@@ -262,8 +459,8 @@ def to_markdown(stats: pd.DataFrame, note: bool = True) -> str:
     """A Markdown table of :func:`analyze`'s output, with :data:`NOTE` under it if ``note``."""
     lines = [
         "| preset | measure | arm a | arm b | mean a | mean b | final a | final b | "
-        "mixed model (rows) | per-run model | RM ANOVA |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "mixed model (rows) | per-run model | RM ANOVA | truth level |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in stats.itertuples():
         mixed = f"F(1,{row.df2}) = {row.F:.2f}, p {format_p(row.p)}"
@@ -281,8 +478,93 @@ def to_markdown(stats: pd.DataFrame, note: bool = True) -> str:
         lines.append(
             f"| {row.preset} | {row.measure} | {row.arm_a} | {row.arm_b} | {row.mean_a:.4g} | "
             f"{row.mean_b:.4g} | {row.final_a:.4g} | {row.final_b:.4g} | {mixed} | {per_run} | "
-            f"{anova} |"
+            f"{anova} | {unit_text(row)} |"
         )
     if note:
         lines += ["", NOTE]
     return "\n".join(lines) + "\n"
+
+
+def unit_text(row) -> str:
+    """The truth-level (or domain-level) test of a stats row, e.g. ``F(1,19) = 13.10, p < .01``."""
+    if not np.isfinite(getattr(row, "F_units", math.nan)):
+        return "n/a"
+    unit = "domains" if row.unit == "domain" else "truths"
+    return (
+        f"F(1,{row.df_units}) = {row.F_units:.2f}, p {format_p(row.p_units)} "
+        f"({row.wins_units}/{row.units} {unit} b > a)"
+    )
+
+
+_TEST = re.compile(
+    r"F\((\d+),(\d+)\) = ([\w.]+), p (.+?)(?: \((\d+)/(\d+) (truths|domains) b > a\))?"
+)
+
+
+def _read_p(text: str) -> float:
+    """A p-value as :func:`format_p` wrote it, as a value inside its interval (NaN for n/a)."""
+    text = text.strip()
+    if text == "n/a":
+        return math.nan
+    bounds = {"< .0001": 5e-5, "< .001": 5e-4, "< .01": 5e-3}
+    return bounds[text] if text in bounds else float(text.removeprefix("= "))
+
+
+def from_markdown(text: str) -> pd.DataFrame:
+    """A ``stats.md`` written by :func:`to_markdown`, back as a table the claims can judge.
+
+    For re-judging committed statistics whose raw results are not at hand. The p-values come
+    back as a value inside the interval :func:`format_p` wrote (``< .0001`` as 5e-5), which
+    decides every verdict the same way at the levels the claims use. Tables written before the
+    *truth level* column take the *RM ANOVA* column as the truth-level test: the arm effect of
+    the repeated-measures ANOVA on per-truth means is the paired test over truths in a
+    balanced design (the counts of truths where b > a are then unknown: -1).
+
+    Raises:
+        ValueError: for a line of the table that is not in the format.
+    """
+    lines = [line for line in text.splitlines() if line.startswith("| ")]
+    if not lines:
+        raise ValueError("no statistics table in the text.")
+    header = [c.strip() for c in lines[0].strip("|").split(" | ")]
+    rows = []
+    for line in lines[1:]:  # the separator line starts with "|-"
+        cells = dict(zip(header, (c.strip() for c in line.strip("|").split(" | ")), strict=True))
+        row = {
+            "preset": cells["preset"],
+            "measure": cells["measure"],
+            "arm_a": cells["arm a"],
+            "arm_b": cells["arm b"],
+            **{k: float(cells[k.replace("_", " ")]) for k in ("mean_a", "mean_b")},
+            **{k: float(cells[k.replace("_", " ")]) for k in ("final_a", "final_b")},
+        }
+        for column, prefix in (("mixed model (rows)", ""), ("per-run model", "_runs")):
+            match = _TEST.fullmatch(cells[column])
+            if match is None and cells[column] != "n/a":
+                raise ValueError(f"unreadable test {cells[column]!r} in {line!r}.")
+            df2, f, p = (
+                (match.group(2), match.group(3), match.group(4)) if match else (0, "nan", "n/a")
+            )
+            row |= {f"F{prefix}": float(f), f"p{prefix}": _read_p(p)}
+            row["df2" if not prefix else "df_runs"] = int(df2)
+        unit = cells.get("truth level", cells["RM ANOVA"])
+        match = _TEST.fullmatch(unit)
+        if match is None and unit != "n/a":
+            raise ValueError(f"unreadable test {unit!r} in {line!r}.")
+        if match:
+            df, f, p = int(match.group(2)), float(match.group(3)), _read_p(match.group(4))
+            wins = int(match.group(5)) if match.group(5) else -1
+            kind = "domain" if match.group(7) == "domains" else "truth"
+        else:
+            df, f, p, wins, kind = 0, math.nan, math.nan, -1, "truth"
+        row |= {
+            "unit": kind,
+            "units": df + 1,
+            "df_units": df,
+            "F_units": f,
+            "p_units": p,
+            "wins_units": wins,
+            "effect_units": row["mean_b"] - row["mean_a"],  # balanced: the mean over truths
+        }
+        rows.append(row)
+    return pd.DataFrame(rows)

@@ -57,6 +57,20 @@ class ObservationModel:
             with an ``epsilon`` says "I don't know" when every P(f | theta, q) lies within
             ``epsilon`` of ``1 / num_features``; a learner with one can use the skip-aware
             objective (eq. 10).
+        skip_likelihood: whether the belief update uses the skip itself as evidence (needs
+            an ``epsilon``; off by default). The paper updates an "I don't know" with
+            P(c | theta, q) alone, as if the feature question had not been asked; with this
+            option the update multiplies in eq. 8's P(skip | theta, q, c), an indicator: an
+            "I don't know" keeps only the hypotheses that would have skipped, and a named
+            feature only those that would not. A learner whose epsilon differs from the
+            user's can then lose the true theta for good (its probability becomes exactly 0).
+            Selection (eqs. 7 and 10) and simulated answers do not change.
+        skip_lapse: with ``skip_likelihood``, the probability that a user breaks eq. 8's
+            rule (skips when it says answer, or answers when it says skip), in [0, 0.5): the
+            indicator becomes ``lapse + (1 - 2 lapse) * indicator``. 0 (the default) is eq. 8
+            exactly; a small lapse (say 1e-6) keeps a belief whose every hypothesis
+            contradicts a skip from collapsing (the answer then moves nothing), while a
+            hypothesis that contradicts it still loses a factor of ``1 / lapse``.
 
     Raises:
         ValueError: for a setting out of range, naming the valid values.
@@ -67,6 +81,8 @@ class ObservationModel:
     beta_f: float = 1.0
     feature_score: FeatureScore = "magnitude"
     epsilon: float | None = None
+    skip_likelihood: bool = False
+    skip_lapse: float = 0.0
 
     def __post_init__(self) -> None:
         check_literal("query", self.query, QUERY_KINDS)
@@ -83,6 +99,20 @@ class ObservationModel:
                     "set query='rich' or epsilon=None."
                 )
             object.__setattr__(self, "epsilon", epsilon)
+        if not isinstance(self.skip_likelihood, bool | np.bool_):
+            raise TypeError(f"skip_likelihood must be True or False, got {self.skip_likelihood!r}.")
+        object.__setattr__(self, "skip_likelihood", bool(self.skip_likelihood))
+        lapse = float(self.skip_lapse)
+        if not 0.0 <= lapse < 0.5:
+            raise ValueError(f"skip_lapse must be in [0, 0.5), got {self.skip_lapse!r}.")
+        if lapse and not self.skip_likelihood:
+            raise ValueError("skip_lapse applies only with skip_likelihood=True.")
+        object.__setattr__(self, "skip_lapse", lapse)
+        if self.skip_likelihood and self.epsilon is None:
+            raise ValueError(
+                "skip_likelihood=True uses eq. 8's skip rule as evidence and needs its "
+                "threshold: give epsilon=... (a rich model), or set skip_likelihood=False."
+            )
 
     @property
     def is_rich(self) -> bool:
@@ -323,7 +353,11 @@ def observation_log_likelihood(
     """Log-likelihood of observed answers for every hypothesis: the factor of eq. 2.
 
     A missing feature (:data:`NO_FEATURE`: a comparison-only query or "I don't know") updates
-    with P(c | theta, q) only, as the paper does for skips.
+    with P(c | theta, q) only, as the paper does for skips. With the model's
+    ``skip_likelihood``, eq. 8's skip indicator multiplies in as well: log P(c | theta, q) +
+    log P(skip | theta, q, c) for an "I don't know", log P(c, f | theta, q) + log P(no skip |
+    theta, q, c) for a named feature (-inf where the indicator is 0, ``log(skip_lapse)`` with a
+    lapse).
 
     Args:
         model: the observation model.
@@ -340,7 +374,17 @@ def observation_log_likelihood(
     log_choice = table.log_choice[runs, :, choices]  # (R, H)
     row = choices if table.log_feature.shape[-2] == 2 else 0
     log_feature = table.log_feature[runs, :, row, features]  # (R, H); garbage where skipped
-    return np.where((features != NO_FEATURE)[:, None], log_choice + log_feature, log_choice)
+    named = (features != NO_FEATURE)[:, None]
+    log_likelihood = np.where(named, log_choice + log_feature, log_choice)
+    if model.skip_likelihood:
+        skips = table.skip[runs, :, row]  # (R, H): would theta say "I don't know"?
+        consistent = np.where(named, ~skips, skips)
+        lapse = model.skip_lapse
+        with np.errstate(divide="ignore"):  # log(0) = -inf: eq. 8's indicator exactly
+            log_rule = np.log1p(-lapse) if lapse else 0.0
+            log_lapse = np.log(lapse)
+        log_likelihood = log_likelihood + np.where(consistent, log_rule, log_lapse)
+    return log_likelihood
 
 
 def _draw(probabilities: np.ndarray, rng: np.random.Generator) -> np.ndarray:

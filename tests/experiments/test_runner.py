@@ -225,11 +225,12 @@ def test_online_beta_arms_run_and_learn_beta(small_artifact):
     """beta_online runs end to end; its online arms carry their grid, the fixed ones none."""
     domain, directory = small_artifact
     preset = get_preset("beta_online")
-    assert len(preset.arms) == 6
+    assert len(preset.arms) == 12  # 3 user noise levels x fixed/online x VR/IG
+    assert {a.acquisition for a in preset.arms} == {"volume_removal", "information_gain"}
     tasks = make_tasks(preset, TINY_SCALE, domain, directory)
     results = pd.concat([execute(task).measures for task in tasks])
     assert set(results.arm) == {arm.name for arm in preset.arms}
-    online = results.arm.str.endswith("-online").to_numpy()
+    online = results.arm.str.contains("-online").to_numpy()
     assert (results.beta_factors[online] == "0.25,0.5,1,2,4").all()
     assert results.beta_factors[~online].isna().all()
     assert results[list(MEASURES)].notna().all().all()
@@ -248,6 +249,16 @@ def test_online_beta_arms_run_and_learn_beta(small_artifact):
     )
     last = results[online & (results.step == TINY_SCALE.num_queries).to_numpy()]
     assert not np.allclose(last.beta_c_learned, prior_mean[0])
+    # ... and the posterior itself, one column per factor of the grid: a distribution whose
+    # mean is the recorded mean
+    columns = [f"beta_posterior_{f:g}x" for f in arm.beta_factors]
+    posterior = results.loc[online, columns].to_numpy()
+    np.testing.assert_allclose(posterior.sum(axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(first[columns], [grid.prior] * len(first), atol=1e-12)
+    np.testing.assert_allclose(
+        posterior @ grid.betas, results.loc[online, ["beta_c_learned", "beta_f_learned"]]
+    )
+    assert results.loc[~online, columns].isna().all().all()
 
 
 def test_beta_factors_are_validated_and_leave_other_arms_alone():
@@ -418,3 +429,52 @@ def test_skips_count_every_asked_query_synthesised_or_not(small_artifact):
     features = np.array([[-1], [-1], [-1], [2]])
     table = _table(task, domain, {}, queries, np.zeros_like(queries), features)
     assert table.skips.tolist() == [0, 1, 2, 2]
+
+
+def test_a_preset_on_several_domain_draws(small_artifact, tmp_path, monkeypatch):
+    """Scale.domains builds a domain per draw (seeds 0, 1, ...), each run on its own truths."""
+    from tests.conftest import SMALL
+
+    from richpref.experiments import presets, simulate, statistics
+    from richpref.experiments.storage import ResultStore
+
+    domain, directory = small_artifact
+    base = presets.get_preset("noisy_domains")
+    preset = dataclasses.replace(
+        base, scales={"quick": presets.Scale(3, 1, 3, domains=2)}, arms=base.arms[:2]
+    )
+    monkeypatch.setitem(presets.PRESETS, preset.name, preset)
+    artifacts = tmp_path / "artifacts"
+    artifacts.mkdir()
+    (artifacts / directory.name).symlink_to(directory)  # draw 0 is the shared small domain
+    results, _ = simulate.simulate(
+        preset.name, "quick", tmp_path / "out", domain=SMALL, artifacts=artifacts, executor="inline"
+    )
+    assert sorted(results["domain"].unique()) == [0, 1]
+    assert len({t for t in results["task"]}) == 4  # 2 arms x 2 draws
+    manifest = ResultStore(tmp_path / "out").read_manifest()[f"preset:{preset.name}"]
+    assert manifest["domains"] == 2 and len(set(manifest["domain_hashes"])) == 2
+    # draw 0 is the scale's domain itself: its runs equal the single-domain ones
+    single = dataclasses.replace(preset, scales={"quick": presets.Scale(3, 1, 3)})
+    ones = [
+        execute(t).measures for t in make_tasks(single, single.scale("quick"), domain, directory)
+    ]
+    first = pd.concat(ones).sort_values(["arm", "truth", "step"]).reset_index(drop=True)
+    draw0 = results[results.domain == 0].sort_values(["arm", "truth", "step"])
+    np.testing.assert_array_equal(draw0["p_truth"].to_numpy(), first["p_truth"].to_numpy())
+    # the judge's unit becomes the draw; the truths stay distinct across draws
+    units = statistics.with_truth_units(results)
+    assert units["truth"].nunique() == 6
+    test = statistics.truth_test(results, "close_mass", "comparison", "rich")
+    assert (test["unit"], test["units"], test["truths"]) == ("domain", 2, 6)
+    with pytest.raises(ValueError, match="runs on 2 domain draws"):
+        simulate.simulate(preset.name, "quick", tmp_path / "x", artifact_path=directory)
+
+
+def test_scale_is_validated():
+    from richpref.experiments.presets import Scale
+
+    with pytest.raises(ValueError, match=r"Scale\.domains must be a positive integer"):
+        Scale(2, 1, 3, domains=0)
+    with pytest.raises(ValueError, match=r"Scale\.num_truths"):
+        Scale(0, 1)

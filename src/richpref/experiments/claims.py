@@ -37,6 +37,7 @@ at .05, beside its own alpha.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -50,6 +51,7 @@ from richpref.authors import (
     AUTHORS_ORACLE_BETA,
     AUTHORS_SWEEP_BETA_F_USER,
 )
+from richpref.experiments import statistics
 from richpref.experiments.statistics import HIGHER_IS_BETTER, format_p
 from richpref.paper import (
     FIG4_BETA_C_COMPARISON,
@@ -135,6 +137,11 @@ class Claim:
         units: Independent units of the judge's test (truths, or domains), 0 for trends.
         p: The judge's p-value (NaN for trends).
         paper_test_p: The paper's own test's p-value (the mixed model over rows), NaN if none.
+        across_domains: For a claim on several domain draws: ``holds across domains`` (the
+            judge over domains says yes), ``holds on some domains (d1, d3)`` (their own
+            truth-level tests say yes at alpha, the judge over domains does not), or ``no
+            effect shown``; empty for a claim on one domain.
+        per_domain: Each draw's truth-level verdict, effect and p, and the effects' spread.
     """
 
     id: str
@@ -150,6 +157,8 @@ class Claim:
     units: int = 0
     p: float = float("nan")
     paper_test_p: float = float("nan")
+    across_domains: str = ""
+    per_domain: str = ""
 
 
 _WORDS = {
@@ -452,9 +461,94 @@ CLAIMS: tuple[PaperClaim, ...] = (
         cause="undetermined",
         shown_by="richpref simulate skip --scale paper: arms skip-allowed, skip-modeled",
     ),
+    PaperClaim(
+        "skip-evidence-helps",
+        "Control (not in the paper): with users who skip by eq. 8, a learner that also "
+        "uses the skip itself as evidence (skip likelihood, epsilon_m = epsilon_s) assigns "
+        "higher P(theta_GT) than one that only changes the query objective (eq. 10).",
+        "not tested in the paper (its text updates a skip with P(c | theta) alone)",
+        "skip_factorial",
+        ("eq8-eq10", "eq8-eq10-lik"),
+        ("p_truth",),
+        "higher",
+        0.05,
+        needs_skips=True,
+        alpha_source="conventional (not a claim of the paper)",
+    ),
+    PaperClaim(
+        "skip-evidence-epsilon-mismatch-hurts",
+        "Control (not in the paper): the skip likelihood with the authors' code's "
+        "epsilon_m = 0.06 against users' epsilon_s = 0.066 assigns lower P(theta_GT) than "
+        "with the users' own epsilon.",
+        "not tested in the paper (a candidate mechanism for its 'modelling skips hurts')",
+        "skip_factorial",
+        ("eq8-eq10-lik", "eq8-eq10-lik-eps0.06"),
+        ("p_truth",),
+        "lower",
+        0.05,
+        alpha_source="conventional (not a claim of the paper)",
+    ),
+    PaperClaim(
+        "skip-evidence-without-skips-hurts",
+        "Control (not in the paper): with users who never skip, a learner that takes every "
+        "named feature as evidence that the user would not have skipped (skip likelihood) "
+        "assigns lower P(theta_GT) than one that models no skips.",
+        "not tested in the paper (a learner modelling a skip rule its users do not follow)",
+        "skip_factorial",
+        ("never-vr", "never-eq10-lik"),
+        ("p_truth",),
+        "lower",
+        0.05,
+        alpha_source="conventional (not a claim of the paper)",
+    ),
+    *(
+        PaperClaim(
+            f"beta-online-{factor}x{'-ig' if suffix else ''}",
+            f"Beyond the paper: with users at {factor}x the pilot's betas, a learner that "
+            "learns beta online puts more mass near theta_GT than one with the pilot's betas "
+            f"fixed ({'information gain' if suffix else 'volume removal'}).",
+            "not in the paper",
+            "beta_online",
+            (f"user-{factor}x-fixed{suffix}", f"user-{factor}x-online{suffix}"),
+            ("close_mass",),
+            "higher",
+            0.05,
+            alpha_source="conventional (not a claim of the paper)",
+        )
+        for suffix in ("", "-information_gain")
+        for factor in ("0.5", "1", "2")
+    ),
     *_AUTHORS_CLAIMS,
 )
-"""Every claim :func:`evaluate` checks, in report order."""
+
+
+def _replicated(claims: tuple[PaperClaim, ...]) -> tuple[PaperClaim, ...]:
+    """Each pairwise claim on a preset that has a ``<preset>_domains`` twin, judged there."""
+    from richpref.experiments.presets import PRESETS
+
+    out = []
+    for claim in claims:
+        twin = PRESETS.get(f"{claim.preset}_domains")
+        if twin is None or claim.direction not in ("higher", "lower"):
+            continue
+        if not set(claim.arms) <= {arm.name for arm in twin.arms}:
+            continue
+        out.append(
+            dataclasses.replace(
+                claim,
+                id=f"{claim.id}-domains",
+                statement=f"{claim.statement} (Across independent domain draws.)",
+                preset=twin.name,
+                cause=None,
+                shown_by=None,
+            )
+        )
+    return tuple(out)
+
+
+CLAIMS = (*CLAIMS, *_replicated(CLAIMS))
+"""Every claim :func:`evaluate` checks, in report order; the ``-domains`` records judge a claim
+again on its preset's domain draws (:data:`~richpref.experiments.presets.DOMAIN_REPLICATED`)."""
 
 
 def _row(stats: pd.DataFrame, preset: str, a: str, b: str, measure: str):
@@ -482,6 +576,9 @@ def curve_means(results: pd.DataFrame) -> pd.DataFrame:
     measures = [m for m in HIGHER_IS_BETTER if m in results.columns]
     if results.empty or not measures:
         return pd.DataFrame(columns=columns)
+    results = pd.concat(
+        [statistics.with_truth_units(r) for _, r in results.groupby("preset", sort=True)]
+    )
     per_truth = results.groupby(["preset", "arm", "truth"])[measures].mean()
     means = per_truth.groupby(["preset", "arm"]).mean()
     return means.reset_index().melt(["preset", "arm"], var_name="measure", value_name="value")[
@@ -694,10 +791,60 @@ def _largest(values) -> float:
     return max(finite) if finite else float("nan")
 
 
+def per_domain(claim: PaperClaim, results: pd.DataFrame) -> tuple[str, str]:
+    """``(across_domains, per_domain)`` of a pairwise claim on several domain draws.
+
+    Each draw is judged alone by the truth-level test at the claim's alpha (yes, partly,
+    no); the claim holds *across* domains when the judge over draws (the claim's verdict)
+    says yes, and *on some* when only some draws' own tests do.
+
+    Returns:
+        Two empty strings for a claim on one domain (or not run).
+    """
+    if claim.direction not in ("higher", "lower") or results.empty:
+        return "", ""
+    table = results[results.preset == claim.preset]
+    if "domain" not in table or table["domain"].isna().all():
+        return "", ""
+    table = statistics.with_truth_units(table)
+    a, b = claim.arms
+    if not {a, b} <= set(table["arm"]):
+        return "", ""
+    measure = claim.measures[0]
+    sign = 1.0 if claim.direction == "higher" else -1.0
+    cells, effects, holding = [], [], []
+    for draw, rows in table.groupby("domain", sort=True):
+        test = statistics.truth_test(rows, measure, a, b, claim.at, alpha=claim.alpha)
+        right = sign * test["effect"] > 0
+        significant = bool(np.isfinite(test["p"]) and test["p"] < claim.alpha)
+        verdict = "yes" if right and significant else ("partly" if right else "no")
+        holding += [f"d{draw}"] if verdict == "yes" else []
+        effects.append(test["effect"])
+        cells.append(
+            f"d{draw} {verdict} ({b} - {a} = {test['effect']:.3g}, p {format_p(test['p'])})"
+        )
+    across = statistics.truth_test(table, measure, a, b, claim.at)
+    right = sign * across["effect"] > 0
+    if right and np.isfinite(across["p"]) and across["p"] < claim.alpha:
+        reading = "holds across domains"
+    elif holding:
+        reading = f"holds on some domains ({', '.join(holding)})"
+    else:
+        reading = "no effect shown"
+    spread = f"effects' sd over draws {np.std(effects, ddof=1):.3g}" if len(effects) > 1 else ""
+    return reading, "; ".join(cells) + (f"; {spread}" if spread else "")
+
+
 def evaluate(stats: pd.DataFrame, results: pd.DataFrame) -> pd.DataFrame:
-    """Every claim's verdict, one row each."""
+    """Every claim's verdict, one row each (with its per-domain reading where it has draws)."""
     curves = curve_means(results)
-    return pd.DataFrame([asdict(judge(claim, stats, curves)) for claim in CLAIMS])
+    rows = []
+    for claim in CLAIMS:
+        row = asdict(judge(claim, stats, curves))
+        if row["reproduces"] not in ("not run", "not testable"):
+            row["across_domains"], row["per_domain"] = per_domain(claim, results)
+        rows.append(row)
+    return pd.DataFrame(rows)
 
 
 def to_markdown(claims: pd.DataFrame) -> str:
@@ -709,12 +856,48 @@ def to_markdown(claims: pd.DataFrame) -> str:
     for row in claims.itertuples():
         alpha = getattr(row, "alpha", float("nan"))
         alpha = f"{alpha:g}" if isinstance(alpha, float) and np.isfinite(alpha) else ""
+        measured, verdict = row.measured, f"**{row.reproduces}**"
+        if _cell(getattr(row, "across_domains", "")):
+            measured += f"; per domain draw: {row.per_domain}"
+            verdict += f": {row.across_domains}"
         lines.append(
-            f"| {row.claim} | {row.paper} | {row.measured} | {alpha} | **{row.reproduces}** | "
+            f"| {row.claim} | {row.paper} | {measured} | {alpha} | {verdict} | "
             f"{_cell(getattr(row, 'holds_at_05', ''))} | {_cell(row.cause)} | "
             f"{_cell(row.shown_by)} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def what_the_scale_decides(claims: pd.DataFrame) -> str:
+    """A paragraph on what these results can and cannot decide, from the judged units.
+
+    For each number of independent units among the judged claims and each claim level, the
+    |t| a paired test needs to pass: with 6 truths, p < 1e-4 needs |t| > 13, so a quick-scale
+    ``partly`` at that level says little against the claim, and a ``yes`` at .05 on 6 truths
+    says the effect is consistent across truths, not that it is large.
+    """
+    from scipy.stats import t as t_dist
+
+    judged = claims[(claims["units"] > 1) & claims["alpha"].notna()]
+    if judged.empty:
+        return ""
+    parts = []
+    for units, group in judged.groupby("units", sort=True):
+        needs = ", ".join(
+            f"|t| > {t_dist.isf(alpha / 2, units - 1):.3g} at {alpha:g}"
+            for alpha in sorted(set(group["alpha"]), reverse=True)
+        )
+        parts.append(f"{len(group)} claims rest on {units} independent units ({needs})")
+    return (
+        "**What these results can decide.** Each pairwise claim is judged by the paired test "
+        "over its independent units (ground truths; domain draws where there are several), "
+        "never by counting seeds or rows: "
+        + "; ".join(parts)
+        + ". A right direction that misses its level is `partly` with the cause *insufficient "
+        "evidence*: more ground truths or domain draws decide it, more seeds do not. The "
+        "*at .05* column reads the same judge at the conventional level. Every measured cell "
+        "also gives the smallest effect the test detects with 80 % power at .05.\n"
+    )
 
 
 def _cell(value) -> str:

@@ -6,6 +6,7 @@ simulating again. :func:`regret_by_feature` uses that to split each arm's final 
 the seven features' contributions and to count sign errors of the MAP weights;
 :func:`objective_anatomy` to score each asked query under the belief it was asked with.
 :func:`regret_clip` checks how often regret's clip at zero could change a value.
+:func:`skip_evidence` asks what the skipped feature answers would have said.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import pandas as pd
 from richpref.driving.pool import DrivingDomain
 from richpref.driving.world import FEATURE_NAMES
 from richpref.experiments.presets import Arm
-from richpref.learning.anatomy import asked_anatomy
+from richpref.learning.anatomy import asked_anatomy, feature_evidence
 from richpref.learning.belief import replay, uniform
 
 RUN_CHUNK = 128
@@ -231,6 +232,64 @@ def objective_anatomy(
             "runs": num_runs,
         }
     return pd.DataFrame.from_dict(rows, orient="index")
+
+
+def skip_evidence(
+    table: pd.DataFrame, arm: Arm, domain: DrivingDomain, max_runs: int = ANATOMY_MAX_RUNS
+) -> dict[str, float]:
+    """The evidence about theta_GT in skipped and in answered feature answers of one arm.
+
+    Every run's belief is rebuilt step by step from its stored answers, and each asked query
+    gets :func:`~richpref.learning.anatomy.feature_evidence` under the belief it was asked
+    with: what its feature answer would add to log b(theta_GT) on average, whether or not the
+    user skipped it. The learner's model gives the feature likelihoods (the skip arms' users
+    share its betas).
+
+    Returns:
+        ``skipped`` and ``answered`` (how many), ``evidence_skipped`` and
+        ``evidence_answered`` (mean nats), or ``{}`` for an arm with no rich answers or
+        ground truths off the grid.
+    """
+    rows = anatomy_runs(table[table.arm == arm.name], max_runs)
+    answered = rows[rows.step > 0].sort_values(["truth", "seed", "step"])
+    if answered.empty or not arm.learner.is_rich or "truth_source" in answered:
+        return {}
+    keys = answered.groupby(["truth", "seed"], sort=True)
+    shape = (keys.ngroups, -1)
+    queries, choices, features = (
+        answered[c].to_numpy().reshape(shape) for c in ("query", "choice", "feature")
+    )
+    truths = answered["truth"].to_numpy().reshape(shape)[:, 0]
+    evidence = np.zeros(queries.shape)
+    for start in range(0, queries.shape[0], RUN_CHUNK):
+        runs = slice(start, start + RUN_CHUNK)
+        log_belief = uniform(domain.hypotheses.shape[0], queries[runs].shape[0])
+        for t in range(queries.shape[1]):
+            evidence[runs, t] = feature_evidence(
+                arm.learner,
+                domain.hypotheses,
+                domain.delta_phi[queries[runs, t]],
+                choices[runs, t],
+                np.exp(log_belief),
+                truths[runs],
+            )
+            step = slice(t, t + 1)
+            log_belief = replay(
+                arm.learner,
+                domain.hypotheses,
+                domain.delta_phi,
+                queries[runs, step],
+                choices[runs, step],
+                features[runs, step],
+                log_prior=log_belief,
+            )
+    skipped = features == -1
+    return {
+        "skipped": int(skipped.sum()),
+        "answered": int((~skipped).sum()),
+        "evidence_skipped": float(evidence[skipped].mean()) if skipped.any() else float("nan"),
+        "evidence_answered": float(evidence[~skipped].mean()) if (~skipped).any() else float("nan"),
+    }
 
 
 def anatomy_markdown(anatomy: pd.DataFrame) -> str:

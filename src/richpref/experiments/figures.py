@@ -41,6 +41,9 @@ def save(fig: Figure, path: str | Path) -> list[Path]:
 
 def _per_truth(table: pd.DataFrame, measure: str) -> pd.DataFrame:
     """Mean over seeds per (arm, truth, step), then mean and SE over truths per (arm, step)."""
+    from richpref.experiments.statistics import with_truth_units
+
+    table = with_truth_units(table)
     per_truth = table.groupby(["arm", "truth", "step"])[measure].mean().reset_index()
     stats = per_truth.groupby(["arm", "step"])[measure].agg(["mean", "std", "count"])
     stats["se"] = stats["std"].fillna(0.0) / np.sqrt(stats["count"])

@@ -168,11 +168,21 @@ class Scale:
         num_truths: ground truths used (the first of the domain's).
         seeds_per_truth: repetitions of each (arm, truth) with different seeds.
         num_queries: answers per run (the paper: 40).
+        domains: independent draws of the domain (its config's ``seed`` + 0, 1, ...), each
+            with its own ground truths; 1 (the default) runs on the scale's domain alone.
+            With several, the domain is the unit the claims are judged by.
     """
 
     num_truths: int
     seeds_per_truth: int
     num_queries: int = 40
+    domains: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("num_truths", "seeds_per_truth", "num_queries", "domains"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"Scale.{name} must be a positive integer, got {value!r}.")
 
 
 @dataclass(frozen=True)
@@ -389,18 +399,28 @@ def _presets() -> dict[str, Preset]:
             f"pilot's rich beta_c = {beta_c2:g}, beta_f = {beta_f:g}): a learner with the "
             "pilot's betas fixed vs one that learns beta online (a joint belief over "
             f"beta = the pilot's x {{{', '.join(f'{f:g}' for f in BETA_FACTORS)}}}, "
-            "log-normal prior around the pilot's).",
+            "log-normal prior around the pilot's); queries by volume removal and by "
+            "information gain.",
             tuple(
                 Arm(
-                    f"user-{factor:g}x-{kind}",
+                    f"user-{factor:g}x-{kind}{suffix}",
                     _rich(beta_c2 * factor, beta_f * factor),
                     noisy_r,
+                    acquisition,
                     beta_factors=None if kind == "fixed" else BETA_FACTORS,
+                )
+                # Information gain beside volume removal: volume removal rewards answer
+                # noise, so its choice of queries depends on beta itself.
+                for acquisition, suffix in (
+                    ("volume_removal", ""),
+                    ("information_gain", "-information_gain"),
                 )
                 for factor in (0.5, 1.0, 2.0)
                 for kind in ("fixed", "online")
             ),
-            {"quick": Scale(6, 4, 40), "paper": Scale(20, 5, 40)},
+            # 2 seeds per truth at the quick scale (the truth is the unit; was 4 before the
+            # information-gain arms), 5 at the paper's.
+            {"quick": Scale(6, 2, 40), "paper": Scale(20, 5, 40)},
         ),
         Preset(
             "off_grid",
@@ -545,8 +565,37 @@ def _presets() -> dict[str, Preset]:
             reading="authors",
         ),
     ]
-    return {p.name: p for p in presets}
+    by_name = {p.name: p for p in presets}
+    for base, arms, scales in DOMAIN_REPLICATED:
+        spec = by_name[base]
+        chosen = tuple(arm for arm in spec.arms if arm.name in arms)
+        by_name[f"{base}_domains"] = Preset(
+            f"{base}_domains",
+            f"{spec.description} Replicated over independent domain draws (the domain's "
+            "seed and its ground truths), so that a method property can be told from one "
+            "draw of the domain.",
+            chosen,
+            scales,
+            spec.reading,
+            spec.truths,
+        )
+    return by_name
 
+
+DOMAIN_REPLICATED: tuple[tuple[str, tuple[str, ...], dict[str, Scale]], ...] = (
+    ("oracle", ("comparison", "rich"), {"quick": Scale(6, 1, 30, 5), "paper": Scale(20, 1, 40, 3)}),
+    *(
+        (base, arms, {"quick": Scale(6, 2, 30, 5), "paper": Scale(20, 20, 40, 3)})
+        for base, arms in (
+            ("noisy", ("comparison", "rich")),
+            ("noisy_fig4", ("comparison", "rich")),
+            ("skip", ("no-skip", "skip-allowed", "skip-modeled")),
+        )
+    ),
+)
+"""The presets whose claims the quick and the paper scale disagree on, each rerun as
+``<base>_domains`` on several domain draws (:attr:`Scale.domains`): 5 at the quick scale, 3
+of the paper's size (fewer seeds per truth: the truth and the domain are the units)."""
 
 PRESETS: dict[str, Preset] = _presets()
 

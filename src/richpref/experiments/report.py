@@ -87,13 +87,17 @@ def _report(store, results, stats, verdicts, figures, out: Path) -> str:
         "",
         claims_lib.to_markdown(verdicts),
     ]
-    failing = verdicts[verdicts.reproduces.isin(["no", "partly"])]
+    failing = verdicts[verdicts.reproduces.isin(["no", "partly", "not testable"])]
     if not failing.empty:
         lines += [
-            "Claims marked **no** or **partly** did not reproduce as stated at this scale; "
-            "see the notes in README.md for what we found when investigating them.",
+            "Claims marked **no** or **partly** did not reproduce as stated at this scale, and "
+            "**not testable** ones could not be tested (their arms cannot differ); each "
+            "carries a cause, and README.md has what we found when investigating them.",
             "",
         ]
+    decides = claims_lib.what_the_scale_decides(verdicts)
+    if decides:
+        lines += [decides]
     for preset, table in results.groupby("preset", sort=True):
         info = manifest.get(f"preset:{preset}", {})
         spec = PRESETS.get(str(preset))

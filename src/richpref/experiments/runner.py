@@ -50,6 +50,9 @@ class Task:
             ``"sphere"`` (``truths`` number ground truths drawn on the sphere,
             :func:`sphere_truths`) or ``"cone"`` (drawn on the part of the sphere where every
             weight has the sign all hypotheses give it, :func:`hypothesis_signs`).
+        domain: the domain draw (0, 1, ...) of a preset that runs on several
+            (:attr:`~richpref.experiments.presets.Scale.domains`), ``None`` for one; its
+            results carry it in a ``domain`` column.
     """
 
     preset: str
@@ -60,6 +63,7 @@ class Task:
     artifact: str
     domain_hash: str
     truth_source: str = "hypotheses"
+    domain: int | None = None
 
     @property
     def key(self) -> str:
@@ -75,6 +79,8 @@ class Task:
         }
         if self.truth_source != "hypotheses":
             fields["truth_source"] = self.truth_source
+        if self.domain is not None:  # only when set: single-domain keys stay as they were
+            fields["domain_draw"] = self.domain
         return stable_hash(fields)[:24]
 
 
@@ -130,7 +136,19 @@ def _scorer(path: str, arm_learner, acquisition: str) -> PoolScorer:
 
 
 LEARNED_BETAS = ("beta_c_learned", "beta_f_learned")
-"""Columns of an online-beta arm's results: the posterior means of beta_c and beta_f."""
+"""Columns of an online-beta arm's results: the posterior means of beta_c and beta_f (and
+:func:`beta_posterior_columns`: the posterior itself)."""
+
+
+def beta_posterior_columns(arm: Arm) -> list[str]:
+    """Columns of an online-beta arm's posterior over its beta grid, one per factor.
+
+    ``beta_posterior_<factor>x`` holds, at every step, the posterior probability that the
+    user's betas are the learner's times ``factor`` (:meth:`BetaGrid.around`).
+    """
+    return [f"beta_posterior_{factor:g}x" for factor in arm.beta_factors or ()]
+
+
 SYNTHESIS_COLUMNS = ("objective", "pool_objective", "synthesised", "synthesis_seconds")
 """Columns of a synthesising arm's results, per step (NaN at step 0): the asked query's exact
 objective, the best pool query's at the same belief, whether a synthesised query won (1) or
@@ -249,7 +267,9 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
     num_runs, steps = len(truths), task.num_queries + 1
     measures = {name: np.empty((steps, num_runs)) for name in MEASURES}
     # The columns beyond the measures: learned betas, or a synthesising arm's objectives.
-    extra = {name: np.empty((steps, num_runs)) for name in LEARNED_BETAS} if grid else {}
+    posterior = beta_posterior_columns(arm) if grid else []
+    extra = {name: np.empty((steps, num_runs)) for name in (*LEARNED_BETAS, *posterior)}
+    extra = extra if grid else {}
     if arm.synthesis is not None:
         extra = {name: np.full((steps, num_runs), np.nan) for name in SYNTHESIS_COLUMNS}
     queries = np.full((steps, num_runs), -1)
@@ -267,8 +287,10 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
         )
         for name in MEASURES:
             measures[name][step] = values[name]
-        if grid is not None:  # the online learner's posterior means of beta_c and beta_f
+        if grid is not None:  # the online learner's posterior over beta, and its means
             for column, values in zip(LEARNED_BETAS, learner.expected_betas.T, strict=True):
+                extra[column][step] = values
+            for column, values in zip(posterior, learner.beta_probabilities.T, strict=True):
                 extra[column][step] = values
 
     record(0)
@@ -323,6 +345,8 @@ def _table(task: Task, domain, measures, queries, choices, features) -> pd.DataF
     )
     for name, value in {"preset": task.preset, "task": task.key, **arm.describe()}.items():
         table[name] = value
+    if task.domain is not None:
+        table["domain"] = task.domain
     if task.truth_source == "hypotheses":
         ranks = {int(t): i for i, t in enumerate(domain.truths)}
         table["truth_rank"] = table["truth"].map(ranks)
@@ -408,6 +432,7 @@ def make_tasks(
     artifact_dir: str | Path,
     *,
     runs_per_task: int = 100,
+    draw: int | None = None,
 ) -> list[Task]:
     """Splits a preset at a scale into tasks of at most ``runs_per_task`` runs per arm.
 
@@ -417,6 +442,8 @@ def make_tasks(
         domain: the loaded domain (its first ``scale.num_truths`` truths are used).
         artifact_dir: where workers load the domain from.
         runs_per_task: batch size of a task.
+        draw: the domain draw the tasks run on (:attr:`Task.domain`), ``None`` for a preset
+            on one domain.
 
     Raises:
         ValueError: if the scale asks for more truths or queries than the domain has.
@@ -449,6 +476,7 @@ def make_tasks(
                     str(Path(artifact_dir).resolve()),
                     hashed,
                     preset.truths,
+                    draw,
                 )
             )
     return tasks

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import platform
 from pathlib import Path
 
@@ -71,13 +72,33 @@ def simulate(
     sizes = spec.scale(scale)
     out = Path(out)
     if artifact_path is not None:
-        directory = Path(artifact_path)
-        domain = load_artifact(directory)
+        if sizes.domains > 1:
+            raise ValueError(
+                f"preset {preset!r} at scale {scale!r} runs on {sizes.domains} domain draws, "
+                "and a built artifact is one domain: run it without --domain DIR (or with a "
+                "JSON DomainConfig, whose seed the draws start from)."
+            )
+        directories = [Path(artifact_path)]
+        domains = [load_artifact(directories[0])]
     else:
-        domain, directory = load_domain(
-            scale, artifacts or out / "artifacts", domain_progress, domain, spec.reading
+        config = domain or domain_config(scale, spec.reading)
+        domains, directories = [], []
+        for draw in range(sizes.domains):  # draw 0 is the scale's own domain
+            drawn = dataclasses.replace(config, seed=config.seed + draw)
+            built, directory = load_domain(
+                scale, artifacts or out / "artifacts", domain_progress, drawn
+            )
+            domains.append(built)
+            directories.append(directory)
+    draws = [None] if sizes.domains == 1 else list(range(sizes.domains))
+    tasks = [
+        task
+        for built, directory, draw in zip(domains, directories, draws, strict=True)
+        for task in make_tasks(
+            spec, sizes, built, directory, runs_per_task=runs_per_task, draw=draw
         )
-    tasks = make_tasks(spec, sizes, domain, directory, runs_per_task=runs_per_task)
+    ]
+    directory, domain = directories[0], domains[0]
     store = ResultStore(out)
     store.write_manifest(
         {
@@ -92,6 +113,15 @@ def simulate(
                 "tasks": sorted(task.key for task in tasks),
                 "artifact": str(directory),
                 "domain_hash": domain_hash(domain),
+                **(
+                    {
+                        "domains": sizes.domains,
+                        "artifacts": [str(d) for d in directories],
+                        "domain_hashes": [domain_hash(d) for d in domains],
+                    }
+                    if sizes.domains > 1
+                    else {}
+                ),
             },
             "versions": {
                 "richpref": __version__,

@@ -93,6 +93,27 @@ class Comparison:
         return better if HIGHER_IS_BETTER[self.measure] else self.mean_b < self.mean_a
 
 
+def with_truth_units(table: pd.DataFrame) -> pd.DataFrame:
+    """``table`` with one ``truth`` label per independent ground truth.
+
+    A preset run on several domain draws (a ``domain`` column) has truths that are indices
+    into different hypothesis sets, so index 7 of draw 0 and of draw 1 are different truths:
+    their ``truth`` becomes ``"draw:index"``. A table whose ``domain`` is absent or empty
+    (NaN: a preset on one domain, concatenated with others) comes back without the column.
+    """
+    if "domain" not in table:
+        return table
+    if table["domain"].isna().all():
+        return table.drop(columns="domain")
+    if table["domain"].isna().any():
+        raise ValueError("a preset's results mix runs with and without a domain draw.")
+    out = table.copy()
+    out["domain"] = out["domain"].astype(int)
+    if out["domain"].nunique() > 1:
+        out["truth"] = out["domain"].astype(str) + ":" + out["truth"].astype(str)
+    return out
+
+
 def _pair(table: pd.DataFrame, arm_a: str, arm_b: str) -> pd.DataFrame:
     data = table[table["arm"].isin([arm_a, arm_b])].copy()
     missing = {arm_a, arm_b} - set(data["arm"])
@@ -411,6 +432,11 @@ def default_pairs(arms: list[str]) -> list[tuple[str, str]]:
         ),
         ("never-vr", "eq8-vr"),
         *(
+            (f"user-{factor}x-fixed{suffix}", f"user-{factor}x-online{suffix}")
+            for suffix in ("", "-information_gain")
+            for factor in ("0.5", "1", "2")
+        ),
+        *(
             (f"{query}{suffix}", f"{query}{suffix}-synthesised")
             for query in ("comparison", "rich")
             for suffix in ("", "-information_gain")
@@ -425,6 +451,7 @@ def analyze(table: pd.DataFrame) -> pd.DataFrame:
     """Every default comparison of every preset in ``table``, one row per (pair, measure)."""
     rows = []
     for _, results in table.groupby("preset", sort=True):
+        results = with_truth_units(results)
         for arm_a, arm_b in default_pairs(sorted(results["arm"].unique())):
             for measure in MEASURES:
                 rows.append(asdict(compare(results, measure, arm_a, arm_b)))

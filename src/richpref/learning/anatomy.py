@@ -159,3 +159,53 @@ def asked_anatomy(
     moments = anatomy_moments(model, hypotheses, delta_phi)  # (H, R, K)
     expected = np.einsum("rh,hrk->rk", belief_probs, moments)
     return anatomy_scores(model, expected, hypotheses.shape[1])
+
+
+def feature_evidence(
+    model: ObservationModel,
+    hypotheses: np.ndarray,
+    delta_phi: np.ndarray,
+    choices: np.ndarray,
+    belief_probs: np.ndarray,
+    truths: np.ndarray,
+) -> np.ndarray:
+    r"""What a feature answer would tell about the true theta, given the choice made.
+
+    The expected log Bayes factor for the true theta that the feature answer adds after the
+    choice ``c``, under the belief ``b`` of the time:
+
+    .. math::
+
+        \sum_f P(f \mid \theta_{GT}, q, c)\,
+        \log \frac{P(f \mid \theta_{GT}, q, c)}{\sum_\theta b(\theta) P(f \mid \theta, q, c)}
+
+    in nats (a Kullback-Leibler divergence, so >= 0): how much the answer would raise log
+    b(theta_GT) on average. Computed for every asked query whether or not the user skipped
+    it, it says whether skips fall where the feature answer would have said little (eq. 8's
+    premise) or not.
+
+    Args:
+        model: the learner's rich model (eq. 4's feature likelihood).
+        hypotheses: ``(num_hypotheses, num_features)``.
+        delta_phi: the asked queries, ``(num_runs, num_features)``.
+        choices: the choices made, ``(num_runs,)``.
+        belief_probs: each run's belief when the query was asked, ``(num_runs,
+            num_hypotheses)``.
+        truths: each run's true theta as a hypothesis index, ``(num_runs,)``.
+
+    Returns:
+        ``(num_runs,)`` nats.
+    """
+    from richpref.learning.observation import answer_table
+
+    if not model.is_rich:
+        raise ValueError("feature evidence needs a rich model (query='rich').")
+    table = answer_table(model, hypotheses[None, :, :], delta_phi[:, None, :])
+    runs = np.arange(delta_phi.shape[0])
+    row = choices if table.log_feature.shape[-2] == 2 else 0
+    log_feature = table.log_feature[runs, :, row]  # (R, H, F)
+    mixture = np.einsum("rh,rhf->rf", belief_probs, np.exp(log_feature))
+    log_truth = log_feature[runs, truths]  # (R, F)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.exp(log_truth) * (log_truth - np.log(mixture))
+    return np.where(np.exp(log_truth) > 0, terms, 0.0).sum(axis=-1)

@@ -42,8 +42,15 @@ def test_analysis_writes_everything(analyzed):
     )
     claims = pd.read_csv(analysis.claims_csv)
     assert len(claims) >= 12
-    assert set(claims.reproduces) <= {"yes", "no", "partly", "not run"}
+    assert set(claims.reproduces) <= {"yes", "no", "partly", "not run", "not testable"}
     assert "not run" not in set(claims.reproduces)
+    # every verdict but yes has a cause; alpha and the .05 reading are columns
+    assert (claims.loc[claims.reproduces != "yes", "cause"].fillna("") != "").all()
+    assert {"alpha", "holds_at_05", "units", "paper_test_p"} <= set(claims.columns)
+    assert "What these results can decide" in report
+    assert "What the online learner believes about beta" in report
+    online = ResultStore(out).read("beta_online")
+    assert online.loc[online.arm == "user-1x-online", "beta_posterior_1x"].notna().all()
 
 
 def test_mixed_model_detects_a_real_effect_and_not_a_null_one():

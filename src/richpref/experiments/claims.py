@@ -872,7 +872,7 @@ def what_the_scale_decides(claims: pd.DataFrame) -> str:
     """A paragraph on what these results can and cannot decide, from the judged units.
 
     For each number of independent units among the judged claims and each claim level, the
-    |t| a paired test needs to pass: with 6 truths, p < 1e-4 needs |t| > 13, so a quick-scale
+    |t| a paired test needs to pass: with 6 truths, p < 1e-4 needs |t| > 11.2, so a quick-scale
     ``partly`` at that level says little against the claim, and a ``yes`` at .05 on 6 truths
     says the effect is consistent across truths, not that it is large.
     """

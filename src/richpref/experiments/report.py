@@ -101,6 +101,7 @@ def _report(store, results, stats, verdicts, figures, out: Path) -> str:
     for preset, table in results.groupby("preset", sort=True):
         info = manifest.get(f"preset:{preset}", {})
         spec = PRESETS.get(str(preset))
+        table = statistics.with_truth_units(table)
         runs = table.groupby(["arm"]).apply(
             lambda g: g[["truth", "seed"]].drop_duplicates().shape[0], include_groups=False
         )
@@ -109,7 +110,7 @@ def _report(store, results, stats, verdicts, figures, out: Path) -> str:
             "",
             spec.description if spec else "",
             "",
-            f"Scale `{info.get('scale', '?')}`: {table.truth.nunique()} ground truths, "
+            f"Scale `{info.get('scale', '?')}`: {_truths_text(table)}, "
             f"{int(runs.max())} runs per arm, {int(table.step.max())} queries.",
             "",
         ]
@@ -126,6 +127,8 @@ def _report(store, results, stats, verdicts, figures, out: Path) -> str:
                 "",
             ]
         lines += _synthesis_summary(table)
+        lines += _beta_posterior(table)
+        lines += _skip_evidence(str(preset), table, info)
         rows = stats[stats.preset == preset]
         if not rows.empty:
             # The note on which test is which goes under the first statistics table only.
@@ -133,6 +136,106 @@ def _report(store, results, stats, verdicts, figures, out: Path) -> str:
             lines += [statistics.to_markdown(rows, note=first), ""]
         lines += _regret_diagnosis(str(preset), table, info)
     return "\n".join(lines)
+
+
+def _truths_text(table: pd.DataFrame) -> str:
+    """``"20 ground truths"``, or ``"3 domain draws x 20 ground truths"`` for several draws."""
+    truths = table.truth.nunique()
+    if "domain" in table:
+        draws = table["domain"].nunique()
+        return f"{draws} domain draws x {truths // draws} ground truths"
+    return f"{truths} ground truths"
+
+
+BETA_STEPS = (0, 10, 20, 40)
+"""The answer counts at which the report shows an online-beta arm's posterior over beta."""
+
+
+def _beta_posterior(table: pd.DataFrame) -> list[str]:
+    """The online-beta arms' posterior over their beta grid, at a few answer counts.
+
+    For each online arm: the posterior mass on the factor the users' betas really are (the
+    arm's name says it: ``user-2x-online``), and the posterior mean of beta_c against the
+    users' own, by answer count; means over runs.
+    """
+    columns = sorted(c for c in table.columns if c.startswith("beta_posterior_"))
+    online = table.dropna(subset=columns[:1]) if columns else table.iloc[:0]
+    if online.empty:
+        return []
+    header = " | ".join(f"after {s}" for s in BETA_STEPS)
+    lines = [
+        "### What the online learner believes about beta",
+        "",
+        "Posterior mass on the users' true noise level (their betas / the pilot's), and the "
+        "posterior mean of beta_c against the users' beta_c, by answers seen (means over "
+        "runs; the prior puts its mass at the pilot's level, 1x).",
+        "",
+        f"| arm | users' beta_c | P(true level): {header} | mean beta_c: {header} |",
+        "|---|---|" + "---|" * (2 * len(BETA_STEPS)),
+    ]
+    for arm, rows in online.groupby("arm", sort=True):
+        factor = arm.split("-")[1]  # "user-2x-online..." -> "2x"
+        column = f"beta_posterior_{factor}"
+        if column not in rows:
+            continue
+        steps = [s for s in BETA_STEPS if s <= rows.step.max()]
+        mass = [rows.loc[rows.step == s, column].mean() for s in steps]
+        means = [rows.loc[rows.step == s, "beta_c_learned"].mean() for s in steps]
+        pad = [""] * (len(BETA_STEPS) - len(steps))
+        lines.append(
+            f"| {arm} | {rows['beta_c_user'].iloc[0]:.3g} | "
+            + " | ".join([f"{m:.2f}" for m in mass] + pad)
+            + " | "
+            + " | ".join([f"{m:.3g}" for m in means] + pad)
+            + " |"
+        )
+    return [*lines, ""]
+
+
+def _skip_evidence(preset: str, table: pd.DataFrame, info: dict) -> list[str]:
+    """What the skipped feature answers would have said, for arms whose users skip."""
+    spec = PRESETS.get(preset)
+    artifact_dir = info.get("artifact")
+    if (
+        spec is None
+        or "skips" not in table
+        or not artifact_dir
+        or not Path(artifact_dir).exists()
+        or is_domain_artifact(artifact_dir)
+        or "domain" in table  # one domain's hypotheses per replay
+    ):
+        return []
+    last = table[table.step == table.step.max()]
+    skipping = [
+        arm
+        for arm in spec.arms
+        if arm.name in set(last.arm) and last.loc[last.arm == arm.name, "skips"].sum() > 0
+    ]
+    if not skipping:
+        return []
+    domain = artifact.load(artifact_dir)
+    lines = [
+        "### What a skipped feature answer would have said",
+        "",
+        "For every asked query, the feature answer's expected evidence for the true theta "
+        "under the belief of the time (`learning.anatomy.feature_evidence`: how much it would "
+        "raise log b(theta_GT) on average, in nats), over the queries the users skipped and "
+        "those they answered (at most "
+        f"{diagnostics.ANATOMY_MAX_RUNS} runs per arm). Eq. 8 skips where the feature "
+        "probabilities are near uniform; this says whether that is where the answer would "
+        "have told little.",
+        "",
+        "| arm | skipped | evidence if answered (skipped) | answered | evidence (answered) |",
+        "|---|---|---|---|---|",
+    ]
+    for arm in skipping:
+        found = diagnostics.skip_evidence(table, arm, domain)
+        if found:
+            lines.append(
+                f"| {arm.name} | {found['skipped']} | {found['evidence_skipped']:.4f} | "
+                f"{found['answered']} | {found['evidence_answered']:.4f} |"
+            )
+    return [*lines, ""]
 
 
 def _synthesis_summary(table: pd.DataFrame) -> list[str]:

@@ -431,6 +431,7 @@ def default_pairs(arms: list[str]) -> list[tuple[str, str]]:
             for a, b in (("vr", "eq10"), ("eq10", "eq10-lik"), ("eq10-lik", "eq10-lik-eps0.06"))
         ),
         ("never-vr", "eq8-vr"),
+        ("never-vr", "never-eq10-lik"),
         *(
             (f"user-{factor}x-fixed{suffix}", f"user-{factor}x-online{suffix}")
             for suffix in ("", "-information_gain")

@@ -18,7 +18,7 @@ from richpref.learning import (
     objective_anatomy,
     score_queries,
 )
-from richpref.learning.anatomy import asked_anatomy
+from richpref.learning.anatomy import asked_anatomy, feature_evidence
 
 from . import reference as ref
 from .conftest import ALL_MODELS, make_problem
@@ -138,3 +138,39 @@ def test_disagreement_learner_asks_the_best_disagreement():
     first = learner.select()
     parts = objective_anatomy(model, p.hypotheses, p.delta_phi, np.full(20, 1 / 20))
     assert first == int(np.argmax(parts.disagreement))
+
+
+@pytest.mark.parametrize("score", ["magnitude", "paper", "signed"])
+def test_feature_evidence_matches_the_loops(problem, score):
+    """E_f~P(f|theta_GT,c)[log P(f|theta_GT,c) - log sum_theta b(theta) P(f|theta,c)]."""
+    model = ObservationModel("rich", beta_c=1.0, beta_f=1.7, feature_score=score)
+    rng = np.random.default_rng(4)
+    runs = 6
+    queries = rng.integers(0, len(problem.delta_phi), runs)
+    choices = rng.integers(0, 2, runs)
+    truths = rng.integers(0, len(problem.hypotheses), runs)
+    beliefs = rng.dirichlet(np.ones(len(problem.hypotheses)), runs)
+    got = feature_evidence(
+        model, problem.hypotheses, problem.delta_phi[queries], choices, beliefs, truths
+    )
+    hyps = problem.hyp_lists()
+    for r in range(runs):
+        dphi = problem.delta_phi[queries[r]].tolist()
+        c = int(choices[r])
+        truth = ref.feature_probs(model, hyps[truths[r]], dphi, c)
+        mixture = [
+            sum(
+                b * ref.feature_probs(model, theta, dphi, c)[f]
+                for b, theta in zip(beliefs[r], hyps, strict=True)
+            )
+            for f in range(len(truth))
+        ]
+        expected = sum(p * math.log(p / m) for p, m in zip(truth, mixture, strict=True) if p > 0)
+        assert got[r] == pytest.approx(expected, abs=1e-12)
+        assert got[r] >= -1e-15  # a KL divergence
+    # the truth alone in the belief: the answer can tell nothing more
+    point = np.eye(len(problem.hypotheses))[truths]
+    none = feature_evidence(
+        model, problem.hypotheses, problem.delta_phi[queries], choices, point, truths
+    )
+    np.testing.assert_allclose(none, 0.0, atol=1e-14)

@@ -615,13 +615,22 @@ def _judge_test(row, at: str) -> tuple[float, float, float]:
     )
 
 
+def _count(row, name: str, default: int = 0) -> int:
+    """An integer field of a stats row; ``default`` where the row has none (or NaN)."""
+    value = getattr(row, name, default)
+    try:
+        return int(value) if np.isfinite(float(value)) else default
+    except (TypeError, ValueError):
+        return default
+
+
 def _untestable(claim: PaperClaim, row) -> str:
     """Why the claim's two arms cannot differ in this row's results, or ``""``."""
     a, b = claim.arms
-    if bool(getattr(row, "identical_streams", False)):
+    if _count(row, "identical_streams") == 1:
         return f"arms {a} and {b} asked the same queries and got the same answers in every run"
-    answers = int(getattr(row, "answers_b", 0) or 0)
-    if claim.needs_skips and answers and int(getattr(row, "skips_b", 0)) == 0:
+    answers = _count(row, "answers_b")
+    if claim.needs_skips and answers and _count(row, "skips_b") == 0:
         return (
             f"arm {b}'s users skipped no feature answer (0 of {answers}): the arms differ only "
             "in a skip that never happened, so they are the same process"
@@ -647,20 +656,20 @@ def _pairwise(claim: PaperClaim, stats: pd.DataFrame, measure: str) -> tuple[str
     if untestable:
         return "not testable", f"{means}; not testable: {untestable}; {paper_test}", facts
     effect, f_value, p = _judge_test(row, claim.at)
-    units = int(getattr(row, "units", 0) or 0)
+    units = _count(row, "units")
     if not np.isfinite(effect):  # statistics without the truth-level columns
         effect = value_b - value_a
     higher = claim.direction == "higher"
     right = effect > 0 if higher else effect < 0
-    better = int(getattr(row, "wins_units", 0))
-    better = better if higher else units - better
+    better = _count(row, "wins_units", -1)
+    better = better if higher or better < 0 else units - better
     unit = "domains" if getattr(row, "unit", "truth") == "domain" else "truths"
     judge = f"judge (truth level): {b} - {a} = {effect:.4g}"
     if unit == "domains":
         judge = judge.replace("truth level", f"over {units} domains")
     if np.isfinite(f_value):
         judge += f", F(1,{units - 1}) = {f_value:.2f}, p {format_p(p)}"
-        if int(getattr(row, "wins_units", -1)) >= 0:  # -1: unknown (an old stats.md)
+        if better >= 0:  # -1: unknown (an old stats.md)
             judge += f", {b} better on {better}/{units} {unit}"
         mde = float(getattr(row, "mde_units", np.nan))
         if np.isfinite(mde) and claim.at != "final":

@@ -391,7 +391,10 @@ def _presets() -> dict[str, Preset]:
             "epsilon_m = epsilon_s), eq. 10 with the skip as evidence in the update, and that "
             f"with the authors' code's epsilon_m = {AUTHORS_EPSILON:g}.",
             _skip_factorial(beta_c2, beta_f),
-            {"quick": Scale(6, 4, 30), "paper": Scale(20, 25, 40)},
+            # 5 seeds per truth at paper scale (the truth is the unit): with the skip
+            # likelihood the belief concentrates without exact zeros, and every step of a
+            # 100-run task re-scores near-ties in float64 (over 5 minutes a task).
+            {"quick": Scale(6, 4, 30), "paper": Scale(20, 5, 40)},
         ),
         Preset(
             "beta_online",

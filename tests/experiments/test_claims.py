@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 from richpref.experiments import claims, statistics
+from richpref.experiments.diagnostics import QUERY_MEASURES
 from richpref.experiments.presets import get_preset
 from richpref.paper import MEASURES
 
@@ -257,7 +258,8 @@ def test_registry_is_well_formed():
     for claim in claims.CLAIMS:
         arms = {arm.name for arm in get_preset(claim.preset).arms}
         assert set(claim.arms) <= arms, claim.id
-        assert claim.measures and set(claim.measures) <= set(MEASURES), claim.id
+        known = {*MEASURES, *QUERY_MEASURES}
+        assert claim.measures and set(claim.measures) <= known, claim.id
         assert claim.direction in claims.DIRECTIONS and claim.at in claims.POINTS, claim.id
         if claim.direction in ("higher", "lower"):
             assert len(claim.arms) == 2 and 0 < claim.alpha < 1, claim.id
@@ -318,6 +320,6 @@ def test_measured_text_labels_the_judge_and_the_papers_test():
     stats = _pair(claim, 0.1, 0.2, 1e-6, paper_p=1e-9, F_runs=30.0, df_runs=3998, p_runs=1e-6)
     text = claims.judge(claim, stats, NO_CURVES).measured
     assert text.index("judge (truth level)") < text.index("the paper's test")
-    assert "F(1,19) = 10.00, p < .0001, rich better on 20/20 truths" in text
+    assert "F(1,19) = 10.00, p < .0001, the claimed way on 20/20 truths" in text
     assert "per-run model F(1,3998) = 30.00, p < .0001" in text
     assert "detectable at .05 with 80 % power: |effect| >= 0.01" in text

@@ -123,3 +123,28 @@ def test_regret_clip_counts_negative_losses_by_brute_force(small_domain):
     features[t] = features[worst, np.arange(features.shape[1])]
     broken = diagnostics.regret_clip(dataclasses.replace(domain, test_features=features), [t])
     assert broken["clipped"] > 0 and broken["min_loss"] < 0
+
+
+def test_effective_features_counts_the_features_a_query_spans():
+    from richpref.experiments.diagnostics import effective_features
+
+    rows = np.array([[0.0, 2.0, 0.0], [1.0, 1.0, 1.0], [1.0, -1.0, 0.0], [0.0, 0.0, 0.0]])
+    got = effective_features(rows)
+    np.testing.assert_allclose(got[:3], [1.0, 3.0, 2.0])
+    assert np.isnan(got[3])
+    rng = np.random.default_rng(0)
+    many = effective_features(rng.normal(size=(100, 7)))
+    assert ((many >= 1.0) & (many <= 7.0)).all()
+
+
+def test_query_shape_reads_each_asked_query(small_artifact, noisy_preset):
+    from richpref.experiments.diagnostics import query_shape
+
+    domain, directory = small_artifact
+    tasks = make_tasks(noisy_preset, TINY_SCALE, domain, directory, runs_per_task=4)
+    table = pd.concat([execute(t).measures for t in tasks])
+    shaped = query_shape(table, domain)
+    assert len(shaped) == (table.step > 0).sum()
+    asked = domain.delta_phi[shaped["query"].to_numpy()]
+    np.testing.assert_allclose(shaped["query_norm"], np.linalg.norm(asked, axis=1))
+    assert ((shaped["query_features"] >= 1) & (shaped["query_features"] <= asked.shape[1])).all()

@@ -461,6 +461,23 @@ CLAIMS: tuple[PaperClaim, ...] = (
         cause="undetermined",
         shown_by="richpref simulate skip --scale paper: arms skip-allowed, skip-modeled",
     ),
+    *(
+        PaperClaim(
+            f"pilot-queries-{name}",
+            "Rich queries (volume removal) are queries with "
+            + ("lower norms" if name == "low-norm" else "differences along fewer features")
+            + " than comparison-only ones, in the authors' clip-normalised domain.",
+            "Section 5.2: 'Our algorithm selects queries with low norms that differ along "
+            "only very few features' (no test given)",
+            "authors_noisy",
+            ("comparison", "rich-plain-vr"),
+            (measure,),
+            "lower",
+            0.05,
+            alpha_source="conventional (the paper gives no test)",
+        )
+        for name, measure in (("low-norm", "query_norm"), ("few-features", "query_features"))
+    ),
     PaperClaim(
         "skip-evidence-helps",
         "Control (not in the paper): with users who skip by eq. 8, a learner that also "
@@ -670,7 +687,7 @@ def _pairwise(claim: PaperClaim, stats: pd.DataFrame, measure: str) -> tuple[str
     if np.isfinite(f_value):
         judge += f", F(1,{units - 1}) = {f_value:.2f}, p {format_p(p)}"
         if better >= 0:  # -1: unknown (an old stats.md)
-            judge += f", {b} better on {better}/{units} {unit}"
+            judge += f", the claimed way on {better}/{units} {unit}"
         mde = float(getattr(row, "mde_units", np.nan))
         if np.isfinite(mde) and claim.at != "final":
             judge += f"; detectable at .05 with 80 % power: |effect| >= {mde:.3g}"

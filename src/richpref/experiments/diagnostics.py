@@ -152,6 +152,46 @@ def asked_profile(table: pd.DataFrame, domain: DrivingDomain) -> pd.DataFrame:
     return profile
 
 
+QUERY_MEASURES = {"query_norm": False, "query_features": False}
+"""The asked-query measures :func:`query_shape` adds (higher is better: neither; the pilot's
+claim is that rich queries are *lower* on both)."""
+
+
+def effective_features(delta_phi: np.ndarray) -> np.ndarray:
+    """``(sum_i |x_i|)^2 / sum_i x_i^2`` per row, in [1, d]: how many features a query spans.
+
+    1 for a difference along one feature, ``d`` for equal differences along all of them.
+
+    Args:
+        delta_phi: ``(..., d)``.
+
+    Returns:
+        ``(...)``; NaN for a zero row.
+    """
+    squares = np.sum(delta_phi**2, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.sum(np.abs(delta_phi), axis=-1) ** 2 / squares
+
+
+def query_shape(table: pd.DataFrame, domain: DrivingDomain) -> pd.DataFrame:
+    """The asked queries' norm and spread over features, one row per answered step.
+
+    Tests the pilot paragraph's "our algorithm selects queries with low norms that differ
+    along only very few features" (Section 5.2) on stored runs: ``query_norm`` is the asked
+    query's ``|delta_phi|`` as the learner saw it (1 throughout on a unit-normalised domain;
+    the authors' clip-normalised domain keeps small differences small), ``query_features``
+    its :func:`effective_features`.
+
+    Returns:
+        The answered rows of ``table`` (step > 0, pool queries only) with both columns added.
+    """
+    rows = table[(table.step > 0) & (table["query"] >= 0)].copy()
+    asked = domain.delta_phi[rows["query"].to_numpy()]
+    rows["query_norm"] = np.linalg.norm(asked, axis=-1)
+    rows["query_features"] = effective_features(asked)
+    return rows
+
+
 ANATOMY_MAX_RUNS = 200
 """Runs per arm the anatomy table scores at most (every step of each is replayed and scored)."""
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +40,7 @@ def analyze(out: str | Path) -> Analysis:
         raise ValueError(f"no results under {out}; run `richpref simulate` first.")
     beliefs = store.read(kind=BELIEFS)
     stats = statistics.analyze(results)
+    stats = pd.concat([stats, _query_shape_stats(results, store.read_manifest())])
     stats_csv = out / "stats.csv"
     stats.to_csv(stats_csv, index=False)
     (out / "stats.md").write_text(statistics.to_markdown(stats))
@@ -54,6 +55,36 @@ def analyze(out: str | Path) -> Analysis:
     report = out / "report.md"
     report.write_text(_report(store, results, stats, verdicts, figures, out))
     return Analysis(report, stats_csv, claims_csv, figures)
+
+
+QUERY_SHAPE_PRESETS = ("noisy", "authors_noisy")
+"""Presets whose asked queries' norm and spread are compared between arms
+(:func:`diagnostics.query_shape`; the pilot's claim about rich queries)."""
+
+
+def _query_shape_stats(results: pd.DataFrame, manifest: dict) -> pd.DataFrame:
+    """Rows of ``stats`` for the asked queries' norm and spread (comparison vs rich)."""
+    rows = []
+    for preset in QUERY_SHAPE_PRESETS:
+        table = results[results.preset == preset]
+        artifact_dir = manifest.get(f"preset:{preset}", {}).get("artifact")
+        rich = [arm for arm in ("rich", "rich-plain-vr") if arm in set(table.arm)]
+        if (
+            table.empty
+            or "comparison" not in set(table.arm)
+            or not rich
+            or not artifact_dir
+            or not Path(artifact_dir).exists()
+            or is_domain_artifact(artifact_dir)
+        ):
+            continue
+        shaped = diagnostics.query_shape(
+            statistics.with_truth_units(table), artifact.load(artifact_dir)
+        )
+        for arm in rich:
+            for measure in diagnostics.QUERY_MEASURES:
+                rows.append(asdict(statistics.compare(shaped, measure, "comparison", arm)))
+    return pd.DataFrame(rows)
 
 
 def _current(results: pd.DataFrame, manifest: dict) -> pd.DataFrame:

@@ -421,9 +421,9 @@ def _presets() -> dict[str, Preset]:
                 for factor in (0.5, 1.0, 2.0)
                 for kind in ("fixed", "online")
             ),
-            # 2 seeds per truth at the quick scale (the truth is the unit; was 4 before the
-            # information-gain arms), 5 at the paper's.
-            {"quick": Scale(6, 2, 40), "paper": Scale(20, 5, 40)},
+            # The truth is the unit: 2 seeds per truth at the quick scale and 3 at the paper's
+            # (4 and 5 before the information-gain arms doubled the arms).
+            {"quick": Scale(6, 2, 40), "paper": Scale(20, 3, 40)},
         ),
         Preset(
             "off_grid",

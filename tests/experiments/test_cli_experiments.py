@@ -42,7 +42,8 @@ def test_reproduce_quick_on_a_tiny_domain(tmp_path, monkeypatch):
     assert "reproduce (quick) finished" in result.output
     for name in ("report.md", "stats.csv", "stats.md", "claims.csv", "claims.md", "manifest.json"):
         assert (out / name).exists(), name
-    assert len(list(arts.glob("driving-*"))) == 1 and not (out / "artifacts").exists()
+    # the tiny domain and its draws 1-4 for the *_domains presets (Scale.domains = 5)
+    assert len(list(arts.glob("driving-*"))) == 5 and not (out / "artifacts").exists()
     claims = pd.read_csv(out / "claims.csv")
     assert "not run" not in set(claims.reproduces)
     again = runner.invoke(app, ["simulate", "noisy", "--scale", "quick", *args])

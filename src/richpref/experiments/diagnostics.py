@@ -207,6 +207,39 @@ def anatomy_runs(table: pd.DataFrame, max_runs: int = ANATOMY_MAX_RUNS) -> pd.Da
     return table[seeds <= np.ceil(max_runs / per_truth)]
 
 
+def replayed_beliefs(model, domain: DrivingDomain, queries, choices, features):
+    """Each run's belief before each of its answers, rebuilt from the stored answers.
+
+    Runs are replayed :data:`RUN_CHUNK` at a time (eq. 2 from a uniform prior).
+
+    Args:
+        model: the learner's observation model.
+        domain: the domain the runs used.
+        queries: ``(num_runs, num_answers)`` pool indices.
+        choices: the choices, the same shape.
+        features: the features (or ``NO_FEATURE``), the same shape.
+
+    Yields:
+        ``(runs, t, probs)``: a slice of the runs, the answer's position and their beliefs
+        before answer ``t``, ``(len(runs), num_hypotheses)``.
+    """
+    for start in range(0, queries.shape[0], RUN_CHUNK):  # bounds the (runs, H, 2, d) arrays
+        runs = slice(start, start + RUN_CHUNK)
+        log_belief = uniform(domain.hypotheses.shape[0], queries[runs].shape[0])
+        for t in range(queries.shape[1]):
+            yield runs, t, np.exp(log_belief)
+            step = slice(t, t + 1)
+            log_belief = replay(
+                model,
+                domain.hypotheses,
+                domain.delta_phi,
+                queries[runs, step],
+                choices[runs, step],
+                features[runs, step],
+                log_prior=log_belief,
+            )
+
+
 def objective_anatomy(
     table: pd.DataFrame, arms: list[Arm], domain: DrivingDomain, max_runs: int = ANATOMY_MAX_RUNS
 ) -> pd.DataFrame:
@@ -242,27 +275,11 @@ def objective_anatomy(
         choices = answered["choice"].to_numpy().reshape(shape)
         features = answered["feature"].to_numpy().reshape(shape)
         sums = np.zeros(3)
-        for start in range(0, num_runs, RUN_CHUNK):  # bounds the (runs, H, 2, d) temporaries
-            runs = slice(start, start + RUN_CHUNK)
-            log_belief = uniform(domain.hypotheses.shape[0], queries[runs].shape[0])
-            for t in range(queries.shape[1]):
-                step = slice(t, t + 1)
-                parts = asked_anatomy(
-                    arm.learner,
-                    domain.hypotheses,
-                    domain.delta_phi[queries[runs, t]],
-                    np.exp(log_belief),
-                )
-                sums += [p.sum() for p in parts]
-                log_belief = replay(
-                    arm.learner,
-                    domain.hypotheses,
-                    domain.delta_phi,
-                    queries[runs, step],
-                    choices[runs, step],
-                    features[runs, step],
-                    log_prior=log_belief,
-                )
+        for runs, t, probs in replayed_beliefs(arm.learner, domain, queries, choices, features):
+            parts = asked_anatomy(
+                arm.learner, domain.hypotheses, domain.delta_phi[queries[runs, t]], probs
+            )
+            sums += [p.sum() for p in parts]
         noise, disagreement, information = sums / queries.size
         rows[arm.name] = {
             "noise": noise,
@@ -301,28 +318,15 @@ def skip_evidence(
     )
     truths = answered["truth"].to_numpy().reshape(shape)[:, 0]
     evidence = np.zeros(queries.shape)
-    for start in range(0, queries.shape[0], RUN_CHUNK):
-        runs = slice(start, start + RUN_CHUNK)
-        log_belief = uniform(domain.hypotheses.shape[0], queries[runs].shape[0])
-        for t in range(queries.shape[1]):
-            evidence[runs, t] = feature_evidence(
-                arm.learner,
-                domain.hypotheses,
-                domain.delta_phi[queries[runs, t]],
-                choices[runs, t],
-                np.exp(log_belief),
-                truths[runs],
-            )
-            step = slice(t, t + 1)
-            log_belief = replay(
-                arm.learner,
-                domain.hypotheses,
-                domain.delta_phi,
-                queries[runs, step],
-                choices[runs, step],
-                features[runs, step],
-                log_prior=log_belief,
-            )
+    for runs, t, probs in replayed_beliefs(arm.learner, domain, queries, choices, features):
+        evidence[runs, t] = feature_evidence(
+            arm.learner,
+            domain.hypotheses,
+            domain.delta_phi[queries[runs, t]],
+            choices[runs, t],
+            probs,
+            truths[runs],
+        )
     skipped = features == -1
     return {
         "skipped": int(skipped.sum()),

@@ -41,7 +41,18 @@ HIGHER_IS_BETTER = {"p_truth": True, "close_mass": True, "map_alignment": True, 
 
 @dataclass(frozen=True)
 class Comparison:
-    """One measure compared between two arms of a preset."""
+    """One measure compared between two arms of a preset: a row of ``stats.csv``.
+
+    The fields up to ``p_runs`` are the paper-style mixed model (``effect`` … ``p``), the
+    repeated-measures ANOVA (``anova_*``) and the per-run model (``*_runs``). The judge's test
+    (:func:`truth_test`) follows: ``unit`` (``"truth"``, or ``"domain"`` with several draws),
+    ``units``, ``effect_units`` (mean of b - a over units), ``F_units``, ``df_units``,
+    ``p_units``, ``wins_units`` (units where b's mean is above a's), ``mde_units`` (the effect
+    it detects with 80 % power at .05), the same at the last query (``*_final``), ``truths`` and
+    ``domains``. Then what tells whether the arms can differ at all: ``skips_a``/``skips_b``
+    (skipped feature answers), ``answers_a``/``answers_b`` (rich answers) and
+    ``identical_streams`` (the same queries and answers in every run).
+    """
 
     preset: str
     measure: str

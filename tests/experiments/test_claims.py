@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from pathlib import Path
 
 import pandas as pd
@@ -37,6 +38,7 @@ def _pair(claim, mean_a, mean_b, p, units=20, paper_p=0.5, **extra) -> pd.DataFr
         "units": units,
         "df_units": units - 1,
         "wins_units": units if mean_b > mean_a else 0,
+        "below_units": units if mean_b < mean_a else 0,
         "mde_units": 0.01,
     }
     return _stats({**row, "mean_a": mean_a, "mean_b": mean_b, "p": paper_p, **judge, **extra})
@@ -244,10 +246,15 @@ def test_curve_means_average_per_truth_first():
 
 def _paper_verdicts() -> dict[str, str]:
     """``docs/paper-scale/claims.md``: claim statement -> committed verdict."""
+    lines = (PAPER_SCALE / "claims.md").read_text().splitlines()
+    table = [line for line in lines if line.startswith("| ")]
+    split = lambda line: [c.strip() for c in re.split(r"(?<!\\)\|", line.strip())[1:-1]]  # noqa: E731
+    header = split(table[0])
+    column = header.index("reproduces")
     verdicts = {}
-    for line in (PAPER_SCALE / "claims.md").read_text().splitlines()[2:]:
-        cells = [c.strip() for c in line.strip("|").split(" | ")]
-        verdicts[cells[0]] = cells[4].strip("*")
+    for line in table[1:]:
+        cells = split(line)
+        verdicts[cells[0].replace("\\|", "|")] = cells[column].split("**")[1]
     return verdicts
 
 
@@ -322,4 +329,29 @@ def test_measured_text_labels_the_judge_and_the_papers_test():
     assert text.index("judge (truth level)") < text.index("the paper's test")
     assert "F(1,19) = 10.00, p < .0001, the claimed way on 20/20 truths" in text
     assert "per-run model F(1,3998) = 30.00, p < .0001" in text
-    assert "detectable at .05 with 80 % power: |effect| >= 0.01" in text
+    assert "detectable at .05 with 80 % power: abs(effect) >= 0.01" in text
+
+
+def test_markdown_cells_cannot_be_split_by_a_bar():
+    claim = BY_ID["skip-evidence-helps"]
+    assert "|" in claim.paper  # "P(c | theta)"
+    table = pd.DataFrame(
+        [
+            dataclasses.asdict(
+                claims.judge(claim, _pair(claim, 0.1, 0.2, 0.01, skips_b=3, answers_b=9), NO_CURVES)
+            )
+        ]
+    )
+    row = claims.to_markdown(table).splitlines()[2]
+    assert len(re.split(r"(?<!\\)\|", row)) == 10  # 8 cells between 9 bars
+
+
+def test_replicated_claims_are_judged_at_05_on_their_domain_draws():
+    replicated = [c for c in claims.CLAIMS if c.id.endswith("-domains")]
+    assert {c.preset for c in replicated} == {
+        "oracle_domains", "noisy_domains", "noisy_fig4_domains", "skip_domains"
+    }  # fmt: skip
+    for claim in replicated:
+        base = BY_ID[claim.id.removesuffix("-domains")]
+        assert claim.arms == base.arms and claim.direction == base.direction
+        assert claim.alpha == max(base.alpha, 0.05) and claim.cause is None

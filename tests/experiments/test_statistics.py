@@ -183,6 +183,7 @@ def test_truth_level_test_is_the_paired_test_and_the_rm_anova():
     anova = statistics.rm_anova(table, "close_mass", "comparison", "rich")
     assert anova["anova_F"] == pytest.approx(result["F"], rel=1e-8)
     assert result["wins"] == int((means["rich"] > means["comparison"]).sum())
+    assert result["below"] == int((means["rich"] < means["comparison"]).sum())
 
 
 def test_truth_level_verdict_flips_with_a_real_effect():
@@ -232,6 +233,10 @@ def test_answer_counts_and_identical_streams():
     assert not row.identical_streams
     same = pd.concat([skipping, skipping.assign(arm="copy")], ignore_index=True)
     assert statistics.identical_streams(same, "skip-allowed", "copy")
+    # the same answers but another belief (a learner that updates differently): not one process
+    other = skipping.assign(arm="other", close_mass=0.6)
+    both = pd.concat([skipping, other], ignore_index=True)
+    assert not statistics.identical_streams(both, "skip-allowed", "other")
 
 
 def test_markdown_round_trip_keeps_what_the_judge_reads():
@@ -246,6 +251,8 @@ def test_markdown_round_trip_keeps_what_the_judge_reads():
     assert row.measure == original.measure == "close_mass"
     assert row.F_units == pytest.approx(original.F_units, abs=0.005)
     assert (row.units, row.df_units, row.wins_units) == (6, 5, original.wins_units)
+    assert row.below_units == original.below_units
+    assert row.p_units == pytest.approx(original.p_units, rel=1e-3)  # recomputed from F
     assert row.df2 == original.df2 and row.F == pytest.approx(original.F, abs=0.005)
     with pytest.raises(ValueError, match="no statistics table"):
         statistics.from_markdown("nothing here")

@@ -509,10 +509,10 @@ CLAIMS: tuple[PaperClaim, ...] = (
         "skip-evidence-without-skips-hurts",
         "Control (not in the paper): with users who never skip, a learner that takes every "
         "named feature as evidence that the user would not have skipped (skip likelihood) "
-        "assigns lower P(theta_GT) than one that models no skips.",
+        "assigns lower P(theta_GT) than the same learner without it (both eq. 10).",
         "not tested in the paper (a learner modelling a skip rule its users do not follow)",
         "skip_factorial",
-        ("never-vr", "never-eq10-lik"),
+        ("never-eq10", "never-eq10-lik"),
         ("p_truth",),
         "lower",
         0.05,
@@ -558,6 +558,13 @@ def _replicated(claims: tuple[PaperClaim, ...]) -> tuple[PaperClaim, ...]:
                 preset=twin.name,
                 cause=None,
                 shown_by=None,
+                alpha=max(claim.alpha, ALPHA_CONVENTIONAL),
+                alpha_source=(
+                    "conventional: with a few domain draws as the units the paper's level is "
+                    "out of reach (p < .0001 needs |t| > 100 with 3 draws)"
+                    if claim.alpha < ALPHA_CONVENTIONAL
+                    else claim.alpha_source
+                ),
             )
         )
     return tuple(out)
@@ -678,19 +685,18 @@ def _pairwise(claim: PaperClaim, stats: pd.DataFrame, measure: str) -> tuple[str
         effect = value_b - value_a
     higher = claim.direction == "higher"
     right = effect > 0 if higher else effect < 0
-    better = _count(row, "wins_units", -1)
-    better = better if higher or better < 0 else units - better
+    better = _count(row, "wins_units" if higher else "below_units", -1)
     unit = "domains" if getattr(row, "unit", "truth") == "domain" else "truths"
     judge = f"judge (truth level): {b} - {a} = {effect:.4g}"
     if unit == "domains":
         judge = judge.replace("truth level", f"over {units} domains")
-    if np.isfinite(f_value):
+    if np.isfinite(p):  # F is inf where every unit moved by the same amount
         judge += f", F(1,{units - 1}) = {f_value:.2f}, p {format_p(p)}"
         if better >= 0:  # -1: unknown (an old stats.md)
             judge += f", the claimed way on {better}/{units} {unit}"
         mde = float(getattr(row, "mde_units", np.nan))
         if np.isfinite(mde) and claim.at != "final":
-            judge += f"; detectable at .05 with 80 % power: |effect| >= {mde:.3g}"
+            judge += f"; detectable at .05 with 80 % power: abs(effect) >= {mde:.3g}"
     else:
         judge += ", no test (no spread between units, or fewer than two)"
     significant = bool(np.isfinite(p) and p < claim.alpha)
@@ -749,11 +755,13 @@ def _cause(claim: PaperClaim, verdict: str, judged: list[tuple[str, str, dict]])
         return "not testable", reasons[0] if reasons else ""
     if claim.cause is not None:
         return claim.cause, claim.shown_by or ""
-    if verdict == "partly" and claim.direction in ("higher", "lower"):
+    short = [v for v, _, _ in judged if v != "yes"]
+    if claim.direction in ("higher", "lower") and short and set(short) == {"partly"}:
         weak = [f for v, _, f in judged if v == "partly"]
         units = min((f.get("units", 0) for f in weak), default=0)
         return "insufficient evidence", (
-            f"the right direction, but the truth-level test is not significant at "
+            f"the right direction, but the judge's test (truths, or domain draws) is not "
+            f"significant at "
             f"{claim.alpha:g} with {units} independent units; more ground truths (or domain "
             "draws) decide it, not more seeds"
         )
@@ -887,7 +895,8 @@ def to_markdown(claims: pd.DataFrame) -> str:
             measured += f"; per domain draw: {row.per_domain}"
             verdict += f": {row.across_domains}"
         lines.append(
-            f"| {row.claim} | {row.paper} | {measured} | {alpha} | {verdict} | "
+            f"| {_cell(row.claim)} | {_cell(row.paper)} | {_cell(measured)} | {alpha} | "
+            f"{verdict} | "
             f"{_cell(getattr(row, 'holds_at_05', ''))} | {_cell(row.cause)} | "
             f"{_cell(row.shown_by)} |"
         )
@@ -927,4 +936,5 @@ def what_the_scale_decides(claims: pd.DataFrame) -> str:
 
 
 def _cell(value) -> str:
-    return "" if not isinstance(value, str) else value
+    """A table cell: empty for NaN, with ``|`` escaped so it cannot end the cell."""
+    return "" if not isinstance(value, str) else value.replace("|", "\\|")

@@ -6,7 +6,7 @@ they share the pool and the learner's model, so one batched
 into a tidy table with one row per run and query count (0 to ``num_queries``), carrying every
 config field needed to group it. Every random choice of a run flows from its own seed
 sequence ``[seed, truth, arm hash]``, so a run's numbers do not depend on how runs are batched
-or where they execute.
+or where they execute (a domain draw beyond the first adds its number).
 """
 
 from __future__ import annotations
@@ -226,8 +226,11 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
         domain.test_features[truths] if on_grid else truth_test_features(domain, vectors)
     )
     entropy = arm_hash(arm)
+    # A draw beyond the first adds its number, so that the same (seed, truth index) in two
+    # draws of a domain gets independent answers; draw 0 keeps the single domain's streams.
+    draw = [task.domain] if task.domain else []
     streams = [
-        np.random.SeedSequence([s, int(t), entropy])
+        np.random.SeedSequence([s, int(t), entropy, *draw])
         for s, t in zip(task.seeds, truths, strict=True)
     ]
     user_seeds, learner_seeds = zip(*(stream.spawn(2) for stream in streams), strict=True)

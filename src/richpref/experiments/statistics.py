@@ -47,7 +47,8 @@ class Comparison:
     repeated-measures ANOVA (``anova_*``) and the per-run model (``*_runs``). The judge's test
     (:func:`truth_test`) follows: ``unit`` (``"truth"``, or ``"domain"`` with several draws),
     ``units``, ``effect_units`` (mean of b - a over units), ``F_units``, ``df_units``,
-    ``p_units``, ``wins_units`` (units where b's mean is above a's), ``mde_units`` (the effect
+    ``p_units``, ``wins_units`` / ``below_units`` (units where b's mean is above / below
+    a's; ties count in neither), ``mde_units`` (the effect
     it detects with 80 % power at .05), the same at the last query (``*_final``), ``truths`` and
     ``domains``. Then what tells whether the arms can differ at all: ``skips_a``/``skips_b``
     (skipped feature answers), ``answers_a``/``answers_b`` (rich answers) and
@@ -85,6 +86,7 @@ class Comparison:
     df_units: int = 0
     p_units: float = math.nan
     wins_units: int = 0
+    below_units: int = 0
     mde_units: float = math.nan
     effect_units_final: float = math.nan
     F_units_final: float = math.nan
@@ -324,7 +326,8 @@ def truth_test(
     Returns:
         ``unit`` (``"truth"`` or ``"domain"``), ``units`` (their number), ``effect`` (mean
         of b - a), ``F`` = t^2, ``df`` = units - 1, ``p`` (two-sided; NaN without spread or
-        with fewer than two units), ``wins`` (units where b's mean is above a's), ``mde``,
+        with fewer than two units), ``wins`` / ``below`` (units where b's mean is above /
+        below a's), ``mde``,
         ``truths`` and ``domains``.
     """
     diffs = unit_differences(table, measure, arm_a, arm_b, at)
@@ -341,6 +344,7 @@ def truth_test(
         "units": len(values),
         **test,
         "wins": int((values > 0).sum()),
+        "below": int((values < 0).sum()),
         "truths": len(diffs),
         "domains": domains,
     }
@@ -357,19 +361,22 @@ def _answer_counts(data: pd.DataFrame, arm: str) -> tuple[int, int]:
 
 
 def identical_streams(table: pd.DataFrame, arm_a: str, arm_b: str) -> bool:
-    """Whether both arms asked the same queries and got the same answers in every run.
+    """Whether both arms are one process: the same queries, answers and measures in every run.
 
     Runs are matched by (domain, truth, seed); ``False`` when the answer columns are absent
-    or the arms' runs differ.
+    or the arms' runs differ. (The same answers alone do not make two learners the same: one
+    may update on them differently.)
     """
-    columns = ["query", "choice", "feature"]
     data = _pair(table, arm_a, arm_b)
+    columns = ["query", "choice", "feature", *(m for m in MEASURES if m in data)]
     if not set(columns) <= set(data.columns):
         return False
     keys = [k for k in ("domain", "truth", "seed", "step") if k in data]
     a = data[data["arm"] == arm_a].sort_values(keys)[keys + columns].reset_index(drop=True)
     b = data[data["arm"] == arm_b].sort_values(keys)[keys + columns].reset_index(drop=True)
-    return len(a) == len(b) and len(a) > 0 and bool((a.to_numpy() == b.to_numpy()).all())
+    if len(a) != len(b) or len(a) == 0:
+        return False
+    return bool(a.equals(b))
 
 
 def compare(table: pd.DataFrame, measure: str, arm_a: str, arm_b: str) -> Comparison:
@@ -410,6 +417,7 @@ def _unit_columns(table: pd.DataFrame, measure: str, arm_a: str, arm_b: str) -> 
         "df_units": curve["df"],
         "p_units": curve["p"],
         "wins_units": curve["wins"],
+        "below_units": curve["below"],
         "mde_units": curve["mde"],
         "effect_units_final": final["effect"],
         "F_units_final": final["F"],
@@ -526,17 +534,18 @@ def to_markdown(stats: pd.DataFrame, note: bool = True) -> str:
 
 def unit_text(row) -> str:
     """The truth-level (or domain-level) test of a stats row, e.g. ``F(1,19) = 13.10, p < .01``."""
-    if not np.isfinite(getattr(row, "F_units", math.nan)):
+    if not np.isfinite(getattr(row, "p_units", math.nan)):
         return "n/a"
     unit = "domains" if row.unit == "domain" else "truths"
     return (
         f"F(1,{row.df_units}) = {row.F_units:.2f}, p {format_p(row.p_units)} "
-        f"({row.wins_units}/{row.units} {unit} b > a)"
+        f"({row.wins_units}/{row.units} {unit} b > a, {row.below_units} b < a)"
     )
 
 
 _TEST = re.compile(
-    r"F\((\d+),(\d+)\) = ([\w.]+), p (.+?)(?: \((\d+)/(\d+) (truths|domains) b > a\))?"
+    r"F\((\d+),(\d+)\) = ([\w.]+), p (.+?)"
+    r"(?: \((\d+)/(\d+) (truths|domains) b > a(?:, (\d+) b < a)?\))?"
 )
 
 
@@ -549,15 +558,25 @@ def _read_p(text: str) -> float:
     return bounds[text] if text in bounds else float(text.removeprefix("= "))
 
 
+def _p_from(f: float, df: int, written: str) -> float:
+    """The p-value of ``F(1, df) = f``, recomputed: the written one is rounded (``= .05``)."""
+    from scipy.stats import f as f_dist
+
+    if np.isfinite(f) and df > 0:
+        return float(f_dist.sf(f, 1, df))
+    return _read_p(written)
+
+
 def from_markdown(text: str) -> pd.DataFrame:
     """A ``stats.md`` written by :func:`to_markdown`, back as a table the claims can judge.
 
-    For re-judging committed statistics whose raw results are not at hand. The p-values come
-    back as a value inside the interval :func:`format_p` wrote (``< .0001`` as 5e-5), which
-    decides every verdict the same way at the levels the claims use. Tables written before the
-    *truth level* column take the *RM ANOVA* column as the truth-level test: the arm effect of
-    the repeated-measures ANOVA on per-truth means is the paired test over truths in a
-    balanced design (the counts of truths where b > a are then unknown: -1).
+    For re-judging committed statistics whose raw results are not at hand. Each p-value is
+    recomputed from its F and degrees of freedom (the written one is rounded: ``= .05`` may be
+    .048); where there is no F it comes back inside the interval written (``< .0001``: 5e-5).
+    Tables written before the *truth level* column take the *RM ANOVA* column as the
+    truth-level test: the arm effect of the repeated-measures ANOVA on per-truth means is the
+    paired test over truths in a balanced design (the counts of truths where b > a and b < a
+    are then unknown: -1).
 
     Raises:
         ValueError: for a line of the table that is not in the format.
@@ -584,18 +603,20 @@ def from_markdown(text: str) -> pd.DataFrame:
             df2, f, p = (
                 (match.group(2), match.group(3), match.group(4)) if match else (0, "nan", "n/a")
             )
-            row |= {f"F{prefix}": float(f), f"p{prefix}": _read_p(p)}
+            row |= {f"F{prefix}": float(f), f"p{prefix}": _p_from(float(f), int(df2), p)}
             row["df2" if not prefix else "df_runs"] = int(df2)
         unit = cells.get("truth level", cells["RM ANOVA"])
         match = _TEST.fullmatch(unit)
         if match is None and unit != "n/a":
             raise ValueError(f"unreadable test {unit!r} in {line!r}.")
         if match:
-            df, f, p = int(match.group(2)), float(match.group(3)), _read_p(match.group(4))
+            df, f = int(match.group(2)), float(match.group(3))
+            p = _p_from(f, df, match.group(4))
             wins = int(match.group(5)) if match.group(5) else -1
+            below = int(match.group(8)) if match.group(8) else -1
             kind = "domain" if match.group(7) == "domains" else "truth"
         else:
-            df, f, p, wins, kind = 0, math.nan, math.nan, -1, "truth"
+            df, f, p, wins, below, kind = 0, math.nan, math.nan, -1, -1, "truth"
         row |= {
             "unit": kind,
             "units": df + 1,
@@ -603,6 +624,7 @@ def from_markdown(text: str) -> pd.DataFrame:
             "F_units": f,
             "p_units": p,
             "wins_units": wins,
+            "below_units": below,
             "effect_units": row["mean_b"] - row["mean_a"],  # balanced: the mean over truths
         }
         rows.append(row)

@@ -82,8 +82,9 @@ def _query_shape_stats(results: pd.DataFrame, manifest: dict) -> pd.DataFrame:
             statistics.with_truth_units(table), artifact.load(artifact_dir)
         )
         for arm in rich:
+            facts = statistics.pair_facts(shaped, "comparison", arm)
             for measure in diagnostics.QUERY_MEASURES:
-                rows.append(asdict(statistics.compare(shaped, measure, "comparison", arm)))
+                rows.append(asdict(statistics.compare(shaped, measure, "comparison", arm, facts)))
     return pd.DataFrame(rows)
 
 

@@ -379,8 +379,33 @@ def identical_streams(table: pd.DataFrame, arm_a: str, arm_b: str) -> bool:
     return bool(a.equals(b))
 
 
-def compare(table: pd.DataFrame, measure: str, arm_a: str, arm_b: str) -> Comparison:
-    """Every test and the means of one measure for two arms of one preset's results."""
+def pair_facts(table: pd.DataFrame, arm_a: str, arm_b: str) -> dict:
+    """What tells whether two arms can differ at all (the same for every measure).
+
+    Returns:
+        ``skips_a``, ``answers_a``, ``skips_b``, ``answers_b`` (:class:`Comparison`) and
+        ``identical_streams`` (:func:`identical_streams`).
+    """
+    data = _pair(table, arm_a, arm_b)
+    return {
+        **dict(zip(("skips_a", "answers_a"), _answer_counts(data, arm_a), strict=True)),
+        **dict(zip(("skips_b", "answers_b"), _answer_counts(data, arm_b), strict=True)),
+        "identical_streams": identical_streams(table, arm_a, arm_b),
+    }
+
+
+def compare(
+    table: pd.DataFrame, measure: str, arm_a: str, arm_b: str, facts: dict | None = None
+) -> Comparison:
+    """Every test and the means of one measure for two arms of one preset's results.
+
+    Args:
+        table: one preset's results.
+        measure: the measure compared.
+        arm_a: the reference arm.
+        arm_b: the arm the comparison is about.
+        facts: :func:`pair_facts` of the two arms, if already computed (one per pair).
+    """
     data = _pair(table, arm_a, arm_b)
     final = data[data["step"] == data["step"].max()]
     means = data.groupby("arm")[measure].mean()
@@ -399,9 +424,7 @@ def compare(table: pd.DataFrame, measure: str, arm_a: str, arm_b: str) -> Compar
         **rm_anova(table, measure, arm_a, arm_b),
         **run_model(table, measure, arm_a, arm_b),
         **_unit_columns(table, measure, arm_a, arm_b),
-        **dict(zip(("skips_a", "answers_a"), _answer_counts(data, arm_a), strict=True)),
-        **dict(zip(("skips_b", "answers_b"), _answer_counts(data, arm_b), strict=True)),
-        identical_streams=identical_streams(table, arm_a, arm_b),
+        **(facts if facts is not None else pair_facts(table, arm_a, arm_b)),
     )
 
 
@@ -473,8 +496,9 @@ def analyze(table: pd.DataFrame) -> pd.DataFrame:
     for _, results in table.groupby("preset", sort=True):
         results = with_truth_units(results)
         for arm_a, arm_b in default_pairs(sorted(results["arm"].unique())):
+            facts = pair_facts(results, arm_a, arm_b)
             for measure in MEASURES:
-                rows.append(asdict(compare(results, measure, arm_a, arm_b)))
+                rows.append(asdict(compare(results, measure, arm_a, arm_b, facts)))
     return pd.DataFrame(rows)
 
 

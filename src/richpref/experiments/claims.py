@@ -215,12 +215,12 @@ _AUTHORS_CLAIMS: tuple[PaperClaim, ...] = (
             paper_values=(("F", value), ("df2", 778.0)),
             # Right direction, weaker than the paper's p: a model beta of 100 is not an
             # oracle (our exact-oracle arms reproduce close mass at p < .0001).
-            cause="authors' setting" if measure in ("close_mass", "regret") else None,
+            cause="authors' setting" if measure == "close_mass" else None,
             shown_by=(
                 "richpref simulate authors_oracle --scale paper against richpref simulate "
                 "oracle --scale paper: arms comparison, rich"
             )
-            if measure in ("close_mass", "regret")
+            if measure == "close_mass"
             else None,
         )
         for measure, (paper, value, alpha) in _ORACLE_PAPER.items()

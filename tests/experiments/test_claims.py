@@ -268,8 +268,10 @@ def test_registry_is_well_formed():
         known = {*MEASURES, *QUERY_MEASURES}
         assert claim.measures and set(claim.measures) <= known, claim.id
         assert claim.direction in claims.DIRECTIONS and claim.at in claims.POINTS, claim.id
-        if claim.direction in ("higher", "lower"):
+        if claim.direction in ("higher", "lower", "equivalent"):
             assert len(claim.arms) == 2 and 0 < claim.alpha < 1, claim.id
+            assert (claim.direction == "equivalent") == (claim.margin_arms is not None)
+            assert set(claim.margin_arms or ()) <= arms, claim.id
         else:
             assert len(claim.arms) >= 3 and claim.alpha is None and claim.parameter, claim.id
         for name, value in claim.paper_values or ():
@@ -355,3 +357,72 @@ def test_replicated_claims_are_judged_at_05_on_their_domain_draws():
         base = BY_ID[claim.id.removesuffix("-domains")]
         assert claim.arms == base.arms and claim.direction == base.direction
         assert claim.alpha == max(base.alpha, 0.05) and claim.cause is None
+
+
+def test_a_single_truth_claim_is_judged_over_its_runs():
+    assert BY_ID["skip-modeling-hurts-704"].needs_skips
+    claim = BY_ID["skip-evidence-epsilon-mismatch-hurts-704"]
+    assert claim.preset == "skip_factorial_704"
+    stats = _pair(claim, 0.4, 0.2, 1e-3, units=100, unit="run")
+    verdict = claims.judge(claim, stats, NO_CURVES)
+    assert verdict.reproduces == "yes"
+    assert "judge (over 100 runs of one truth)" in verdict.measured
+    assert "the claimed way on 100/100 runs" in verdict.measured
+
+
+def test_equivalence_interval_is_the_t_interval_of_the_differences():
+    """Brute force: the 90 % interval computed from the per-truth differences themselves."""
+    import numpy as np
+    from scipy.stats import t as t_dist
+
+    from .test_statistics import truth_interaction_runs
+
+    table = truth_interaction_runs(effect=0.01, seed=2)
+    test = statistics.truth_test(table, "close_mass", "comparison", "rich")
+    means = table.groupby(["truth", "arm"])["close_mass"].mean().unstack()
+    d = (means["rich"] - means["comparison"]).to_numpy()
+    half = t_dist.isf(0.05, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))
+    lo, hi = claims.equivalence_interval(test["effect"], test["F"], test["units"], 0.05)
+    assert (lo, hi) == pytest.approx((d.mean() - half, d.mean() + half), rel=1e-9)
+    assert all(math.isnan(v) for v in claims.equivalence_interval(0.0, 0.0, 6, 0.05))
+    assert claims.equivalence_interval(0.1, math.inf, 6, 0.05) == (0.1, 0.1)
+
+
+def _equivalence_stats(claim, effect, f_value, gain, units=20):
+    a, b = claim.arms
+    low, high = claim.margin_arms
+    rows = []
+    for measure in claim.measures:
+        base = {"preset": claim.preset, "measure": measure, "units": units, "p_units": 0.5}
+        rows.append(
+            {**base, "arm_a": a, "arm_b": b, "mean_a": 0.3, "mean_b": 0.3 + effect}
+            | {"effect_units": effect, "F_units": f_value}
+        )
+        rows.append(
+            {**base, "arm_a": low, "arm_b": high, "mean_a": 0.1, "mean_b": 0.1 + gain}
+            | {"effect_units": gain, "F_units": 50.0}
+        )
+    return _stats(*rows)
+
+
+@pytest.mark.parametrize(
+    ("effect", "f_value", "gain", "expected"),
+    [
+        (0.01, 1.0, 0.2, "yes"),  # se 0.01: interval about [-0.007, 0.027], margin 0.1
+        (-0.02, 0.04, 0.2, "partly"),  # se 0.1: the estimate inside, the interval not
+        (0.12, 30.0, 0.2, "no"),  # past the margin, however precisely
+        (0.01, 1.0, 0.0, "no"),  # no gain: no margin to be inside
+    ],
+)
+def test_equivalence_verdicts(effect, f_value, gain, expected):
+    claim = BY_ID["skip-modeled-like-comparison"]
+    assert claim.direction == "equivalent" and claim.margin_arms == ("comparison", "no-skip")
+    verdict = claims.judge(claim, _equivalence_stats(claim, effect, f_value, gain), NO_CURVES)
+    assert verdict.reproduces == expected
+    assert "two one-sided tests over 20 truths" in verdict.measured
+    if expected == "partly":
+        assert verdict.cause == "insufficient evidence"
+    # without the gain's row there is no margin: not run
+    stats = _equivalence_stats(claim, effect, f_value, gain)
+    alone = stats[stats.arm_b != "no-skip"]
+    assert claims.judge(claim, alone, NO_CURVES).reproduces == "not run"

@@ -108,7 +108,9 @@ def test_presets_are_complete():
     assert {0.0, 0.5, 1.0, 2.5, 5.0, 10.0, math.inf} <= user_betas
     assert all(arm.learner.beta_c == math.inf for arm in sweep.arms)
     skip = get_preset("skip")
-    assert [a.acquisition for a in skip.arms][-1] == "skip_volume_removal"
+    by_name = {a.name: a for a in skip.arms}
+    assert by_name["skip-modeled"].acquisition == "skip_volume_removal"
+    assert by_name["comparison"].learner.query == "comparison"
     assert get_preset("noisy").scale("paper").seeds_per_truth == 100
     with pytest.raises(ValueError, match="unknown preset"):
         get_preset("nope")
@@ -478,3 +480,55 @@ def test_scale_is_validated():
         Scale(2, 1, 3, domains=0)
     with pytest.raises(ValueError, match=r"Scale\.num_truths"):
         Scale(0, 1)
+
+
+def test_nearest_hypotheses_is_the_largest_cosine():
+    from richpref.experiments.runner import nearest_hypotheses
+
+    rng = np.random.default_rng(0)
+    hypotheses = rng.normal(size=(50, 4))
+    hypotheses /= np.linalg.norm(hypotheses, axis=1, keepdims=True)
+    weights = np.vstack([3.0 * hypotheses[17], rng.normal(size=(3, 4))])
+    indices, cosines = nearest_hypotheses(hypotheses, weights)
+    assert indices[0] == 17 and cosines[0] == pytest.approx(1.0)
+    for k, w in enumerate(weights):  # brute force: every hypothesis' cosine
+        best = max(range(50), key=lambda h: hypotheses[h] @ w / np.linalg.norm(w))
+        assert indices[k] == best
+        assert cosines[k] == pytest.approx(hypotheses[best] @ w / np.linalg.norm(w))
+    with pytest.raises(ValueError, match="have 3 entries"):
+        nearest_hypotheses(hypotheses, np.ones((1, 3)))
+    with pytest.raises(ValueError, match="all zero"):
+        nearest_hypotheses(hypotheses, np.zeros((1, 4)))
+
+
+def test_a_truth_given_by_its_weights_runs_at_the_nearest_hypothesis(small_artifact):
+    """skip_factorial_704's design: one given truth, its runs at the nearest hypothesis."""
+    from richpref.experiments.presets import AUTHORS_TRUTH_704, Scale
+
+    domain, directory = small_artifact
+    preset = get_preset("skip_factorial_704")
+    assert preset.truth_weights == (AUTHORS_TRUTH_704,)
+    weights = np.asarray(AUTHORS_TRUTH_704)
+    expected = int(np.argmax(domain.hypotheses @ (weights / np.linalg.norm(weights))))
+    scale = Scale(1, 2, 3)
+    tasks = make_tasks(preset, scale, domain, directory)
+    assert len(tasks) == len(preset.arms)
+    assert {t.truths for t in tasks} == {(expected, expected)}
+    table = execute(tasks[0]).measures
+    assert set(table.truth) == {expected}
+    rank = list(domain.truths).index(expected) if expected in domain.truths else -1
+    assert set(table.truth_rank) == {rank}
+    start = table[table.step == 0]
+    np.testing.assert_allclose(start.p_truth, 1 / domain.hypotheses.shape[0])
+
+
+def test_a_preset_with_given_truths_is_checked():
+    from richpref.experiments.presets import Preset, Scale
+
+    arms = get_preset("oracle").arms[:1]
+    with pytest.raises(ValueError, match="gives 1; make them equal"):
+        Preset("x", "x", arms, {"quick": Scale(2, 1, 3)}, truth_weights=((1.0, 0.0),))
+    with pytest.raises(ValueError, match="needs truths='hypotheses'"):
+        Preset("x", "x", arms, {"quick": Scale(1, 1, 3)}, truths="sphere", truth_weights=((1.0,),))
+    with pytest.raises(ValueError, match="all zero"):
+        Preset("x", "x", arms, {"quick": Scale(1, 1, 3)}, truth_weights=((0.0, 0.0),))

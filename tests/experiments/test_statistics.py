@@ -256,3 +256,47 @@ def test_markdown_round_trip_keeps_what_the_judge_reads():
     assert row.df2 == original.df2 and row.F == pytest.approx(original.F, abs=0.005)
     with pytest.raises(ValueError, match="no statistics table"):
         statistics.from_markdown("nothing here")
+
+
+def test_one_truth_makes_the_run_the_unit():
+    """The authors' single-truth design: the runs are the replicates, paired by seed."""
+    from scipy.stats import ttest_rel
+
+    table = truth_interaction_runs(truths=1, seeds=30, effect=0.02, seed=11)
+    result = statistics.truth_test(table, "close_mass", "comparison", "rich")
+    runs = table.groupby(["seed", "arm"])["close_mass"].mean().unstack()
+    paired = ttest_rel(runs["rich"], runs["comparison"])
+    assert (result["unit"], result["units"], result["df"], result["truths"]) == ("run", 30, 29, 1)
+    assert result["p"] == pytest.approx(paired.pvalue, rel=1e-10)
+    assert result["effect"] == pytest.approx((runs["rich"] - runs["comparison"]).mean())
+    final = statistics.truth_test(table, "close_mass", "comparison", "rich", at="final")
+    last = table[table.step == table.step.max()].groupby(["seed", "arm"])["close_mass"]
+    last = last.mean().unstack()
+    assert final["p"] == pytest.approx(ttest_rel(last["rich"], last["comparison"]).pvalue)
+    # ... and the stats table says so, and reads back
+    stats = statistics.analyze(table.assign(p_truth=0.1, map_alignment=0.2, regret=0.3))
+    row = stats[stats.measure == "close_mass"].iloc[0]
+    assert (row.unit, row.units) == ("run", 30)
+    text = statistics.to_markdown(stats)
+    assert "/30 runs b > a" in text
+    back = statistics.from_markdown(text)
+    assert back[back.measure == "close_mass"].iloc[0].unit == "run"
+
+
+def test_one_truth_with_no_arm_effect_holds_its_size():
+    """No effect at the truth: its runs are independent draws and the test keeps its size.
+
+    (A truth x arm interaction is a real effect at one truth: ``interaction_sd=0``.)
+    """
+    repetitions, alpha = 200, 0.05
+    rejected = sum(
+        statistics.truth_test(
+            truth_interaction_runs(truths=1, seeds=20, interaction_sd=0.0, seed=3000 + r),
+            "close_mass",
+            "comparison",
+            "rich",
+        )["p"]
+        < alpha
+        for r in range(repetitions)
+    )
+    assert rejected / repetitions == pytest.approx(alpha, abs=0.035)

@@ -17,6 +17,13 @@ The judging rules:
   direction and p < alpha: **yes**; right direction only: **partly**; wrong direction (or
   equal): **no**. The paper's own test (the mixed model over (run, query count) rows) and
   the per-run model are shown beside it, labelled as such; they never decide.
+* ``equivalent`` (two arms a, b; the paper's "does not decrease significantly", "is
+  comparable with"): two one-sided tests at the truth level (TOST). The margin is a declared
+  fraction (``margin_fraction``, one half) of what feature answers gain in the same preset,
+  the truth-level mean difference of ``margin_arms`` (say comparison-only to rich); the 90 %
+  interval of b - a (alpha = .05 each side) inside (-margin, +margin): **yes**; the estimate
+  inside but not its interval: **partly** (insufficient evidence); the estimate at or past
+  the margin: **no**. A non-significant difference is never read as equivalence.
 * ``increasing`` (a sweep of arms, in order): each arm's measure averaged over the learning
   curve (per truth first); Spearman rho over the sweep > 0.5 and last > first: **yes**, else
   **no**.
@@ -38,6 +45,7 @@ at .05, beside its own alpha.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -60,7 +68,7 @@ from richpref.paper import (
     PILOT_BETA_C_RICH,
 )
 
-DIRECTIONS = ("higher", "lower", "increasing", "between")
+DIRECTIONS = ("higher", "lower", "equivalent", "increasing", "between")
 """``higher``/``lower``: arm b's measure above/below arm a's; ``increasing``: rises along the
 arms; ``between``: rises along the arms from the first arm's level to the last's."""
 POINTS = ("curve average", "final")
@@ -99,6 +107,9 @@ class PaperClaim:
         needs_skips: The claim is about users skipping: it is ``not testable`` when arm b's
             users skipped no feature answer (the arms then differ in nothing that happened).
         alpha_source: Where ``alpha`` comes from (the paper's reported level by default).
+        margin_arms: For ``equivalent``: ``(c, d)`` of the same preset whose truth-level mean
+            difference (d - c) is the gain the margin is a fraction of.
+        margin_fraction: For ``equivalent``: the margin as a fraction of that gain.
     """
 
     id: str
@@ -116,6 +127,8 @@ class PaperClaim:
     shown_by: str | None = None
     needs_skips: bool = False
     alpha_source: str = "the paper's reported level"
+    margin_arms: tuple[str, str] | None = None
+    margin_fraction: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -411,6 +424,40 @@ CLAIMS: tuple[PaperClaim, ...] = (
             f"{NOISY_BETA_F:g}) against rich-oracle (model beta_f = inf)"
         ),
     ),
+    *(
+        PaperClaim(
+            f"sweep-lower-betaf-{low}",
+            "Fig. 5: rich-query performance does not decrease significantly when the users' "
+            f"beta_f is {low} rather than the model's {NOISY_BETA_F:g} (equivalent within half "
+            "of what feature answers gain over comparison-only queries at beta_f = "
+            f"{NOISY_BETA_F:g}).",
+            "'The algorithm performance does not decrease significantly with lower values of "
+            "beta_f' (no test given)",
+            "beta_sweep",
+            ("rich-betaf_s=2.5", f"rich-betaf_s={low}"),
+            ("close_mass", "p_truth"),
+            "equivalent",
+            0.05,
+            alpha_source="conventional (the paper gives no test)",
+            margin_arms=("comparison", "rich-betaf_s=2.5"),
+        )
+        for low in ("1", "0.5")
+    ),
+    PaperClaim(
+        "skip-modeled-like-comparison",
+        "With the skip modelled (eq. 10), rich-query performance is comparable with "
+        "comparison-only queries (equivalent within half of what feature answers gain when "
+        "users never skip).",
+        "'This performance is comparable with the case when no feature query is made' "
+        "(no test given)",
+        "skip",
+        ("comparison", "skip-modeled"),
+        ("close_mass", "p_truth"),
+        "equivalent",
+        0.05,
+        alpha_source="conventional (the paper gives no test)",
+        margin_arms=("comparison", "no-skip"),
+    ),
     PaperClaim(
         "skip-helps",
         "Allowing users to say 'I don't know' helps: more mass near theta_GT than answering "
@@ -513,6 +560,38 @@ CLAIMS: tuple[PaperClaim, ...] = (
         "not tested in the paper (a learner modelling a skip rule its users do not follow)",
         "skip_factorial",
         ("never-eq10", "never-eq10-lik"),
+        ("p_truth",),
+        "lower",
+        0.05,
+        alpha_source="conventional (not a claim of the paper)",
+    ),
+    PaperClaim(
+        "skip-modeling-hurts-704",
+        "In the authors' design for their skip result (one ground truth, near their weights "
+        "row 704, 100 runs): with users who skip by eq. 8, the skip-aware objective (eq. 10) "
+        "puts less mass near theta_GT than plain volume removal.",
+        "close-theta mass 0.23 vs 0.9; P(theta_GT) 0.003 vs 0.016 (one truth)",
+        "skip_factorial_704",
+        ("eq8-vr", "eq8-eq10"),
+        ("close_mass", "p_truth"),
+        "lower",
+        0.05,
+        paper_values=(
+            ("close_mass skip-allowed", 0.9),
+            ("close_mass skip-modeled", 0.23),
+            ("p_truth skip-allowed", 0.016),
+            ("p_truth skip-modeled", 0.003),
+        ),
+        needs_skips=True,
+    ),
+    PaperClaim(
+        "skip-evidence-epsilon-mismatch-hurts-704",
+        "Control (not in the paper), at the authors' one truth: the skip likelihood with "
+        "epsilon_m = 0.06 against users' epsilon_s = 0.066 assigns lower P(theta_GT) than "
+        "with the users' own epsilon.",
+        "not tested in the paper (a candidate mechanism for its 'modelling skips hurts')",
+        "skip_factorial_704",
+        ("eq8-eq10-lik", "eq8-eq10-lik-eps0.06"),
         ("p_truth",),
         "lower",
         0.05,
@@ -686,10 +765,10 @@ def _pairwise(claim: PaperClaim, stats: pd.DataFrame, measure: str) -> tuple[str
     higher = claim.direction == "higher"
     right = effect > 0 if higher else effect < 0
     better = _count(row, "wins_units" if higher else "below_units", -1)
-    unit = "domains" if getattr(row, "unit", "truth") == "domain" else "truths"
-    judge = f"judge (truth level): {b} - {a} = {effect:.4g}"
-    if unit == "domains":
-        judge = judge.replace("truth level", f"over {units} domains")
+    kind = getattr(row, "unit", "truth")
+    unit = statistics.UNIT_PLURALS.get(kind, "truths")
+    level = {"domain": f"over {units} domains", "run": f"over {units} runs of one truth"}
+    judge = f"judge ({level.get(kind, 'truth level')}): {b} - {a} = {effect:.4g}"
     if np.isfinite(p):  # F is inf where every unit moved by the same amount
         judge += f", F(1,{units - 1}) = {f_value:.2f}, p {format_p(p)}"
         if better >= 0:  # -1: unknown (an old stats.md)
@@ -709,6 +788,61 @@ def _pairwise(claim: PaperClaim, stats: pd.DataFrame, measure: str) -> tuple[str
     )
     verdict = "yes" if right and significant else ("partly" if right else "no")
     return verdict, f"{means}; {judge}; {paper_test}", facts
+
+
+def equivalence_interval(effect: float, f_value: float, units: int, alpha: float) -> tuple:
+    """The ``1 - 2 alpha`` interval of a truth-level mean difference, from its t-test.
+
+    The standard error is ``|effect| / sqrt(F)`` (``F = t^2``); with no spread between units
+    (``F`` infinite) the interval is the point. ``(nan, nan)`` where the test has no standard
+    error (fewer than two units, or an effect of exactly 0).
+    """
+    from scipy.stats import t as t_dist
+
+    if units < 2 or not np.isfinite(effect) or not f_value > 0:
+        return math.nan, math.nan
+    se = abs(effect) / math.sqrt(f_value) if np.isfinite(f_value) else 0.0
+    half = float(t_dist.isf(alpha, units - 1)) * se
+    return effect - half, effect + half
+
+
+def _equivalence(claim: PaperClaim, stats: pd.DataFrame, measure: str) -> tuple[str, str, dict]:
+    """An ``equivalent`` claim on one measure: TOST at the truth level against the margin."""
+    a, b = claim.arms
+    row = _row(stats, claim.preset, a, b, measure)
+    low, high = claim.margin_arms
+    gain_row = _row(stats, claim.preset, low, high, measure)
+    if row is None or gain_row is None:
+        return "not run", "", {}
+    untestable = _untestable(claim, row)
+    if untestable:
+        return "not testable", f"not testable: {untestable}; {_paper_test_text(row)}", {}
+    suffix = "_final" if claim.at == "final" else ""
+    gain = float(getattr(gain_row, f"effect_units{suffix}", np.nan))
+    effect, f_value, p = _judge_test(row, claim.at)
+    units = _count(row, "units")
+    margin = claim.margin_fraction * abs(gain)
+    lo, hi = equivalence_interval(effect, f_value, units, claim.alpha)
+    means = f"mean {a} {row.mean_a:.4g} vs {b} {row.mean_b:.4g}"
+    text = (
+        f"{means}; judge (equivalence, two one-sided tests over {units} truths): {b} - {a} = "
+        f"{effect:.4g}, {100 * (1 - 2 * claim.alpha):g} % interval [{lo:.4g}, {hi:.4g}] "
+        f"against the margin +-{margin:.4g} ({claim.margin_fraction:g} x the gain {high} - "
+        f"{low} = {gain:.4g}); the difference test: F(1,{max(units - 1, 0)}) = {f_value:.2f}, "
+        f"p {format_p(p)}; {_paper_test_text(row)}"
+    )
+    inside = bool(np.isfinite(lo) and -margin < lo and hi < margin)
+    if not np.isfinite(effect) or not margin > 0 or abs(effect) >= margin:
+        verdict = "no"
+    else:
+        verdict = "yes" if inside else "partly"
+    facts = {
+        "p": p,
+        "units": units,
+        "holds_at_05": "yes" if verdict == "yes" and claim.alpha <= ALPHA_CONVENTIONAL else "no",
+        "paper_test_p": float(row.p),
+    }
+    return verdict, text, facts
 
 
 def _trend(claim: PaperClaim, curves: pd.DataFrame, measure: str) -> tuple[str, str]:
@@ -756,6 +890,11 @@ def _cause(claim: PaperClaim, verdict: str, judged: list[tuple[str, str, dict]])
     if claim.cause is not None:
         return claim.cause, claim.shown_by or ""
     short = [v for v, _, _ in judged if v != "yes"]
+    if claim.direction == "equivalent" and short and set(short) == {"partly"}:
+        return "insufficient evidence", (
+            "the difference is inside the margin, but its 90 % interval over the truths is "
+            "not: more ground truths decide it"
+        )
     if claim.direction in ("higher", "lower") and short and set(short) == {"partly"}:
         weak = [f for v, _, f in judged if v == "partly"]
         units = min((f.get("units", 0) for f in weak), default=0)
@@ -780,11 +919,16 @@ def judge(claim: PaperClaim, stats: pd.DataFrame, curves: pd.DataFrame) -> Claim
         The claim's row of ``claims.csv``; ``cause`` and ``shown_by`` are filled in for every
         verdict but ``yes`` and ``not run``.
     """
-    pairwise = claim.direction in ("higher", "lower")
-    judged = [
-        _pairwise(claim, stats, m) if pairwise else (*_trend(claim, curves, m), {})
-        for m in claim.measures
-    ]
+    pairwise = claim.direction in ("higher", "lower", "equivalent")
+
+    def one(measure: str) -> tuple[str, str, dict]:
+        if claim.direction == "equivalent":
+            return _equivalence(claim, stats, measure)
+        if pairwise:
+            return _pairwise(claim, stats, measure)
+        return (*_trend(claim, curves, measure), {})
+
+    judged = [one(m) for m in claim.measures]
     verdicts = [v for v, _, _ in judged]
     verdict = "not testable" if "not testable" in verdicts else _combine(verdicts)
     if verdict == "not run":

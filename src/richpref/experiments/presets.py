@@ -202,6 +202,11 @@ class Preset:
             gives it (the driving grid fixes four signs: lanes, road > 0; cars, reverse < 0).
         reproduce: the scales at which ``richpref reproduce`` runs the preset (all of them by
             default; ``richpref simulate`` runs any preset at any scale).
+        truth_weights: ground truths given by their raw weights, ``(K, d)`` as nested tuples
+            (``truths`` must be ``"hypotheses"``): each is replaced by the domain's hypothesis
+            nearest to it in direction (:func:`~richpref.experiments.runner.nearest_hypotheses`),
+            so that P(theta_GT) stays defined; every scale's ``num_truths`` must be ``K``.
+            Empty (the default): the domain's own first ``num_truths`` truths.
     """
 
     name: str
@@ -211,6 +216,7 @@ class Preset:
     reading: Reading = "ours"
     truths: TruthSource = "hypotheses"
     reproduce: tuple[str, ...] = SCALES
+    truth_weights: tuple[tuple[float, ...], ...] = ()
 
     def __post_init__(self) -> None:
         if self.truths not in get_args(TruthSource):
@@ -218,6 +224,22 @@ class Preset:
                 f"preset {self.name!r}: truths must be 'hypotheses', 'sphere' or 'cone', "
                 f"got {self.truths!r}."
             )
+        if not self.truth_weights:
+            return
+        if self.truths != "hypotheses":
+            raise ValueError(
+                f"preset {self.name!r}: truth_weights picks hypotheses of the grid; it needs "
+                f"truths='hypotheses', not {self.truths!r}."
+            )
+        for weights in self.truth_weights:
+            if not any(w != 0 for w in weights):
+                raise ValueError(f"preset {self.name!r}: a truth's weights are all zero.")
+        for name, sizes in self.scales.items():
+            if sizes.num_truths != len(self.truth_weights):
+                raise ValueError(
+                    f"preset {self.name!r}: scale {name!r} asks for {sizes.num_truths} ground "
+                    f"truths but truth_weights gives {len(self.truth_weights)}; make them equal."
+                )
 
     def scale(self, scale: str) -> Scale:
         """The sizes at ``scale``.
@@ -280,6 +302,14 @@ SKIP_LAPSE = 1e-6
 epsilon_m = 0.06 against the users' 0.066, every hypothesis can contradict a skip (a quick-scale
 run did, and eq. 8's exact indicator leaves no belief); each contradiction still costs a
 hypothesis a factor of a million."""
+
+
+AUTHORS_TRUTH_704 = (0.75, -0.5, 0.5, -0.75, -1.0, 0.5, -0.5)
+"""Row 704 of the authors' ``weights2000.npy`` (raw grid weights: lanes, fences, road, cars,
+speed, rightlane, reverse), one of their 20 hard-coded ground truths and the one truth of a
+100-run execution of their noisy and skip scripts (``docs/authors-code.md``). Our grid is
+another draw of 2000 plausible grid points and does not hold this one: preset
+``skip_factorial_704`` runs at the hypothesis nearest to it (cosine 0.992 on the paper's domain)."""
 
 
 def _skip_factorial(beta_c: float, beta_f: float) -> tuple[Arm, ...]:
@@ -375,11 +405,14 @@ def _presets() -> dict[str, Preset]:
             "skip",
             f"'I don't know' (Figs. 6-7): noisy users (beta_c = {beta_c2:g}, beta_f = {beta_f:g}) "
             f"who never skip, who skip with epsilon_s = {PILOT_EPSILON:g}, and the same with a "
-            "learner that models skipping (epsilon_m = epsilon_s, skip-aware objective eq. 10).",
+            "learner that models skipping (epsilon_m = epsilon_s, skip-aware objective eq. 10); "
+            f"comparison-only queries (beta_c = {beta_c1:g}) for reference.",
             (
                 _same("no-skip", noisy_r),
                 Arm("skip-allowed", skipping, noisy_r),
                 Arm("skip-modeled", skipping, skipping, "skip_volume_removal"),
+                # the paper's "comparable with the case when no feature query is made"
+                _same("comparison", noisy_c),
             ),
             {"quick": Scale(6, 4, 30), "paper": Scale(20, 25, 40)},
         ),
@@ -395,6 +428,16 @@ def _presets() -> dict[str, Preset]:
             # likelihood the belief concentrates without exact zeros, and every step of a
             # 100-run task re-scores near-ties in float64 (over 5 minutes a task).
             {"quick": Scale(6, 4, 30), "paper": Scale(20, 5, 40)},
+        ),
+        Preset(
+            "skip_factorial_704",
+            "The skip factorial in the authors' design for their skip figures: one ground "
+            "truth (the hypothesis nearest to their weights row 704), 100 repetitions, judged "
+            "with the run as the unit (a claim about this truth alone).",
+            _skip_factorial(beta_c2, beta_f),
+            {"quick": Scale(1, 20, 30), "paper": Scale(1, 100, 40)},
+            reproduce=("paper",),
+            truth_weights=(AUTHORS_TRUTH_704,),
         ),
         Preset(
             "beta_online",

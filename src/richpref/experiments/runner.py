@@ -181,6 +181,36 @@ def hypothesis_signs(hypotheses: np.ndarray) -> np.ndarray:
     return positive.astype(int) - negative.astype(int)
 
 
+def nearest_hypotheses(
+    hypotheses: np.ndarray, weights: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each weight vector's nearest hypothesis in direction (largest cosine).
+
+    Args:
+        hypotheses: ``(H, d)`` unit-norm hypotheses.
+        weights: ``(K, d)`` weight vectors of any nonzero norm.
+
+    Returns:
+        ``(indices, cosines)``, both ``(K,)``: the chosen hypotheses (the first on a tie) and
+        their cosines with the weights (1 when a hypothesis has the weights' direction).
+
+    Raises:
+        ValueError: on a dimension mismatch or a zero weight vector.
+    """
+    hypotheses, weights = np.asarray(hypotheses, float), np.atleast_2d(np.asarray(weights, float))
+    if weights.shape[1] != hypotheses.shape[1]:
+        raise ValueError(
+            f"truth weights have {weights.shape[1]} entries; the domain's hypotheses have "
+            f"{hypotheses.shape[1]}."
+        )
+    norms = np.linalg.norm(weights, axis=1)
+    if not np.all(norms > 0):
+        raise ValueError("a truth's weights are all zero; it has no direction.")
+    cosines = (weights / norms[:, None]) @ hypotheses.T
+    indices = cosines.argmax(axis=1)
+    return indices, cosines[np.arange(len(indices)), indices]
+
+
 def task_truths(task: Task, hypotheses: np.ndarray) -> np.ndarray:
     """The ground truths of a task's runs, ``(num_runs, d)`` (see :attr:`Task.truth_source`)."""
     truths = np.asarray(task.truths, dtype=np.int64)
@@ -350,9 +380,9 @@ def _table(task: Task, domain, measures, queries, choices, features) -> pd.DataF
         table[name] = value
     if task.domain is not None:
         table["domain"] = task.domain
-    if task.truth_source == "hypotheses":
+    if task.truth_source == "hypotheses":  # -1: a hypothesis that is not one of the domain's truths
         ranks = {int(t): i for i, t in enumerate(domain.truths)}
-        table["truth_rank"] = table["truth"].map(ranks)
+        table["truth_rank"] = table["truth"].map(ranks).fillna(-1).astype(int)
     else:
         table["truth_rank"] = table["truth"]
         table["truth_source"] = task.truth_source
@@ -442,7 +472,8 @@ def make_tasks(
     Args:
         preset: a :class:`~richpref.experiments.presets.Preset`.
         scale: a :class:`~richpref.experiments.presets.Scale`.
-        domain: the loaded domain (its first ``scale.num_truths`` truths are used).
+        domain: the loaded domain (its first ``scale.num_truths`` truths are used, or the
+            hypotheses nearest to the preset's ``truth_weights``).
         artifact_dir: where workers load the domain from.
         runs_per_task: batch size of a task.
         draw: the domain draw the tasks run on (:attr:`Task.domain`), ``None`` for a preset
@@ -452,7 +483,8 @@ def make_tasks(
         ValueError: if the scale asks for more truths or queries than the domain has.
     """
     sphere = preset.truths != "hypotheses"
-    if not sphere and scale.num_truths > domain.truths.size:
+    given = bool(preset.truth_weights)
+    if not sphere and not given and scale.num_truths > domain.truths.size:
         raise ValueError(
             f"the scale asks for {scale.num_truths} ground truths; the domain has "
             f"{domain.truths.size}."
@@ -462,7 +494,10 @@ def make_tasks(
             f"the scale asks for {scale.num_queries} queries per run; the pool has only "
             f"{domain.delta_phi.shape[0]}."
         )
-    ids = np.arange(scale.num_truths) if sphere else domain.truths[: scale.num_truths]
+    if given:
+        ids, _ = nearest_hypotheses(domain.hypotheses, np.asarray(preset.truth_weights))
+    else:
+        ids = np.arange(scale.num_truths) if sphere else domain.truths[: scale.num_truths]
     runs = [(int(t), s) for t in ids for s in range(scale.seeds_per_truth)]
     hashed = domain_hash(domain)
     tasks = []

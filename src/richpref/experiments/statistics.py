@@ -21,7 +21,10 @@ over truths, reported as ``F(1, T - 1) = t^2``. In a balanced design it equals
 :func:`rm_anova`'s arm effect. Results of several domain draws (a ``domain`` column) make the
 domain the unit instead: each domain's mean of its truths' differences, a one-sample t-test
 over domains with ``K - 1`` degrees of freedom (the exact test of the mean effect in a
-balanced design with domains and truths within them as random levels).
+balanced design with domains and truths within them as random levels). A preset on one
+ground truth (the authors' design for their skip figures: 100 runs of one truth) has nothing
+to replicate but its runs: the unit is then the run, each arm's runs paired by seed (they are
+independent draws, so the pairing is only an order), and a verdict is about that truth alone.
 """
 
 from __future__ import annotations
@@ -45,7 +48,8 @@ class Comparison:
 
     The fields up to ``p_runs`` are the paper-style mixed model (``effect`` … ``p``), the
     repeated-measures ANOVA (``anova_*``) and the per-run model (``*_runs``). The judge's test
-    (:func:`truth_test`) follows: ``unit`` (``"truth"``, or ``"domain"`` with several draws),
+    (:func:`truth_test`) follows: ``unit`` (``"truth"``; ``"domain"`` with several draws;
+    ``"run"`` with one truth),
     ``units``, ``effect_units`` (mean of b - a over units), ``F_units``, ``df_units``,
     ``p_units``, ``wins_units`` / ``below_units`` (units where b's mean is above / below
     a's; ties count in neither), ``mde_units`` (the effect
@@ -243,9 +247,11 @@ def rm_anova(table: pd.DataFrame, measure: str, arm_a: str, arm_b: str) -> dict:
     }
 
 
-UNITS = ("truth", "domain")
-"""The independent units of :func:`truth_test`: ground truths, or domain draws when the results
-hold several (a ``domain`` column)."""
+UNITS = ("truth", "domain", "run")
+"""The independent units of :func:`truth_test`: ground truths, domain draws when the results
+hold several (a ``domain`` column), or runs when they hold one truth of one domain."""
+UNIT_PLURALS = {"truth": "truths", "domain": "domains", "run": "runs"}
+"""How tables and verdicts name a number of units (``5/20 truths``)."""
 
 
 def unit_differences(
@@ -271,6 +277,34 @@ def unit_differences(
     if "domain" not in data:
         data = data.assign(domain=0)
     means = data.groupby(["domain", "truth", "arm"])[measure].mean().unstack("arm")
+    means = means.dropna().rename(columns={arm_a: "a", arm_b: "b"})[["a", "b"]]
+    means["difference"] = means["b"] - means["a"]
+    return means.reset_index()
+
+
+def run_differences(
+    table: pd.DataFrame, measure: str, arm_a: str, arm_b: str, at: str = "curve average"
+) -> pd.DataFrame:
+    """Per seed (within its domain and truth), arm b's run mean minus arm a's.
+
+    Args:
+        table: one preset's results.
+        measure: the measure.
+        arm_a: the reference arm.
+        arm_b: the arm the claim is about.
+        at: ``"curve average"`` (each run's mean over every query count) or ``"final"``
+            (its value at the last query count).
+
+    Returns:
+        One row per (domain, truth, seed) both arms ran: columns ``domain``, ``truth``,
+        ``seed``, ``a``, ``b`` and ``difference`` (``b - a``).
+    """
+    data = _pair(table, arm_a, arm_b)
+    if at == "final":
+        data = data[data["step"] == data["step"].max()]
+    if "domain" not in data:
+        data = data.assign(domain=0)
+    means = data.groupby(["domain", "truth", "seed", "arm"])[measure].mean().unstack("arm")
     means = means.dropna().rename(columns={arm_a: "a", arm_b: "b"})[["a", "b"]]
     means["difference"] = means["b"] - means["a"]
     return means.reset_index()
@@ -313,7 +347,8 @@ def truth_test(
 
     With one domain, the paired t-test over truths of their per-truth means; with several
     (a ``domain`` column), the one-sample t-test over domains of each domain's mean
-    difference over its truths (see the module docstring).
+    difference over its truths; with one domain and one truth, the paired t-test over runs
+    matched by seed (see the module docstring).
 
     Args:
         table: one preset's results.
@@ -324,17 +359,19 @@ def truth_test(
         alpha: the level at which ``mde`` (the detectable effect) is computed.
 
     Returns:
-        ``unit`` (``"truth"`` or ``"domain"``), ``units`` (their number), ``effect`` (mean
-        of b - a), ``F`` = t^2, ``df`` = units - 1, ``p`` (two-sided; NaN without spread or
-        with fewer than two units), ``wins`` / ``below`` (units where b's mean is above /
-        below a's), ``mde``,
-        ``truths`` and ``domains``.
+        ``unit`` (``"truth"``, ``"domain"`` or ``"run"``), ``units`` (their number),
+        ``effect`` (mean of b - a), ``F`` = t^2, ``df`` = units - 1, ``p`` (two-sided; NaN
+        without spread or with fewer than two units), ``wins`` / ``below`` (units where b's
+        mean is above / below a's), ``mde``, ``truths`` and ``domains``.
     """
     diffs = unit_differences(table, measure, arm_a, arm_b, at)
     domains = int(diffs["domain"].nunique())
     if domains > 1:
         unit = "domain"
         values = diffs.groupby("domain")["difference"].mean().to_numpy()
+    elif len(diffs) == 1:
+        unit = "run"
+        values = run_differences(table, measure, arm_a, arm_b, at)["difference"].to_numpy()
     else:
         unit = "truth"
         values = diffs["difference"].to_numpy()
@@ -462,6 +499,10 @@ def default_pairs(arms: list[str]) -> list[tuple[str, str]]:
         ("rich-information_gain", "rich"),
         ("rich", "rich-disagreement"),
         ("no-skip", "skip-allowed"),
+        ("comparison", "no-skip"),
+        ("comparison", "skip-modeled"),
+        ("rich-betaf_s=2.5", "rich-betaf_s=1"),
+        ("rich-betaf_s=2.5", "rich-betaf_s=0.5"),
         ("skip-allowed", "skip-modeled"),
         ("skip-allowed", "skip-modeled-eq10"),
         ("comparison", "rich-oracle"),
@@ -557,10 +598,10 @@ def to_markdown(stats: pd.DataFrame, note: bool = True) -> str:
 
 
 def unit_text(row) -> str:
-    """The truth-level (or domain-level) test of a stats row, e.g. ``F(1,19) = 13.10, p < .01``."""
+    """The judge's test of a stats row (truths, domains or runs): ``F(1,19) = 13.10, p < .01``."""
     if not np.isfinite(getattr(row, "p_units", math.nan)):
         return "n/a"
-    unit = "domains" if row.unit == "domain" else "truths"
+    unit = UNIT_PLURALS.get(row.unit, "truths")
     return (
         f"F(1,{row.df_units}) = {row.F_units:.2f}, p {format_p(row.p_units)} "
         f"({row.wins_units}/{row.units} {unit} b > a, {row.below_units} b < a)"
@@ -569,7 +610,7 @@ def unit_text(row) -> str:
 
 _TEST = re.compile(
     r"F\((\d+),(\d+)\) = ([\w.]+), p (.+?)"
-    r"(?: \((\d+)/(\d+) (truths|domains) b > a(?:, (\d+) b < a)?\))?"
+    r"(?: \((\d+)/(\d+) (truths|domains|runs) b > a(?:, (\d+) b < a)?\))?"
 )
 
 
@@ -638,7 +679,8 @@ def from_markdown(text: str) -> pd.DataFrame:
             p = _p_from(f, df, match.group(4))
             wins = int(match.group(5)) if match.group(5) else -1
             below = int(match.group(8)) if match.group(8) else -1
-            kind = "domain" if match.group(7) == "domains" else "truth"
+            plurals = {plural: unit for unit, plural in UNIT_PLURALS.items()}
+            kind = plurals.get(match.group(7), "truth")
         else:
             df, f, p, wins, below, kind = 0, math.nan, math.nan, -1, -1, "truth"
         row |= {

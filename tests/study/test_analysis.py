@@ -310,3 +310,22 @@ def test_the_analysis_imports_neither_the_service_nor_the_database():
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "[]"
+
+
+def test_the_papers_likert_test_counts_every_rating_pair():
+    """Beside the judge: the paper's F(1, 175) is a paired test over every rating pair."""
+    rng = np.random.default_rng(1)
+    ratings = {
+        f"P{i}": [(int(rng.integers(3, 8)), int(rng.integers(1, 6))) for _ in range(5)]
+        for i in range(6)
+    }
+    table = analysis.likert_anova(_validation(ratings, {p: ["rich"] * 5 for p in ratings}))
+    for q, row in zip(range(1, 5), table.itertuples(), strict=True):
+        rich = [r + (q % 2) for pairs in ratings.values() for r, _ in pairs]
+        comparison = [c for pairs in ratings.values() for _, c in pairs]
+        t, p = stats.ttest_rel(rich, comparison)
+        assert row.F_ratings == pytest.approx(t**2, rel=1e-9)
+        assert row.p_ratings == pytest.approx(p, rel=1e-7)
+        assert row.df_ratings == 6 * 5 - 1
+    one = analysis.likert_anova(_validation({"P": [(5, 3)]}, {"P": ["rich"]}))
+    assert math.isnan(one["F_ratings"].iloc[0])

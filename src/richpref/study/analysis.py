@@ -8,7 +8,9 @@
   ratings are averaged over their validation situations first, so the test has
   ``(1, n - 1)`` degrees of freedom for ``n`` participants. (The paper reports F(1, 175),
   which treats every rating as an independent observation; that pseudo-replication
-  overstates the evidence, so we do not copy it. The per-rating means are reported too.)
+  overstates the evidence, so it does not decide. It is reported beside the participant-level
+  test, labelled as the paper's: the paired t-test over every (participant, situation) pair
+  of ratings, ``F(1, pairs - 1) = t^2``. The per-rating means are reported too.)
 * **Validation choices**: the share of situations in which the rich method's trajectory was
   chosen, overall and per participant, with a two-sided sign test of the per-participant
   majority against one half.
@@ -217,7 +219,9 @@ def likert_anova(validation: pd.DataFrame) -> pd.DataFrame:
 
     Returns:
         One row per item, with ``F``, ``df_num``, ``df_den``, ``p`` (NaN with fewer than two
-        complete participants or no variance) and the per-rating means of each method.
+        complete participants or no variance), the per-rating means of each method, and the
+        paper's test with every rating pair as a unit: ``F_ratings``, ``df_ratings`` (pairs
+        - 1) and ``p_ratings`` (NaN with fewer than two pairs or no variance).
     """
     answered = validation.dropna(subset=["chosen"])
     rows = []
@@ -246,6 +250,17 @@ def likert_anova(validation: pd.DataFrame) -> pd.DataFrame:
             "df_den": np.nan,
             "p": np.nan,
         }
+        pairs = (
+            answered[f"rich_q{k}"].astype(float) - answered[f"comparison_q{k}"].astype(float)
+        ).dropna()
+        row |= {"F_ratings": np.nan, "df_ratings": np.nan, "p_ratings": np.nan}
+        if len(pairs) >= 2 and pairs.std() > 0:
+            paired = stats.ttest_1samp(pairs, 0.0)
+            row |= {
+                "F_ratings": float(paired.statistic**2),
+                "df_ratings": float(len(pairs) - 1),
+                "p_ratings": float(paired.pvalue),
+            }
         per_person = long.groupby(["participant", "method"], as_index=False)["rating"].mean()
         differences = per_person.pivot(index="participant", columns="method", values="rating")
         if len(differences) >= 2 and (differences["rich"] - differences["comparison"]).std() > 0:
@@ -538,18 +553,28 @@ def to_markdown(analysis: StudyAnalysis) -> str:
     lines += [
         "## Validation ratings (Table 1): repeated-measures ANOVA, method within subjects",
         "",
-        "Ratings are averaged per participant and method before the test (df = 1, n - 1).",
+        "Ratings are averaged per participant and method before the test (df = 1, n - 1): "
+        "the participant is the unit. The paper's test, beside it, counts every rating pair "
+        "as a unit (its F(1,175)); a participant's ratings are not independent, so it "
+        "overstates the evidence and does not decide.",
         "",
-        "| item | statement | mean rich | mean comparison | F | df | p |",
-        "|---|---|---|---|---|---|---|",
+        "| item | statement | mean rich | mean comparison | F | df | p | "
+        "the paper's test (every rating pair) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in analysis.likert.itertuples():
         df = "n/a" if np.isnan(r.F) else f"{r.df_num:.0f}, {r.df_den:.0f}"
         f_value = "n/a" if np.isnan(r.F) else f"{r.F:.2f}"
         p = "n/a" if np.isnan(r.p) else format_p(r.p)
+        f_ratings = getattr(r, "F_ratings", np.nan)
+        papers = (
+            "n/a"
+            if np.isnan(f_ratings)
+            else f"F(1,{r.df_ratings:.0f}) = {f_ratings:.2f}, p {format_p(r.p_ratings)}"
+        )
         lines.append(
             f"| {r.item} | {r.text} | {r.mean_rich:.2f} | {r.mean_comparison:.2f} | "
-            f"{f_value} | {df} | {p} |"
+            f"{f_value} | {df} | {p} | {papers} |"
         )
     s = analysis.choice_summary
     p = "n/a" if np.isnan(s["sign_test_p"]) else format_p(s["sign_test_p"])

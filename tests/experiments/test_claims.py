@@ -408,9 +408,9 @@ def _equivalence_stats(claim, effect, f_value, gain, units=20):
 @pytest.mark.parametrize(
     ("effect", "f_value", "gain", "expected"),
     [
-        (0.01, 1.0, 0.2, "yes"),  # se 0.01: interval about [-0.007, 0.027], margin 0.1
-        (-0.02, 0.04, 0.2, "partly"),  # se 0.1: the estimate inside, the interval not
-        (0.12, 30.0, 0.2, "no"),  # past the margin, however precisely
+        (0.01, 1.0, 1.0, "yes"),  # se 0.01: interval about [-0.007, 0.027], margin 0.1
+        (-0.02, 0.04, 1.0, "partly"),  # se 0.1: the estimate inside, the interval not
+        (0.12, 30.0, 1.0, "no"),  # past the margin, however precisely
         (0.01, 1.0, 0.0, "no"),  # no gain: no margin to be inside
     ],
 )
@@ -426,3 +426,28 @@ def test_equivalence_verdicts(effect, f_value, gain, expected):
     stats = _equivalence_stats(claim, effect, f_value, gain)
     alone = stats[stats.arm_b != "no-skip"]
     assert claims.judge(claim, alone, NO_CURVES).reproduces == "not run"
+
+
+@pytest.mark.parametrize(
+    ("effects", "reading"),
+    [
+        ((0.10, 0.11, 0.10), "holds across domains"),
+        ((0.30, 0.05, 0.15), "holds on each draw alone (d0, d1, d2)"),
+        ((0.20, 0.0, 0.0), "holds on some domains (d0)"),
+        ((0.0, 0.0, 0.0), "no effect shown"),
+    ],
+)
+def test_per_domain_readings(effects, reading):
+    from .test_statistics import truth_interaction_runs
+
+    claim = dataclasses.replace(BY_ID["noisy-close_mass"], alpha=0.05)
+    results = pd.concat(
+        [
+            truth_interaction_runs(effect=e, interaction_sd=0.005, seed=40 + k).assign(domain=k)
+            for k, e in enumerate(effects)
+        ],
+        ignore_index=True,
+    )
+    across, cells = claims.per_domain(claim, results)
+    assert across.startswith(reading)
+    assert cells.count("d") >= 3 and "effects' sd over draws" in cells

@@ -19,8 +19,10 @@ The judging rules:
   the per-run model are shown beside it, labelled as such; they never decide.
 * ``equivalent`` (two arms a, b; the paper's "does not decrease significantly", "is
   comparable with"): two one-sided tests at the truth level (TOST). The margin is a declared
-  fraction (``margin_fraction``, one half) of what feature answers gain in the same preset,
-  the truth-level mean difference of ``margin_arms`` (say comparison-only to rich); the 90 %
+  fraction (``margin_fraction``: a tenth, the tolerance ``between`` gives a sweep's ends) of a
+  reference range in the same preset, the truth-level mean difference of ``margin_arms``
+  (comparison-only to oracle rich queries for the beta_f sweep; comparison-only to rich
+  queries users answer in full for the skip claim); the 90 %
   interval of b - a (alpha = .05 each side) inside (-margin, +margin): **yes**; the estimate
   inside but not its interval: **partly** (insufficient evidence); the estimate at or past
   the margin: **no**. A non-significant difference is never read as equivalence.
@@ -108,8 +110,8 @@ class PaperClaim:
             users skipped no feature answer (the arms then differ in nothing that happened).
         alpha_source: Where ``alpha`` comes from (the paper's reported level by default).
         margin_arms: For ``equivalent``: ``(c, d)`` of the same preset whose truth-level mean
-            difference (d - c) is the gain the margin is a fraction of.
-        margin_fraction: For ``equivalent``: the margin as a fraction of that gain.
+            difference (d - c) is the reference range the margin is a fraction of.
+        margin_fraction: For ``equivalent``: the margin as a fraction of that range.
     """
 
     id: str
@@ -128,7 +130,7 @@ class PaperClaim:
     needs_skips: bool = False
     alpha_source: str = "the paper's reported level"
     margin_arms: tuple[str, str] | None = None
-    margin_fraction: float = 0.5
+    margin_fraction: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -428,9 +430,9 @@ CLAIMS: tuple[PaperClaim, ...] = (
         PaperClaim(
             f"sweep-lower-betaf-{low}",
             "Fig. 5: rich-query performance does not decrease significantly when the users' "
-            f"beta_f is {low} rather than the model's {NOISY_BETA_F:g} (equivalent within half "
-            "of what feature answers gain over comparison-only queries at beta_f = "
-            f"{NOISY_BETA_F:g}).",
+            f"beta_f is {low} rather than the model's {NOISY_BETA_F:g} (equivalent within a "
+            "tenth of the range from comparison-only to oracle rich queries that the sweep "
+            "interpolates over).",
             "'The algorithm performance does not decrease significantly with lower values of "
             "beta_f' (no test given)",
             "beta_sweep",
@@ -439,14 +441,14 @@ CLAIMS: tuple[PaperClaim, ...] = (
             "equivalent",
             0.05,
             alpha_source="conventional (the paper gives no test)",
-            margin_arms=("comparison", "rich-betaf_s=2.5"),
+            margin_arms=("comparison", "rich-oracle"),
         )
         for low in ("1", "0.5")
     ),
     PaperClaim(
         "skip-modeled-like-comparison",
         "With the skip modelled (eq. 10), rich-query performance is comparable with "
-        "comparison-only queries (equivalent within half of what feature answers gain when "
+        "comparison-only queries (equivalent within a tenth of what feature answers gain when "
         "users never skip).",
         "'This performance is comparable with the case when no feature query is made' "
         "(no test given)",
@@ -699,6 +701,8 @@ def _combine(verdicts: list[str]) -> str:
 
 def _paper_test_text(row) -> str:
     """The paper's test (and the per-run model) of a stats row, labelled as not the judge."""
+    if not np.isfinite(getattr(row, "F", math.nan)):  # one ground truth: nothing to fit
+        return "the paper's test (mixed model over rows): n/a (needs two ground truths)"
     text = (
         f"the paper's test (mixed model over rows): F(1,{row.df2}) = {row.F:.2f}, "
         f"p {format_p(row.p)}"
@@ -827,7 +831,7 @@ def _equivalence(claim: PaperClaim, stats: pd.DataFrame, measure: str) -> tuple[
     text = (
         f"{means}; judge (equivalence, two one-sided tests over {units} truths): {b} - {a} = "
         f"{effect:.4g}, {100 * (1 - 2 * claim.alpha):g} % interval [{lo:.4g}, {hi:.4g}] "
-        f"against the margin +-{margin:.4g} ({claim.margin_fraction:g} x the gain {high} - "
+        f"against the margin +-{margin:.4g} ({claim.margin_fraction:g} x the range {high} - "
         f"{low} = {gain:.4g}); the difference test: F(1,{max(units - 1, 0)}) = {f_value:.2f}, "
         f"p {format_p(p)}; {_paper_test_text(row)}"
     )
@@ -974,7 +978,8 @@ def per_domain(claim: PaperClaim, results: pd.DataFrame) -> tuple[str, str]:
 
     Each draw is judged alone by the truth-level test at the claim's alpha (yes, partly,
     no); the claim holds *across* domains when the judge over draws (the claim's verdict)
-    says yes, and *on some* when only some draws' own tests do.
+    says yes, *on each draw alone* when every draw's own test does but the few draws do not
+    decide the mean effect over draws, and *on some* when only some draws' own tests do.
 
     Returns:
         Two empty strings for a claim on one domain (or not run).
@@ -1005,6 +1010,11 @@ def per_domain(claim: PaperClaim, results: pd.DataFrame) -> tuple[str, str]:
     right = sign * across["effect"] > 0
     if right and np.isfinite(across["p"]) and across["p"] < claim.alpha:
         reading = "holds across domains"
+    elif len(holding) == len(effects) > 1:
+        reading = (
+            f"holds on each draw alone ({', '.join(holding)}); {len(effects)} draws do not "
+            "decide the mean effect over draws"
+        )
     elif holding:
         reading = f"holds on some domains ({', '.join(holding)})"
     else:

@@ -253,9 +253,12 @@ _AUTHORS_CLAIMS: tuple[PaperClaim, ...] = (
             _direction(measure),
             1e-4,
             paper_values=(("F at least", 335.0), ("df2", 1e5)),
-            # Rich volume removal asks noise-dominated queries here too.
-            cause="method property",
-            shown_by=_AUTHORS_NOISY,
+            # As cirlf_eps.py runs it (the skip-aware objective, epsilon = 0.06) rich queries
+            # win on P(theta_GT) on 20/20 truths but not on the other measures, while rich
+            # queries chosen by information gain in the same domain win on all four: the
+            # objective, not the feature answers, is what limits them.
+            cause=None if measure == "p_truth" else "method property",
+            shown_by=None if measure == "p_truth" else _AUTHORS_NOISY,
         )
         for measure in _WORDS
     ),

@@ -7,6 +7,8 @@ the importing layer may use (:data:`LAYERS`). ``paths`` (the output-path checks)
 bottom beside ``paper``, for every layer but the learning core, which does no I/O. ``authors``
 (the authors' code's constants, for reproducing their reading) sits there too, for the domain
 and everything above it: the learning core implements the paper's equations, not their code.
+``errors`` (the one error root, :class:`richpref.errors.RichprefError`, and every error under
+it) is a bottom layer for every layer.
 ``resources`` (how much memory a selection table may take) is a bottom layer for every layer,
 the learning core included: it reads the machine, so the core need not import ``os``.
 ``domains`` (the domain protocol, the generic builder, the Gymnasium adapter) sits between the
@@ -23,14 +25,16 @@ PACKAGE = pathlib.Path(__file__).resolve().parents[1] / "src" / "richpref"
 LAYERS = {
     "__init__": set(),  # richpref/__init__.py runs before every module: it imports none
     "paper": set(),  # the paper's constants, for every layer
-    "paths": set(),  # checks of output paths: I/O, so not for the learning core
+    "paths": {"errors"},  # checks of output paths: I/O, so not for the learning core
     "authors": set(),  # the authors' code's constants, for their reading
     "resources": set(),  # the memory the machine has to spare, for every layer
-    "learning": {"paper", "resources"},
-    "toy": {"paper", "resources", "learning"},
-    "domains": {"paper", "resources", "paths", "learning"},  # the protocol, generic builder
-    "driving": {"paper", "resources", "authors", "paths", "learning", "domains"},
+    "errors": set(),  # the one error root and every error under it, for every layer
+    "learning": {"paper", "resources", "errors"},
+    "toy": {"errors", "paper", "resources", "learning"},
+    "domains": {"errors", "paper", "resources", "paths", "learning"},  # protocol, generic build
+    "driving": {"errors", "paper", "resources", "authors", "paths", "learning", "domains"},
     "experiments": {
+        "errors",
         "paper",
         "resources",
         "authors",
@@ -41,6 +45,7 @@ LAYERS = {
         "driving",
     },
     "study": {
+        "errors",
         "paper",
         "resources",
         "authors",
@@ -52,6 +57,7 @@ LAYERS = {
         "experiments",
     },
     "cli": {
+        "errors",
         "paper",
         "resources",
         "authors",

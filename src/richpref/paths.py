@@ -14,9 +14,9 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from richpref.errors import OutputPathError
 
-class OutputPathError(ValueError):
-    """An output path that cannot be written."""
+# OutputPathError: defined in richpref.errors (the one error root), re-exported here.
 
 
 def check_file_folder(path: str | os.PathLike) -> Path:

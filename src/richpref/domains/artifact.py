@@ -32,6 +32,7 @@ from richpref.domains.build import (
     build_feature_domain,
 )
 from richpref.domains.gymnasium_source import GymnasiumSource, load_feature_set
+from richpref.errors import DomainArtifactError
 from richpref.paths import atomic_directory
 
 FORMAT_VERSION = 1
@@ -57,8 +58,7 @@ ARRAY_NAMES = (
 )
 
 
-class DomainArtifactError(ValueError):
-    """A missing, corrupt or mismatched domain artifact, or a source that cannot be saved."""
+# DomainArtifactError: defined in richpref.errors (the one error root), re-exported here.
 
 
 def _code_hash(function) -> str | None:

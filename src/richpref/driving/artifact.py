@@ -30,6 +30,7 @@ from richpref.driving.pool import (
     build_domain,
 )
 from richpref.driving.scenarios import Environments
+from richpref.errors import ArtifactError
 from richpref.paths import atomic_directory
 
 FORMAT_VERSION = 2
@@ -39,8 +40,7 @@ ARRAYS = "arrays.npz"
 _HASHED_NAME = re.compile(r"driving-[0-9a-f]{16}")
 
 
-class ArtifactError(ValueError):
-    """A missing, corrupt or mismatched artifact."""
+# ArtifactError: defined in richpref.errors (the one error root), re-exported here.
 
 
 def config_to_dict(config: DomainConfig) -> dict:

@@ -24,6 +24,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
+from richpref.errors import TaskFailedError
 from richpref.experiments.runner import Task, execute
 from richpref.experiments.storage import ResultStore
 
@@ -122,8 +123,7 @@ def run_tasks(
     )
 
 
-class TaskFailedError(RuntimeError):
-    """Some tasks failed; every other task's results were stored."""
+# TaskFailedError: defined in richpref.errors (the one error root), re-exported here.
 
 
 def _collect(completed, futures: dict, stored) -> None:

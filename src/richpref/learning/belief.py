@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from richpref.errors import ImpossibleObservationError
 from richpref.learning._math import logsumexp
 from richpref.learning._validation import check_indices
 from richpref.learning.observation import (
@@ -20,9 +21,7 @@ from richpref.learning.observation import (
     observation_log_likelihood,
 )
 
-
-class ImpossibleObservationError(ValueError):
-    """Raised when an answer has zero likelihood under every hypothesis still in the belief."""
+# ImpossibleObservationError: defined in richpref.errors (the one error root), re-exported here.
 
 
 def uniform(num_hypotheses: int, num_runs: int | None = None) -> np.ndarray:

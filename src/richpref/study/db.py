@@ -21,6 +21,7 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.exc import ArgumentError
 from sqlalchemy.orm import Session, sessionmaker
 
+from richpref.errors import DatabaseError
 from richpref.paths import OutputPathError, check_file_folder
 
 MIGRATIONS = Path(__file__).parent / "migrations"
@@ -28,8 +29,7 @@ MIGRATION_LOCK = 0x72696368
 """The PostgreSQL advisory lock key that serialises migrations ("rich")."""
 
 
-class DatabaseError(ValueError):
-    """A database URL that cannot be used, or a database this version cannot serve."""
+# DatabaseError: defined in richpref.errors (the one error root), re-exported here.
 
 
 def database_url(target: str) -> str:

@@ -154,3 +154,16 @@ def test_a_bad_synthesised_file_is_one_line(small_artifact, synthesised_file, tm
         ["render", str(small_artifact), "--synthesised", str(tmp_path / "no.json"), "--out", out],
     )
     one_line_error(result, "--synthesised", "no.json")
+
+
+def test_the_commands_read_the_registry():
+    from richpref.cli import _synthesis_objectives
+    from richpref.learning import ACQUISITIONS, ObservationModel
+    from richpref.study.commands import OBJECTIVES
+
+    assert OBJECTIVES == tuple(ACQUISITIONS)
+    rich = ObservationModel("rich", beta_c=5.65, beta_f=2.5)
+    assert _synthesis_objectives(rich) == ("volume_removal", "information_gain", "disagreement")
+    skipping = ObservationModel("rich", beta_c=5.65, beta_f=2.5, epsilon=0.066)
+    assert "skip_volume_removal" in _synthesis_objectives(skipping)
+    assert "random" not in _synthesis_objectives(skipping)

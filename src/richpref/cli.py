@@ -509,6 +509,25 @@ def _read_answers(path: Path, domain, model):
     return tuple(np.array([row[i] for row in rows], dtype=np.int64) for i in range(3))
 
 
+def _synthesis_objectives(model) -> tuple[str, ...]:
+    """The registry's objectives a query can be synthesised for under ``model``.
+
+    Those with scores to ascend that can use the model (eq. 10's need an epsilon, which this
+    command's model has not).
+    """
+    from richpref.learning import ACQUISITIONS
+
+    usable = []
+    for name, cls in ACQUISITIONS.items():
+        try:
+            cls().check(model)
+        except ValueError:
+            continue
+        if cls.uses_scores:
+            usable.append(name)
+    return tuple(usable)
+
+
 @app.command()
 def synthesize(
     artifact: Path = typer.Argument(..., help="An artifact directory (see `richpref pool build`)."),
@@ -552,8 +571,7 @@ def synthesize(
     from richpref.learning.observation import ObservationModel
 
     _check_choice(query_type, ("rich", "comparison"), "--query-type")
-    acquisitions = ("information_gain", "volume_removal", "disagreement")
-    _check_choice(acquisition, acquisitions, "--acquisition")
+
     if beta_c is None:
         rich = query_type == "rich"
         beta_c = paper.PILOT_BETA_C_RICH if rich else paper.PILOT_BETA_C_COMPARISON
@@ -564,6 +582,7 @@ def synthesize(
         model = ObservationModel(query_type, beta_c=beta_c, beta_f=beta_f)
     except ValueError as error:
         _fail(error)
+    _check_choice(acquisition, _synthesis_objectives(model), "--acquisition")
     try:
         domain = load(artifact)
     except ArtifactError as error:

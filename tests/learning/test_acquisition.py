@@ -377,3 +377,13 @@ def test_jax_objective_gradient_matches_finite_differences(name, model_name):
         up = score_queries(name, model, problem.hypotheses, problem.delta_phi + e, problem.belief)
         down = score_queries(name, model, problem.hypotheses, problem.delta_phi - e, problem.belief)
         np.testing.assert_allclose(gradient[:, i], (up - down) / (2 * step), rtol=1e-5, atol=1e-8)
+
+
+def test_the_names_literal_is_the_registry():
+    """AcquisitionName (for type checkers) and ACQUISITIONS (at run time) list the same names."""
+    from typing import get_args
+
+    from richpref.learning import ACQUISITIONS, AcquisitionName
+
+    assert get_args(AcquisitionName) == tuple(ACQUISITIONS)
+    assert all(cls.name == name for name, cls in ACQUISITIONS.items())

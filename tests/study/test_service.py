@@ -316,6 +316,10 @@ def test_config_round_trips_and_validates():
         StudyConfig(comparison_model=StudyConfig().rich_model)
     with pytest.raises(ValueError, match="acquisition"):
         StudyConfig(acquisition="no_such_objective")
+    # an objective the blocks' models cannot use is refused here, with the reason, not when
+    # the first participant arrives
+    with pytest.raises(ValueError, match=r"'skip_volume_removal', comparison block: .* epsilon"):
+        StudyConfig(acquisition="skip_volume_removal")
     with pytest.raises(ValueError, match="not a study config"):
         StudyConfig.from_json("{}")
 

@@ -49,6 +49,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import asdict, dataclass
+from typing import Literal, get_args
 
 import numpy as np
 import pandas as pd
@@ -70,7 +71,9 @@ from richpref.paper import (
     PILOT_BETA_C_RICH,
 )
 
-DIRECTIONS = ("higher", "lower", "equivalent", "increasing", "between")
+Direction = Literal["higher", "lower", "equivalent", "increasing", "between"]
+"""How a claim's arms are compared (the module docstring's rules)."""
+DIRECTIONS: tuple[str, ...] = get_args(Direction)
 """``higher``/``lower``: arm b's measure above/below arm a's; ``increasing``: rises along the
 arms; ``between``: rises along the arms from the first arm's level to the last's."""
 POINTS = ("curve average", "final")
@@ -120,7 +123,7 @@ class PaperClaim:
     preset: str
     arms: tuple[str, ...]
     measures: tuple[str, ...]
-    direction: str
+    direction: Direction
     alpha: float | None = None
     at: str = "curve average"
     paper_values: tuple[tuple[str, float], ...] | None = None

@@ -26,7 +26,8 @@ from richpref.authors import (
 )
 from richpref.driving.pool import DomainConfig, OptimizerConfig
 from richpref.driving.synthesis import SynthesisConfig
-from richpref.learning import BetaGrid, ObservationModel
+from richpref.experiments.users import SKIP_RULES, SkipRule
+from richpref.learning import AcquisitionName, BetaGrid, ObservationModel
 from richpref.paper import (
     FIG4_BETA_C_COMPARISON,
     FIG4_BETA_C_RICH,
@@ -56,10 +57,6 @@ Reading = Literal["ours", "authors"]
 units, scales and reverse feature (:func:`authors_domain`)."""
 READINGS: tuple[str, ...] = get_args(Reading)
 
-SkipRule = Literal["eq8", "authors-code"]
-"""How a simulated user decides to say "I don't know": eq. 8, or the authors' code's test
-(:func:`richpref.experiments.users.authors_code_skips`), which never fires at their settings."""
-
 
 @dataclass(frozen=True)
 class Arm:
@@ -86,14 +83,14 @@ class Arm:
     name: str
     user: ObservationModel
     learner: ObservationModel
-    acquisition: str = "volume_removal"
+    acquisition: AcquisitionName = "volume_removal"
     user_skip_rule: SkipRule = "eq8"
     beta_factors: tuple[float, ...] | None = None
     num_particles: int | None = None
     synthesis: SynthesisConfig | None = None
 
     def __post_init__(self) -> None:
-        if self.user_skip_rule not in get_args(SkipRule):
+        if self.user_skip_rule not in SKIP_RULES:
             raise ValueError(
                 f"user_skip_rule must be 'eq8' or 'authors-code', got {self.user_skip_rule!r}."
             )
@@ -260,7 +257,9 @@ def _comparison(beta_c: float) -> ObservationModel:
     return ObservationModel("comparison", beta_c=beta_c)
 
 
-def _same(name: str, model: ObservationModel, acquisition: str = "volume_removal") -> Arm:
+def _same(
+    name: str, model: ObservationModel, acquisition: AcquisitionName = "volume_removal"
+) -> Arm:
     return Arm(name, model, model, acquisition)
 
 

@@ -8,6 +8,7 @@ from richpref.learning import anatomy, belief, fused, online_beta, particles
 from richpref.learning.acquisition import (
     ACQUISITIONS,
     Acquisition,
+    AcquisitionName,
     AuthorsCodeSkipVolumeRemoval,
     Disagreement,
     InformationGain,
@@ -58,6 +59,7 @@ __all__ = [
     "CHOICE_B",
     "NO_FEATURE",
     "Acquisition",
+    "AcquisitionName",
     "Anatomy",
     "AnswerHistory",
     "AnswerTable",

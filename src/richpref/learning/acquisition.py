@@ -20,7 +20,7 @@ beliefs as one matrix product. :data:`ACQUISITIONS` maps each objective's name t
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import numpy as np
 
@@ -445,6 +445,16 @@ class RandomSelection(Acquisition):
         """See :meth:`Acquisition.score`."""
         return xp.zeros(expected.shape[:-1])
 
+
+AcquisitionName = Literal[
+    "volume_removal",
+    "skip_volume_removal",
+    "information_gain",
+    "random",
+    "disagreement",
+    "authors_code_skip_volume_removal",
+]
+"""The objectives' names: the keys of :data:`ACQUISITIONS` (a test keeps them equal)."""
 
 ACQUISITIONS: dict[str, type[Acquisition]] = {
     cls.name: cls

@@ -12,6 +12,7 @@ import typer
 from rich.console import Console
 
 from richpref.driving.world import CAR_LENGTH
+from richpref.learning import ACQUISITIONS
 from richpref.learning.online_beta import DEFAULT_FACTORS
 from richpref.study._learners import DEFAULT_CACHED_LEARNERS
 
@@ -136,7 +137,9 @@ def _load_domain(config, artifacts: Path, stages: _Stages):
 
 SERVER_ENV = "RICHPREF_STUDY_SERVER"
 """The environment variable through which ``serve --workers N`` hands its settings to workers."""
-OBJECTIVES = ("volume_removal", "information_gain")
+OBJECTIVES = tuple(ACQUISITIONS)
+"""``--objective``'s choices: every objective of the registry (StudyConfig refuses one that
+cannot use the study's models, such as eq. 10 without an epsilon, with the reason)."""
 
 
 @study_app.command()
@@ -157,7 +160,8 @@ def serve(
     objective: str = typer.Option(
         "volume_removal",
         "--objective",
-        help="How the next query is chosen: volume_removal (the paper's) or information_gain.",
+        help="How the next query is chosen: volume_removal (the paper's), information_gain, "
+        "or another objective of richpref.learning.ACQUISITIONS.",
     ),
     min_separation: float = typer.Option(
         CAR_LENGTH,

@@ -16,7 +16,7 @@ from richpref import paper
 from richpref.driving.perceptibility import PerceptibilityCriterion
 from richpref.driving.synthesis import SynthesisConfig
 from richpref.driving.world import CAR_LENGTH
-from richpref.learning import ACQUISITIONS, BetaGrid, ObservationModel
+from richpref.learning import ACQUISITIONS, AcquisitionName, BetaGrid, ObservationModel
 from richpref.study.answers import BLOCKS, Block
 
 FEATURE_LABELS = {
@@ -99,7 +99,7 @@ class StudyConfig:
             "rich", beta_c=paper.PILOT_BETA_C_RICH, beta_f=paper.NOISY_BETA_F
         )
     )
-    acquisition: str = "volume_removal"
+    acquisition: AcquisitionName = "volume_removal"
     min_separation: float = CAR_LENGTH
     min_travel: float = 0.0
     min_distance: float = 0.0
@@ -125,6 +125,12 @@ class StudyConfig:
             raise ValueError(
                 f"acquisition must be one of {sorted(ACQUISITIONS)}, got {self.acquisition!r}."
             )
+        for block, model in (("comparison", self.comparison_model), ("rich", self.rich_model)):
+            try:
+                ACQUISITIONS[self.acquisition]().check(model)
+            except ValueError as error:
+                where = f"acquisition {self.acquisition!r}, {block} block"
+                raise ValueError(f"{where}: {error}") from None
         if self.beta_factors is not None:
             object.__setattr__(self, "beta_factors", tuple(float(f) for f in self.beta_factors))
             for block in BLOCKS:

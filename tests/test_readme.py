@@ -1,5 +1,6 @@
 """The README's Python example and commands stay true."""
 
+import math
 import pathlib
 import re
 
@@ -16,7 +17,7 @@ def test_readme_example_runs():
     measures = namespace["measures"]
     assert list(measures) == ["p_truth", "close_mass", "map_alignment", "regret"]
     assert all(type(value) is float for value in measures.values())
-    assert measures["regret"] >= 0
+    assert math.isfinite(measures["regret"])
 
 
 def test_ci_runs_the_readme_test_command():

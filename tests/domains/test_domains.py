@@ -135,7 +135,11 @@ def test_the_experiments_run_on_a_built_domain(point_domain):
     results = run_demo(num_queries=4, num_runs=3, domain=point_domain)
     for measures in results.values():
         assert measures["close_mass"].shape == (5, 3)
-        assert np.all(measures["regret"] >= -1e-12)
+        assert np.all(np.isfinite(measures["regret"]))
+    # the clip at zero never acts on this domain: no hypothesis' trajectory beats a truth's own
+    from richpref.experiments.diagnostics import regret_clip
+
+    assert regret_clip(point_domain)["min_loss"] >= -1e-12
 
 
 def test_a_source_that_breaks_the_protocol_is_named():

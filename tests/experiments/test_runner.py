@@ -39,7 +39,12 @@ def test_execute_gives_a_tidy_table(tasks, small_artifact):
         assert column in table
     start = table[table.step == 0]
     np.testing.assert_allclose(start.p_truth, 1 / domain.hypotheses.shape[0])
-    assert (table.regret >= 0).all()
+    # regret clips each situation's loss at zero, so ">= 0" could not fail; what can is that
+    # the clip never acts here: every (truth, hypothesis, situation) loss is >= 0 unclipped
+    from richpref.experiments.diagnostics import regret_clip
+
+    assert regret_clip(domain)["clipped"] == 0.0
+    assert (start.regret > 0).any()  # the prior's MAP is not every truth's
     asked = table[table.step > 0].groupby("run")["query"].nunique()
     assert (asked == TINY_SCALE.num_queries).all()  # never re-asked
     beliefs = result.beliefs
@@ -303,7 +308,7 @@ def test_truths_off_the_grid_with_grid_and_particle_beliefs(small_artifact):
     assert (results.truth_source == "cone").all()
     particles = results.arm.str.endswith("particles").to_numpy()
     assert results.regret[particles].isna().all()
-    assert (results.regret[~particles] >= 0).all()
+    assert results.regret[~particles].notna().all()
     assert results[["close_mass", "map_alignment"]].notna().all().all()
     asked = results[results.step > 0].groupby(["arm", "run"])["query"].nunique()
     assert (asked == TINY_SCALE.num_queries).all()
@@ -380,7 +385,7 @@ def test_synthesis_arms_run_and_never_ask_below_the_pool(small_artifact):
     assert ((asked["query"] == -1) == (asked.synthesised == 1)).all()
     assert (asked.synthesis_seconds > 0).all()
     assert table[table.step == 0][["objective", "synthesised"]].isna().all().all()
-    assert table[list(MEASURES)].notna().all().all() and (table.regret >= 0).all()
+    assert table[list(MEASURES)].notna().all().all()
     # a run does not depend on its batch, and the same seeds give the same numbers
     apart = make_tasks(
         dataclasses.replace(preset, arms=(rich,)), scale, domain, directory, runs_per_task=1

@@ -12,6 +12,7 @@ from richpref.learning import (
     probability_of_truth,
     regret,
 )
+from richpref.learning.metrics import regret_losses
 
 from . import reference as ref
 from .conftest import unit_rows
@@ -98,6 +99,10 @@ def test_regret_clips_at_zero_and_vanishes_at_truth(case):
     got = regret(at_other, test_features, truth, test_features[truth_index])
     assert got == pytest.approx(expected, abs=1e-12)
     assert got > 0
+    # ... and the unclipped losses are exactly the gains, negative ones included
+    losses = regret_losses(at_other, test_features, truth, test_features[truth_index])
+    np.testing.assert_allclose(losses, gains, atol=1e-12)
+    assert got > losses.mean()  # the clip acted
 
 
 def test_map_is_the_first_of_ties():

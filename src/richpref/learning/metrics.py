@@ -64,6 +64,32 @@ def map_alignment(
     return np.sum(theta_hat * truth, axis=-1)
 
 
+def regret_losses(
+    belief_probs: np.ndarray,
+    test_features: np.ndarray,
+    truth: np.ndarray,
+    truth_features: np.ndarray,
+) -> np.ndarray:
+    """Each test environment's true reward lost by the MAP's trajectory, before any clip.
+
+    ``theta_GT . (Phi_e(theta_GT) - Phi_e(theta_hat))``, negative where the trajectory found
+    for ``theta_hat`` scores higher under theta_GT than the one found for theta_GT (an
+    imperfect optimiser). :func:`regret` is the mean of these clipped at zero.
+
+    Args:
+        belief_probs: shape ``(..., num_hypotheses)``.
+        test_features: ``(num_hypotheses, num_test_envs, num_features)``.
+        truth: theta_GT, ``(..., num_features)``.
+        truth_features: Phi_e(theta_GT), ``(..., num_test_envs, num_features)``.
+
+    Returns:
+        Shape ``(..., num_test_envs)``.
+    """
+    learned = test_features[np.argmax(belief_probs, axis=-1)]  # (..., E, d)
+    truth = np.asarray(truth)[..., None, :]
+    return np.sum(truth * (truth_features - learned), axis=-1)
+
+
 def regret(
     belief_probs: np.ndarray,
     test_features: np.ndarray,
@@ -87,9 +113,7 @@ def regret(
     Returns:
         Shape ``(...)``, non-negative.
     """
-    learned = test_features[np.argmax(belief_probs, axis=-1)]  # (..., E, d)
-    truth = np.asarray(truth)[..., None, :]
-    loss = np.sum(truth * (truth_features - learned), axis=-1)  # (..., E)
+    loss = regret_losses(belief_probs, test_features, truth, truth_features)  # (..., E)
     return np.mean(np.maximum(loss, 0.0), axis=-1)
 
 

@@ -45,7 +45,12 @@ def test_reproduce_quick_on_a_tiny_domain(tmp_path, monkeypatch):
     # the tiny domain and its draws 1-4 for the *_domains presets (Scale.domains = 5)
     assert len(list(arts.glob("driving-*"))) == 5 and not (out / "artifacts").exists()
     claims = pd.read_csv(out / "claims.csv")
-    assert "not run" not in set(claims.reproduces)
+    # every claim is judged but those on presets `reproduce` leaves to the paper scale
+    from richpref.experiments.claims import CLAIMS
+
+    later = {c.statement for c in CLAIMS if "quick" not in PRESETS[c.preset].reproduce}
+    assert later  # skip_factorial_704's claims
+    assert set(claims.claim[claims.reproduces == "not run"]) == later
     again = runner.invoke(app, ["simulate", "noisy", "--scale", "quick", *args])
     assert again.exit_code == 0 and "0 tasks computed" in again.output  # resumed: nothing to do
 

@@ -271,12 +271,19 @@ def unit_differences(
         One row per (domain, truth) both arms ran: columns ``domain``, ``truth``, ``a``,
         ``b`` and ``difference`` (``b - a``).
     """
+    return _differences(table, measure, arm_a, arm_b, at, ["domain", "truth"])
+
+
+def _differences(
+    table: pd.DataFrame, measure: str, arm_a: str, arm_b: str, at: str, keys: list[str]
+) -> pd.DataFrame:
+    """Arm b's mean minus arm a's per group of ``keys`` (domain 0 where there is no column)."""
     data = _pair(table, arm_a, arm_b)
     if at == "final":
         data = data[data["step"] == data["step"].max()]
     if "domain" not in data:
         data = data.assign(domain=0)
-    means = data.groupby(["domain", "truth", "arm"])[measure].mean().unstack("arm")
+    means = data.groupby([*keys, "arm"])[measure].mean().unstack("arm")
     means = means.dropna().rename(columns={arm_a: "a", arm_b: "b"})[["a", "b"]]
     means["difference"] = means["b"] - means["a"]
     return means.reset_index()
@@ -299,15 +306,7 @@ def run_differences(
         One row per (domain, truth, seed) both arms ran: columns ``domain``, ``truth``,
         ``seed``, ``a``, ``b`` and ``difference`` (``b - a``).
     """
-    data = _pair(table, arm_a, arm_b)
-    if at == "final":
-        data = data[data["step"] == data["step"].max()]
-    if "domain" not in data:
-        data = data.assign(domain=0)
-    means = data.groupby(["domain", "truth", "seed", "arm"])[measure].mean().unstack("arm")
-    means = means.dropna().rename(columns={arm_a: "a", arm_b: "b"})[["a", "b"]]
-    means["difference"] = means["b"] - means["a"]
-    return means.reset_index()
+    return _differences(table, measure, arm_a, arm_b, at, ["domain", "truth", "seed"])
 
 
 def _one_sample(values: np.ndarray, alpha: float = 0.05) -> dict:

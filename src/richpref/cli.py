@@ -285,16 +285,16 @@ def _installed_versions() -> dict[str, str]:
     }
 
 
-def _print_domain_info(path: Path) -> None:
-    """:func:`_print_info` for an artifact of :mod:`richpref.domains` (a Gymnasium domain)."""
+def _print_info(path: Path) -> None:
+    """``pool info``: an artifact's sizes, scales and the versions it was built with."""
     from rich.markup import escape
 
-    from richpref.domains.artifact import DomainArtifactError, load, read_manifest
+    from richpref.domains.artifact import ArtifactError, load, read_manifest
 
     try:
         domain = load(path)
         manifest = read_manifest(path)
-    except (DomainArtifactError, ImportError) as error:
+    except (ArtifactError, ImportError) as error:
         _fail(error)
     table = Table(title=f"{escape(domain.source.name)} artifact {path}")
     table.add_column("what")
@@ -308,6 +308,7 @@ def _print_domain_info(path: Path) -> None:
         "test situations": domain.test_situations.size,
         "horizon": domain.source.horizon,
         "median scaled |delta|": f"{np.median(domain.delta_norm):.3f}",
+        "median |delta_phi|": f"{np.median(np.linalg.norm(domain.delta_phi, axis=1)):.3f}",
         "seed": domain.config.seed,
     }
     for name, value in rows.items():
@@ -315,45 +316,6 @@ def _print_domain_info(path: Path) -> None:
     for name, scale in zip(domain.feature_names, domain.scale, strict=True):
         text = domain.source.feature_descriptions[name]
         table.add_row(escape(f"scale of {name} ({text})"), f"{scale:.4g}")
-    for name, version in sorted(manifest.get("versions", {}).items()):
-        table.add_row(escape(f"built with {name}"), escape(version))
-    console.print(table)
-
-
-def _print_info(path: Path) -> None:
-    from rich.markup import escape
-
-    from richpref.domains.artifact import is_domain_artifact
-    from richpref.driving.artifact import ArtifactError, load, read_manifest
-    from richpref.driving.world import FEATURE_NAMES
-
-    if is_domain_artifact(path):
-        _print_domain_info(path)
-        return
-
-    try:
-        domain = load(path)
-        manifest = read_manifest(path)
-    except ArtifactError as error:
-        _fail(error)
-    table = Table(title=f"driving artifact {path}")
-    table.add_column("what")
-    table.add_column("value", justify="right")
-    norms = np.linalg.norm(domain.delta_phi, axis=1)
-    rows = {
-        "queries": domain.delta_phi.shape[0],
-        "training environments": len(domain.train),
-        "plausible rewards": domain.plausible.shape[0],
-        "hypotheses": domain.hypotheses.shape[0],
-        "ground truths": domain.truths.size,
-        "test situations": len(domain.test),
-        "median |delta_phi|": f"{np.median(norms):.3f}",
-        "seed": domain.config.seed,
-    }
-    for name, value in rows.items():
-        table.add_row(name, str(value))
-    for name, scale in zip(FEATURE_NAMES, domain.scale, strict=True):
-        table.add_row(escape(f"scale of {name}"), f"{scale:.4g}")
     installed = _installed_versions()
     for name, version in sorted(manifest.get("versions", {}).items()):
         now = installed.get(name)
@@ -380,9 +342,13 @@ def render(
     if out.suffix.lower() not in (".png", ".gif"):
         raise typer.BadParameter("the output must end in .png or .gif.", param_hint="--out")
     _check_out(out)
-    from richpref.domains.artifact import is_domain_artifact
+    from richpref.domains.artifact import artifact_kind
 
-    if is_domain_artifact(artifact):
+    try:
+        kind = artifact_kind(artifact)
+    except ArtifactError as error:
+        _fail(error)
+    if kind != "driving":
         _render_domain_query(artifact, query, synthesised, out)
         return
     try:
@@ -409,7 +375,7 @@ def render(
 def _render_domain_query(artifact: Path, query: int, synthesised: Path | None, out: Path):
     """``render`` for an artifact of :mod:`richpref.domains`: the environment's own frames."""
     from richpref.domains import render as domain_render
-    from richpref.domains.artifact import DomainArtifactError, load
+    from richpref.domains.artifact import ArtifactError, load
 
     if synthesised is not None:
         raise typer.BadParameter(
@@ -417,7 +383,7 @@ def _render_domain_query(artifact: Path, query: int, synthesised: Path | None, o
         )
     try:
         domain = load(artifact)
-    except (DomainArtifactError, ImportError) as error:
+    except (ArtifactError, ImportError) as error:
         _fail(error)
     if query >= domain.delta_phi.shape[0]:
         raise typer.BadParameter(
@@ -447,8 +413,9 @@ def _load_synthesised(path: Path, domain):
         _fail(f"--synthesised {path}: {error}")
     world = domain.config.world
     problems = []
-    if not 0 <= query.env < len(domain.train):
-        problems.append(f"env {query.env} is not one of the {len(domain.train)} environments")
+    num_envs = domain.train_situations.size
+    if not 0 <= query.env < num_envs:
+        problems.append(f"env {query.env} is not one of the {num_envs} environments")
     if query.controls.shape[1] != world.horizon:
         problems.append(f"its horizon is {query.controls.shape[1]}, the world's {world.horizon}")
     if query.start.shape != (4,):
@@ -823,9 +790,9 @@ def reproduce(
     start = time.perf_counter()
     config, artifact_path = _domain_option(domain)
     _check_out(out, folder=True)
-    from richpref.domains.artifact import is_domain_artifact
+    from richpref.domains.artifact import artifact_kind
 
-    other_domain = artifact_path is not None and is_domain_artifact(artifact_path)
+    other_domain = artifact_path is not None and artifact_kind(artifact_path) != "driving"
 
     def runs(preset) -> bool:
         simulator = any(arm.synthesis is not None for arm in preset.arms)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -69,10 +70,10 @@ def test_a_corrupt_or_foreign_artifact_is_refused(built, tmp_path):
         arrays = dict(data)
     arrays["delta_phi"] = arrays["delta_phi"] * 2
     np.savez_compressed(copy / "arrays.npz", **arrays)
-    with pytest.raises(domain_artifact.DomainArtifactError, match="SHA-256"):
+    with pytest.raises(domain_artifact.ArtifactError, match="SHA-256"):
         domain_artifact.load(copy)
     (tmp_path / "empty").mkdir()
-    with pytest.raises(domain_artifact.DomainArtifactError, match="no manifest"):
+    with pytest.raises(domain_artifact.ArtifactError, match="not a richpref artifact"):
         domain_artifact.load(tmp_path / "empty")
     with pytest.raises(domain_artifact.DomainArtifactError, match="unknown domain config field"):
         domain_artifact.config_from_dict({"num_envs": 3})
@@ -157,11 +158,18 @@ def test_a_custom_source_saves_and_loads_through_its_factory(tmp_path):
     np.testing.assert_array_equal(again.delta_phi, domain.delta_phi)
     with pytest.raises(domain_artifact.DomainArtifactError, match="factory"):
         domain_artifact.describe_source(PointMass())  # no describe(): cannot be saved
-    # an artifact whose source's code changed since it was built is refused
+    # an artifact whose source's code changed since it was built is refused: its manifest
+    # is consistent, but records another code hash than the source's code has now
+    directory = shutil.copytree(directory, tmp_path / "moved")  # a name that is no hash
     manifest = json.loads((directory / "manifest.json").read_text())
-    manifest["hash"] = "0" * 16
+    manifest["source"]["code"] = "0" * 16
+    manifest["hash"] = domain_artifact.domain_hash(manifest["source"], SMALL)
     (directory / "manifest.json").write_text(json.dumps(manifest))
-    with pytest.raises(domain_artifact.DomainArtifactError, match="code changed"):
+    with pytest.raises(domain_artifact.ArtifactError, match="code changed"):
+        domain_artifact.load(directory)
+    manifest["hash"] = "0" * 16  # an edited hash
+    (directory / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(domain_artifact.ArtifactError, match="recorded hash"):
         domain_artifact.load(directory)
 
 

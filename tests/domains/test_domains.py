@@ -267,17 +267,18 @@ def test_the_driving_domain_is_a_source_with_the_pools_numbers(small_domain):
     from richpref.driving.source import DrivingSource
 
     d = small_domain
-    source = check_source(DrivingSource(d))
+    source = check_source(d.source)
+    assert isinstance(source, DrivingSource)
     paths = DomainPaths.of(d)
     for q in range(0, d.delta_phi.shape[0], 4):
         env = int(d.query_env[q])
-        a, b = (source.rollout(env, c) for c in d.query_controls(q))
+        a, b = (source.rollout(env, c) for c in d.query_actions(q))
         pair = d.query_pair[q]
         np.testing.assert_allclose(source.features(a), d.train_features[env, pair[0]], rtol=1e-5)
         np.testing.assert_allclose(source.features(b), d.train_features[env, pair[1]], rtol=1e-5)
         separation = visibility(*paths.query(d, np.array([q]))).separation[0]
         assert source.distance(a, b) == pytest.approx(separation, rel=1e-5)
-    test = DrivingSource(d, "test")
+    test = DrivingSource(d.config.world, d.extension.test)
     assert len(test.situations(2, seed=0)) == 2
     with pytest.raises(ValueError, match="environments"):
-        source.situations(99, seed=0)
+        test.situations(99, seed=0)

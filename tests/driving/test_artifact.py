@@ -29,8 +29,10 @@ def test_round_trip(saved):
     assert loaded.config == domain.config
     for field in ("delta_phi", "hypotheses", "test_features", "query_pair", "scale"):
         np.testing.assert_array_equal(getattr(loaded, field), getattr(domain, field))
-    np.testing.assert_array_equal(loaded.train.other_states, domain.train.other_states)
-    assert list(loaded.test.kinds) == list(domain.test.kinds)
+    np.testing.assert_array_equal(
+        loaded.extension.train.other_states, domain.extension.train.other_states
+    )
+    assert list(loaded.extension.test.kinds) == list(domain.extension.test.kinds)
     assert loaded.norm == domain.norm
     manifest = artifact.read_manifest(directory)
     assert manifest["summary"]["num_queries"] == domain.delta_phi.shape[0]

@@ -3,6 +3,7 @@ import dataclasses
 import numpy as np
 from PIL import Image
 
+from richpref.driving.pool import query_states
 from richpref.driving.render import query_figure, query_paths, render_gif, render_png
 from richpref.driving.synthesis import QuerySynthesizer, SynthesisConfig
 from richpref.learning.observation import ObservationModel
@@ -36,7 +37,9 @@ def test_a_synthesised_query_renders_and_pool_queries_still_do(tmp_path, small_d
         assert name.startswith(title)
         assert {p.shape for p in paths.values()} == {(horizon + 1, 4)}
         np.testing.assert_allclose(paths["A"][0], q.start, atol=1e-6)
-        np.testing.assert_allclose(paths["other"][1:], small_domain.train.other_states[q.env])
+        np.testing.assert_allclose(
+            paths["other"][1:], small_domain.extension.train.other_states[q.env]
+        )
         png = render_png(small_domain, q, tmp_path / "s.png")
         with Image.open(png) as image:
             assert image.format == "PNG"
@@ -46,9 +49,9 @@ def test_a_synthesised_query_renders_and_pool_queries_still_do(tmp_path, small_d
             assert image.format == "GIF" and image.n_frames >= horizon + 1
     paths, name = query_paths(small_domain, 3)
     env = small_domain.query_env[3]
-    assert name == f"query 3 ({small_domain.train.kinds[env]})"
-    np.testing.assert_allclose(paths["A"][0], small_domain.train.starts[env])
-    np.testing.assert_allclose(paths["A"][1:], small_domain.query_states(3)[0])
+    assert name == f"query 3 ({small_domain.extension.train.kinds[env]})"
+    np.testing.assert_allclose(paths["A"][0], small_domain.extension.train.starts[env])
+    np.testing.assert_allclose(paths["A"][1:], query_states(small_domain, 3)[0])
     assert query_figure(small_domain, 3).axes[0].get_title() == name
     with Image.open(render_png(small_domain, 3, tmp_path / "p.png")) as image:
         assert image.format == "PNG"

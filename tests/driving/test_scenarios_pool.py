@@ -10,7 +10,7 @@ from richpref.driving.hypotheses import (
     plausible,
     sphere_hypotheses,
 )
-from richpref.driving.pool import DomainConfig, best_known, build_domain
+from richpref.driving.pool import DomainConfig, best_known, build_domain, query_states
 from richpref.driving.scenarios import KINDS, generate_environments, with_start_states
 from richpref.driving.world import World
 
@@ -108,7 +108,7 @@ def test_small_domain_shapes_and_units(domain):
     expected = scaled / np.linalg.norm(scaled)
     np.testing.assert_allclose(domain.delta_phi[q], expected, rtol=1e-9)
     assert domain.norm == 1.0
-    states_a, states_b = domain.query_states(q)
+    states_a, states_b = query_states(domain, q)
     assert states_a.shape == states_b.shape == (WORLD.horizon, 4)
 
 

@@ -68,13 +68,13 @@ def test_the_traced_pipeline_reproduces_the_pool(small_domain, normalization):
     spec = QuerySynthesizer(d, NOISY_RICH, config=FAST).spec
     bounds = np.array([d.config.world.steer_bound, d.config.world.accel_bound])
     for q in range(0, d.delta_phi.shape[0], 5):
-        controls = d.train_controls[d.query_env[q], d.query_pair[q]]  # (2, T, 2)
+        controls = d.train_actions[d.query_env[q], d.query_pair[q]]  # (2, T, 2)
         z = np.arctanh(np.clip(controls / bounds, -1 + 1e-7, 1 - 1e-7))
-        start = d.train.starts[d.query_env[q]]
+        start = d.extension.train.starts[d.query_env[q]]
         delta, norm = query_delta(
             (jnp.asarray(z, jnp.float32), jnp.zeros(4)),
             jnp.asarray(start, jnp.float32),
-            jnp.asarray(d.train.other_states[d.query_env[q]], jnp.float32),
+            jnp.asarray(d.extension.train.other_states[d.query_env[q]], jnp.float32),
             spec,
         )
         np.testing.assert_allclose(np.asarray(delta), expected[q], atol=2e-4)
@@ -91,8 +91,8 @@ def test_surrogate_objective_is_the_learners_and_its_gradient_matches_difference
         z = jnp.asarray(rng.normal(0, 0.5, (2, d.config.world.horizon, 2)))
         params = (z, jnp.zeros(4))
         args = (
-            jnp.asarray(d.train.starts[0]),
-            jnp.asarray(d.train.other_states[0]),
+            jnp.asarray(d.extension.train.starts[0]),
+            jnp.asarray(d.extension.train.other_states[0]),
             jnp.asarray(d.hypotheses),
             jnp.asarray(probs),
         )
@@ -153,7 +153,7 @@ def test_synthesis_beats_the_pool_somewhere(small_domain):
     assert sum(g > 1e-6 for g in gains) >= 3, gains
 
 
-def test_controls_and_start_stay_within_bounds(small_domain):
+def test_actions_and_start_stay_within_bounds(small_domain):
     d = small_domain
     world = d.config.world
     config = SynthesisConfig(steps=30, learning_rate=1.0, optimize_start=True)
@@ -175,7 +175,7 @@ def _features(domain, query: SynthesizedQuery) -> np.ndarray:
     from richpref.driving.features import trajectory_features
 
     world = domain.config.world
-    other = jnp.asarray(domain.train.other_states[query.env], jnp.float32)
+    other = jnp.asarray(domain.extension.train.other_states[query.env], jnp.float32)
     return np.stack(
         [
             np.asarray(

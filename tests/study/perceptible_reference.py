@@ -27,9 +27,9 @@ def query_measures(domain, query):
     """(separation, travel of A, travel of B) of one pool query."""
     world = domain.config.world
     env = int(domain.query_env[query])
-    start = domain.train.starts[env].tolist()
+    start = domain.extension.train.starts[env].tolist()
     a, b = (
-        rollout(start, domain.train_controls[env, k].tolist(), world.dt, world.friction)
+        rollout(start, domain.train_actions[env, k].tolist(), world.dt, world.friction)
         for k in domain.query_pair[query].tolist()
     )
     separation = max(math.dist(p, q) for p, q in zip(a, b, strict=True))

@@ -5,6 +5,7 @@ import io
 import json
 
 import numpy as np
+import pandas as pd
 import pytest
 from fastapi.testclient import TestClient
 from PIL import Image
@@ -225,7 +226,7 @@ def test_serve_a_domain_artifact_without_serving(pendulum_artifact, tmp_path):
 def test_serve_refuses_synthesis_on_a_domain_artifact(pendulum_artifact, tmp_path):
     result = _serve(tmp_path / "s.db", pendulum_artifact[1], "--synthesise")
     one_line_error(result, "--synthesise", "driving domain only")
-    one_line_error(_serve(tmp_path / "t.db", tmp_path), "--domain", "not an artifact")
+    one_line_error(_serve(tmp_path / "t.db", tmp_path), "--domain", "not a richpref artifact")
 
 
 def test_a_worker_process_serves_the_domain_artifact(pendulum_artifact, tmp_path, monkeypatch):
@@ -247,10 +248,32 @@ def test_a_worker_process_serves_the_domain_artifact(pendulum_artifact, tmp_path
     assert [f["name"] for f in meta["features"]][:2] == ["upright", "spin"]
 
 
-def test_analyze_says_it_needs_the_driving_domain(pendulum_artifact, tmp_path):
+def test_analyze_runs_on_a_pendulum_study(pendulum_artifact, tmp_path):
+    """``study analyze`` on any domain: the database names its domain, which loads again."""
     db = tmp_path / "analyze.db"
-    assert _serve(db, pendulum_artifact[1]).exit_code == 0
-    result = runner.invoke(app, ["study", "analyze", "--db", str(db), "--out", str(tmp_path)])
-    one_line_error(result, "domain other than driving", "study export")
+    assert _serve(db, pendulum_artifact[1], "--simulate", "3").exit_code == 0
+    out = tmp_path / "analysis"
+    result = runner.invoke(
+        app,
+        [
+            "study",
+            "analyze",
+            "--db",
+            str(db),
+            "--out",
+            str(out),
+            "--artifacts",
+            str(pendulum_artifact[1].parent),
+            "--include-simulated",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert not (pendulum_artifact[1].parent / "gymnasium-other").exists()
+    betas = pd.read_csv(out / "betas.csv")
+    assert len(betas) == 3 and (betas["comparison_answers"] == 3).all()
+    assert np.isfinite(betas[["beta_c_comparison", "beta_c_rich", "beta_f"]]).all(axis=None)
+    tables = export_tables(open_database(str(db))[1])
+    names = {"upright", "spin", "effort", "jerk", "lean", "unknown"}
+    assert set(tables["training"]["feature"].dropna()) <= names
     result = runner.invoke(app, ["study", "export", "--db", str(db), "--out", str(tmp_path / "x")])
     assert result.exit_code == 0, result.output

@@ -27,7 +27,7 @@ def test_rollouts_match_a_plain_python_euler_integration(study_domain):
         env = int(study_domain.query_env[query])
         for states, k in zip((a[0], b[0]), study_domain.query_pair[query], strict=True):
             expected = perceptible_reference.rollout(
-                study_domain.train.starts[env], study_domain.train_controls[env, k],
+                study_domain.extension.train.starts[env], study_domain.train_actions[env, k],
                 world.dt, world.friction,
             )  # fmt: skip
             assert np.allclose(states[:, :2], expected, atol=1e-5)

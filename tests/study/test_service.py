@@ -148,7 +148,7 @@ def test_sides_are_randomised_and_clicks_map_to_the_right_trajectory(make_study,
         assert np.allclose(state["query"]["delta_phi"], sign * study_domain.delta_phi[q])
         env, (a, b) = study_domain.query_env[q], study_domain.query_pair[q]
         left = a if row.a_on_left else b
-        assert np.allclose(state["query"]["left"], study.paths.train[env, left], atol=1e-6)
+        assert np.allclose(state["query"]["left"], study.content.paths.train[env, left], atol=1e-6)
 
 
 def test_resubmitting_is_idempotent_and_changing_is_refused(make_study):
@@ -245,7 +245,7 @@ def test_validation_shows_each_blocks_map_trajectories(make_study, study_domain)
     left = "rich" if first["rich_on_left"] else "comparison"
     h = first[f"{left}_hypothesis"]
     assert np.allclose(item["left_features"], study_domain.test_features[h, first["situation"]])
-    assert np.allclose(item["left"], study.paths.test[h, first["situation"]], atol=1e-6)
+    assert np.allclose(item["left"], study.content.paths.test[h, first["situation"]], atol=1e-6)
     state = study.answer_validation(token, 0, "left", [7, 7, 7, 7], [1, 2, 3, 4])
     stored = export_tables(study.sessions)["validation"].iloc[0]
     assert stored["chosen"] == left

@@ -93,8 +93,8 @@ def test_synthesised_queries_are_stored_whole_and_shown_as_drawn(synthesis_study
             assert not np.allclose(drive_a, drive_b, atol=1e-3)
             assert np.allclose(payload["delta_phi"], sign * query.delta_phi, atol=1e-9)
             assert not any(np.allclose(query.delta_phi, d) for d in domain.delta_phi)
-        assert payload["kind"] == str(domain.train.kinds[env])
-        assert np.allclose(payload["other"], study.paths.train_other[env], atol=1e-6)
+        assert payload["kind"] == str(domain.extension.train.kinds[env])
+        assert np.allclose(payload["other"], study.content.paths.train_other[env], atol=1e-6)
         # Every query shown passes the study's perceptibility criterion, as drawn.
         shown = visibility(left[None], right[None])
         assert study.config.criterion().passes(shown)[0]
@@ -219,7 +219,7 @@ def test_a_pool_query_that_wins_is_stored_as_a_pool_query(make_study, monkeypatc
     """When the pool query wins (here: every synthesised query is refused as imperceptible,
     the study's own last check), the row is a plain pool query with the pool's numbers."""
     study = make_study(SYNTHESIS)
-    monkeypatch.setattr(study, "_perceptible", lambda query: False)
+    monkeypatch.setattr(study.content, "perceptible", lambda query: False)
     query = study.synthesise("rich", [], 1)
     assert not query.synthesised and query.objective == query.pool_objective
     assert np.array_equal(query.delta_phi, study.domain.delta_phi[query.pool_query])

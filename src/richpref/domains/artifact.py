@@ -1,13 +1,30 @@
-"""Saving and loading a built :class:`~richpref.domains.FeatureDomain` as a versioned artifact.
+"""Saving and loading any built :class:`~richpref.domains.Domain`: the one artifact format.
 
-The driving artifact's format (:mod:`richpref.driving.artifact`) for any domain: a directory
-``<kind>-<hash>`` holding ``arrays.npz`` (every array of the domain) and ``manifest.json``
-(the format version, the source's description, the build config, the hash of both, the
-SHA-256 of ``arrays.npz`` and library versions). A source is rebuilt from its description, so
-it must have one: :class:`~richpref.domains.GymnasiumSource` describes itself by its
-environment id, horizon and feature set's ``module:attribute``. :func:`load_or_build` keys the
-directory by the hash: an unchanged source and config are loaded, a changed one is built.
-Writes go to a temporary directory renamed into place: an interrupted build leaves nothing.
+An artifact is a directory holding ``arrays.npz`` (every array of the domain, its
+extension's under ``ext.``) and ``manifest.json``: the format version, the domain's
+**recipe** (what builds it and rebuilds it from its arrays: :class:`Recipe`), the build
+config, the source's description where the recipe needs one, the hash that keys it, the seed,
+the SHA-256 of ``arrays.npz``, the feature names, library versions and the sizes. One
+:func:`save`, one :func:`load` and one :func:`read_manifest` serve every domain:
+
+* the **generic recipe** (:data:`GENERIC`, any
+  :class:`~richpref.domains.protocol.TrajectorySource` built by
+  :func:`~richpref.domains.build.build_feature_domain`): the source is rebuilt from its
+  description, so it must have one (:func:`describe_source`); the directory is
+  ``<gymnasium|factory>-<hash>``;
+* the **driving recipe** (``richpref.driving.artifact.RECIPE``): the config is the
+  :class:`~richpref.driving.pool.DomainConfig`, the directory ``driving-<hash>``.
+
+A recipe's hash covers its own build version (bumped when the arrays or the code that builds
+them change), not this file format's, so a new layout never renames an artifact.
+:func:`build_or_load` keys the directory by the hash: an unchanged config is loaded, a changed
+one is built. Writes go to a temporary directory that is renamed into place, so an
+interrupted build leaves nothing half-written.
+
+Earlier formats still load: the driving artifacts of format 2 (``"kind": "richpref.driving"``)
+and the domain artifacts of format version 1 (``"kind": "feature-domain"``), as they were
+written before the two were one (``tests/fixtures/artifacts`` keeps one of each). Anything else
+is refused with one line that says how to rebuild.
 """
 
 from __future__ import annotations
@@ -19,25 +36,30 @@ import inspect
 import json
 import os
 import platform
+import re
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, Protocol
 
 import numpy as np
 
 from richpref import __version__
 from richpref.domains.build import (
     CEMConfig,
-    FeatureDomain,
     FeatureDomainConfig,
     Progress,
     build_feature_domain,
 )
+from richpref.domains.domain import Domain
 from richpref.domains.gymnasium_source import GymnasiumSource, load_feature_set
-from richpref.errors import DomainArtifactError
+from richpref.errors import ArtifactError, DomainArtifactError
 from richpref.paths import atomic_directory
 
-FORMAT_VERSION = 1
-"""Bump when the arrays or the code that builds them change (part of every hash)."""
-KIND = "feature-domain"
+FORMAT = 3
+"""The file layout's version (the manifest's ``format``)."""
+KIND = "richpref.domain"
+GENERIC_VERSION = 1
+"""The generic build's version (in its hash; it was the generic artifact's format version)."""
 MANIFEST = "manifest.json"
 ARRAYS = "arrays.npz"
 ARRAY_NAMES = (
@@ -56,9 +78,48 @@ ARRAY_NAMES = (
     "test_features",
     "test_actions",
 )
+"""The arrays every domain stores (besides ``norm``, ``difference_scale`` and ``ext.*``)."""
+_HASHED_NAME = re.compile(r"([a-z]+)-[0-9a-f]{16}")
+
+# ArtifactError and DomainArtifactError: defined in richpref.errors (the one error root).
 
 
-# DomainArtifactError: defined in richpref.errors (the one error root), re-exported here.
+class Recipe(Protocol):
+    """What builds one kind of domain, keys its artifact and makes it again from its arrays.
+
+    Attributes:
+        spec: ``"module:attribute"`` where the recipe lives (stored in the manifest, so that
+            :func:`load` finds it).
+        version: the build's version, part of every hash: bump it when the arrays or the
+            code that builds them change.
+    """
+
+    spec: str
+    version: int
+
+    def config_to_dict(self, config: Any) -> dict:
+        """The build config as plain JSON data."""
+
+    def config_from_dict(self, data: dict) -> Any:
+        """Inverse of :meth:`config_to_dict`, every field checked (raises ArtifactError)."""
+
+    def describe(self, domain_or_source: Any) -> dict | None:
+        """The source's JSON description (None where the config alone rebuilds it)."""
+
+    def hash(self, config: Any, description: dict | None) -> str:
+        """The hex digest that keys the artifact (its first 16 digits name the directory)."""
+
+    def prefix(self, description: dict | None) -> str:
+        """The directory name's prefix, e.g. ``"driving"``."""
+
+    def build(self, config: Any, source: Any, progress: Progress | None) -> Domain:
+        """Builds the domain."""
+
+    def assemble(self, config: Any, description: dict | None, arrays: dict) -> Domain:
+        """The domain of stored arrays (raises ArtifactError when they do not fit)."""
+
+    def libraries(self, description: dict | None) -> tuple[str, ...]:
+        """The libraries the build depends on, whose versions the manifest records."""
 
 
 def _code_hash(function) -> str | None:
@@ -175,16 +236,94 @@ def config_from_dict(data: dict) -> FeatureDomainConfig:
 def domain_hash(description: dict, config: FeatureDomainConfig) -> str:
     """16 hex digits of the SHA-256 of the source, the config and the format version."""
     text = json.dumps(
-        {"source": description, "config": config_to_dict(config), "format": FORMAT_VERSION},
+        {"source": description, "config": config_to_dict(config), "format": GENERIC_VERSION},
         sort_keys=True,
     )
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+class GenericRecipe:
+    """The recipe of :func:`~richpref.domains.build.build_feature_domain` (module docstring)."""
+
+    spec = "richpref.domains.artifact:GENERIC"
+    version = GENERIC_VERSION
+
+    def config_to_dict(self, config: FeatureDomainConfig) -> dict:
+        """:meth:`Recipe.config_to_dict`."""
+        return config_to_dict(config)
+
+    def config_from_dict(self, data: dict) -> FeatureDomainConfig:
+        """:meth:`Recipe.config_from_dict`."""
+        return config_from_dict(data)
+
+    def describe(self, domain_or_source) -> dict:
+        """:meth:`Recipe.describe`."""
+        return describe_source(getattr(domain_or_source, "source", domain_or_source))
+
+    def hash(self, config: FeatureDomainConfig, description: dict | None) -> str:
+        """:meth:`Recipe.hash`."""
+        return domain_hash(description, config)
+
+    def prefix(self, description: dict | None) -> str:
+        """:meth:`Recipe.prefix`."""
+        return description["kind"]
+
+    def build(self, config: FeatureDomainConfig, source, progress: Progress | None) -> Domain:
+        """:meth:`Recipe.build`."""
+        return build_feature_domain(source, config, progress)
+
+    def assemble(self, config: FeatureDomainConfig, description: dict | None, arrays: dict):
+        """:meth:`Recipe.assemble`."""
+        source = source_from_description(description)
+        missing = [name for name in ARRAY_NAMES if name not in arrays]
+        if missing:
+            raise DomainArtifactError(f"the arrays lack {', '.join(missing)}.")
+        return Domain(config=config, source=source, **{n: arrays[n] for n in ARRAY_NAMES})
+
+    def libraries(self, description: dict | None) -> tuple[str, ...]:
+        """:meth:`Recipe.libraries`: Gymnasium for a Gymnasium source."""
+        return ("gymnasium",) if (description or {}).get("kind") == "gymnasium" else ()
+
+
+GENERIC = GenericRecipe()
+"""The generic domain's recipe."""
+
+
+def recipe_of(domain: Domain) -> Recipe:
+    """The recipe that built ``domain`` (its extension's, or :data:`GENERIC`)."""
+    spec = getattr(domain.extension, "recipe", None)
+    return GENERIC if spec is None else _recipe(spec)
+
+
+def _recipe(spec: str) -> Recipe:
+    """The recipe at ``"module:attribute"``.
+
+    Raises:
+        ArtifactError: when there is none there.
+    """
+    module_name, _, attribute = spec.partition(":")
+    try:
+        recipe = getattr(importlib.import_module(module_name), attribute)
+    except (ImportError, AttributeError, ValueError) as error:
+        raise ArtifactError(f"the artifact's recipe {spec!r} cannot be loaded: {error}") from None
+    return recipe
+
+
+def domain_key(domain: Domain) -> str:
+    """The hash that keys ``domain``'s artifact (part of every experiment task's key)."""
+    recipe = recipe_of(domain)
+    return recipe.hash(domain.config, recipe.describe(domain))
+
+
 def artifact_dir(source, config: FeatureDomainConfig, root: str | os.PathLike) -> Path:
     """Where :func:`load_or_build` keeps the artifact of ``source`` and ``config``."""
-    description = describe_source(source)
-    return Path(root) / f"{description['kind']}-{domain_hash(description, config)}"
+    return recipe_dir(GENERIC, config, source, root)
+
+
+def recipe_dir(recipe: Recipe, config, source, root: str | os.PathLike) -> Path:
+    """Where :func:`build_or_load` keeps the artifact of ``recipe``, ``config``, ``source``."""
+    description = recipe.describe(source)
+    return Path(root) / f"{recipe.prefix(description)}-{recipe.hash(config, description)[:16]}"
 
 
 def _file_hash(path: Path) -> str:
@@ -195,121 +334,243 @@ def _file_hash(path: Path) -> str:
     return digest.hexdigest()
 
 
-def _versions() -> dict[str, str]:
-    versions = {"richpref": __version__, "numpy": np.__version__}
-    versions["python"] = platform.python_version()
-    try:
-        import gymnasium
-
-        versions["gymnasium"] = gymnasium.__version__
-    except ImportError:  # pragma: no cover - the source needs it
-        pass
+def _versions(libraries: tuple[str, ...]) -> dict[str, str]:
+    versions = {
+        "richpref": __version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+    }
+    for name in libraries:
+        versions[name] = str(getattr(importlib.import_module(name), "__version__", "unknown"))
     return versions
 
 
-def save(domain: FeatureDomain, directory: str | os.PathLike) -> Path:
-    """Writes ``domain`` to ``directory`` (atomically: a temporary directory renamed).
+def artifact_kind(directory: str | os.PathLike) -> str:
+    """The kind of domain an artifact holds (``"driving"``, ``"generic"``).
 
     Raises:
-        DomainArtifactError: when the source cannot be described.
+        ArtifactError: when ``directory`` holds no artifact this richpref reads.
+    """
+    return str(read_manifest(directory)["domain_kind"])
+
+
+def _arrays(domain: Domain) -> dict[str, np.ndarray]:
+    out = {name: getattr(domain, name) for name in ARRAY_NAMES}
+    out["norm"] = np.array(domain.norm)
+    if domain.difference_scale is not None:
+        out["difference_scale"] = domain.difference_scale
+    if domain.extension is not None:
+        out |= {f"ext.{k}": v for k, v in domain.extension.arrays().items()}
+    return out
+
+
+def save(domain: Domain, directory: str | os.PathLike) -> Path:
+    """Writes ``domain`` to ``directory`` atomically (a temporary directory renamed).
+
+    Raises:
+        ArtifactError: when the domain's source cannot be described.
         FileExistsError: when ``directory`` exists already.
     """
     directory = Path(directory)
-    description = describe_source(domain.source)
+    recipe = recipe_of(domain)
+    description = recipe.describe(domain)
     with atomic_directory(directory) as temporary:
         arrays = temporary / ARRAYS
-        np.savez_compressed(arrays, **{name: getattr(domain, name) for name in ARRAY_NAMES})
+        np.savez(arrays, **_arrays(domain))
         manifest = {
-            "format_version": FORMAT_VERSION,
+            "format": FORMAT,
             "kind": KIND,
+            "recipe": recipe.spec,
+            "domain_kind": domain.kind,
             "source": description,
-            "config": config_to_dict(domain.config),
-            "hash": domain_hash(description, domain.config),
+            "config": recipe.config_to_dict(domain.config),
+            "hash": recipe.hash(domain.config, description),
+            "seed": domain.config.seed,
             "arrays_sha256": _file_hash(arrays),
             "feature_names": list(domain.feature_names),
-            "versions": _versions(),
+            "versions": _versions(recipe.libraries(description)),
+            "summary": domain.summary(),
         }
         (temporary / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     return directory
 
 
 def read_manifest(directory: str | os.PathLike) -> dict:
-    """The manifest of a domain artifact.
+    """The manifest of an artifact, in this format's shape (an earlier format's translated).
 
     Raises:
-        DomainArtifactError: when there is none, or it is not a domain artifact's.
+        ArtifactError: when there is none, it is corrupt, or of a format this richpref does
+            not read.
     """
     path = Path(directory) / MANIFEST
+    rebuild = f"delete {directory} to rebuild it"
     try:
         manifest = json.loads(path.read_text())
     except FileNotFoundError:
-        raise DomainArtifactError(
-            f"{directory} is not an artifact: it has no {MANIFEST}."
-        ) from None
-    except (OSError, json.JSONDecodeError) as error:
-        raise DomainArtifactError(f"cannot read {path}: {error}") from None
-    if not isinstance(manifest, dict) or manifest.get("kind") != KIND:
-        raise DomainArtifactError(f"{directory} is not a {KIND} artifact.")
-    if manifest.get("format_version") != FORMAT_VERSION:
-        raise DomainArtifactError(
-            f"{directory} has format version {manifest.get('format_version')}; this richpref "
-            f"reads {FORMAT_VERSION}: rebuild it (richpref pool build)."
-        )
-    return manifest
+        raise ArtifactError(f"{path} not found: {directory} is not a richpref artifact.") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ArtifactError(f"{path} is corrupt ({error}); {rebuild}.") from None
+    if not isinstance(manifest, dict):
+        raise ArtifactError(f"{path} is corrupt (not a JSON object); {rebuild}.")
+    kind = manifest.get("kind")
+    if kind == KIND and manifest.get("format") == FORMAT:
+        return manifest
+    legacy = _LEGACY.get((kind, manifest.get("format", manifest.get("format_version"))))
+    if legacy is not None:
+        return legacy(manifest)
+    found = manifest.get("format", manifest.get("format_version"))
+    raise ArtifactError(
+        f"{directory} holds format {found!r} of {kind!r}; this richpref reads format {FORMAT} "
+        f"of {KIND!r} (and the earlier driving and domain formats): {rebuild}."
+    )
 
 
-def is_domain_artifact(directory: str | os.PathLike) -> bool:
-    """Whether ``directory`` holds a domain artifact (not a driving one)."""
+def _legacy_driving(manifest: dict) -> dict:
+    """A format-2 driving manifest in this format's shape."""
+    return manifest | {
+        "recipe": "richpref.driving.artifact:RECIPE",
+        "domain_kind": "driving",
+        "source": None,
+        "hash": manifest.get("config_hash"),
+        "renamed": {"train_controls": "train_actions", "test_controls": "test_actions"},
+        "prefixed": ("train.", "test."),
+    }
+
+
+def _legacy_generic(manifest: dict) -> dict:
+    """A format-version-1 domain manifest in this format's shape."""
+    return manifest | {"recipe": GENERIC.spec, "domain_kind": "generic"}
+
+
+_LEGACY: dict[tuple[object, object], Callable[[dict], dict]] = {
+    ("richpref.driving", 2): _legacy_driving,
+    ("feature-domain", 1): _legacy_generic,
+}
+
+
+def is_artifact(directory: str | os.PathLike) -> bool:
+    """Whether ``directory`` holds an artifact this richpref reads."""
     try:
         read_manifest(directory)
-    except DomainArtifactError:
+    except ArtifactError:
         return False
     return True
 
 
-def load(directory: str | os.PathLike, *, verify: bool = True) -> FeatureDomain:
-    """Reads a domain artifact, checking its arrays' SHA-256 unless ``verify`` is False.
+def load(directory: str | os.PathLike, *, verify: bool = True) -> Domain:
+    """Loads an artifact of any domain (written by :func:`save`, or an earlier format).
+
+    The manifest's config is checked like a config file, then against the hash the manifest
+    records (which also covers the source's code), against the directory's name where it is
+    one of :func:`recipe_dir`'s (``<prefix>-<hash>``), against the recorded seed, and by the
+    recipe against the arrays' shapes: an edited config is refused like edited arrays.
+
+    Args:
+        directory: the artifact directory.
+        verify: check the arrays' SHA-256 against the manifest.
 
     Raises:
-        DomainArtifactError: for a missing, corrupt or mismatched artifact.
+        ArtifactError: for a missing, corrupt or inconsistent artifact, saying how to rebuild.
     """
     directory = Path(directory)
     manifest = read_manifest(directory)
-    arrays = directory / ARRAYS
-    if not arrays.exists():
-        raise DomainArtifactError(f"{directory} has no {ARRAYS}.")
-    if verify and _file_hash(arrays) != manifest.get("arrays_sha256"):
-        raise DomainArtifactError(f"{arrays} does not match its manifest's SHA-256: rebuild it.")
-    config = config_from_dict(manifest["config"])
-    source = source_from_description(manifest["source"])
-    if domain_hash(describe_source(source), config) != manifest.get("hash"):
-        raise DomainArtifactError(
+    rebuild = f"delete {directory} to rebuild it"
+    edited = f"(corrupt or edited); {rebuild}"
+    missing = [key for key in ("config", "hash", "arrays_sha256") if key not in manifest]
+    if missing:
+        raise ArtifactError(f"{directory / MANIFEST} lacks {', '.join(missing)}; {rebuild}.")
+    arrays_path = directory / ARRAYS
+    if not arrays_path.exists():
+        raise ArtifactError(f"{arrays_path} is missing; {rebuild}.")
+    if verify and _file_hash(arrays_path) != manifest["arrays_sha256"]:
+        raise ArtifactError(
+            f"{arrays_path} does not match its manifest's SHA-256 (corrupt or edited); {rebuild}."
+        )
+    recipe = _recipe(manifest["recipe"])
+    try:
+        config = recipe.config_from_dict(manifest["config"])
+    except ArtifactError as error:
+        raise ArtifactError(f"{directory / MANIFEST}: {error} {edited}.") from None
+    description = manifest.get("source")
+    digest = recipe.hash(config, description)
+    if digest != manifest["hash"]:
+        raise ArtifactError(
+            f"{directory / MANIFEST}: the config does not match its recorded hash {edited}."
+        )
+    name = _HASHED_NAME.fullmatch(directory.resolve().name)
+    if name and name.group(1) == recipe.prefix(description) and name.group(0)[-16:] != digest[:16]:
+        raise ArtifactError(
+            f"{directory / MANIFEST}: the config's hash {digest[:16]} is not the one in the "
+            f"directory's name {edited}."
+        )
+    if manifest.get("seed", config.seed) != config.seed:
+        raise ArtifactError(
+            f"{directory / MANIFEST}: the recorded seed {manifest['seed']!r} is not the config's "
+            f"{config.seed} {edited}."
+        )
+    try:
+        with np.load(arrays_path, allow_pickle=False) as data:
+            arrays = {key: data[key] for key in data.files}
+    except (OSError, ValueError) as error:
+        raise ArtifactError(f"{arrays_path} cannot be read ({error}); {rebuild}.") from None
+    for old, new in manifest.get("renamed", {}).items():
+        if old in arrays:
+            arrays[new] = arrays.pop(old)
+    for prefix in manifest.get("prefixed", ()):
+        arrays |= {f"ext.{k}": arrays.pop(k) for k in list(arrays) if k.startswith(prefix)}
+    try:
+        domain = recipe.assemble(config, description, arrays)
+    except (TypeError, KeyError) as error:
+        raise ArtifactError(
+            f"{arrays_path} has unexpected contents ({error}); {rebuild}."
+        ) from None
+    except ArtifactError as error:
+        raise ArtifactError(f"{directory}: {error} {edited}.") from None
+    if description is not None and recipe.hash(config, recipe.describe(domain)) != digest:
+        raise ArtifactError(
             f"{directory} was built from another version of its source or features (their "
-            "code changed since): rebuild it (richpref pool build)."
+            f"code changed since): {rebuild}."
         )
-    if list(source.feature_names) != manifest.get("feature_names"):
-        raise DomainArtifactError(
-            f"{directory} was built with features {manifest.get('feature_names')}; "
-            f"{manifest['source']['features']} now has {list(source.feature_names)}."
+    names = manifest.get("feature_names")
+    if names is not None and list(domain.feature_names) != names:
+        raise ArtifactError(
+            f"{directory} was built with features {names}; its source now has "
+            f"{list(domain.feature_names)}: {rebuild}."
         )
-    with np.load(arrays) as data:
-        missing = [name for name in ARRAY_NAMES if name not in data]
-        if missing:
-            raise DomainArtifactError(f"{arrays} lacks {', '.join(missing)}.")
-        values = {name: data[name] for name in ARRAY_NAMES}
-    return FeatureDomain(config=config, source=source, **values)
+    return domain
+
+
+def build_or_load(
+    recipe: Recipe,
+    config,
+    source,
+    root: str | os.PathLike,
+    progress: Progress | None = None,
+) -> tuple[Domain, Path, bool]:
+    """The artifact of ``recipe``, ``config`` and ``source`` under ``root``, built if missing.
+
+    A built domain is saved there; a directory another process completed first is loaded.
+
+    Returns:
+        ``(domain, directory, built)``; ``built`` says whether it was built now.
+    """
+    directory = recipe_dir(recipe, config, source, root)
+    if directory.exists():
+        return load(directory), directory, False
+    domain = recipe.build(config, source, progress)
+    try:
+        save(domain, directory)
+    except FileExistsError:  # built concurrently by another process: use theirs
+        return load(directory), directory, False
+    return domain, directory, True
 
 
 def load_or_build(
     source, config: FeatureDomainConfig, root: str | os.PathLike, progress: Progress | None = None
-) -> tuple[FeatureDomain, Path, bool]:
-    """Loads the artifact of ``source`` and ``config`` under ``root``, building it if missing.
+) -> tuple[Domain, Path, bool]:
+    """:func:`build_or_load` for a generic domain: the artifact of ``source`` and ``config``.
 
     Returns:
         ``(domain, directory, built)``.
     """
-    directory = artifact_dir(source, config, root)
-    if directory.exists():
-        return load(directory), directory, False
-    domain = build_feature_domain(source, config, progress)
-    return domain, save(domain, directory), True
+    return build_or_load(GENERIC, config, source, root, progress)

@@ -29,7 +29,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from richpref.domains.domain import Domain
 from richpref.domains.protocol import TrajectorySource, check_source
+from richpref.domains.seeds import SeedStreams
 from richpref.learning.particles import sample_sphere
 
 Progress = Callable[[str, int, int], None]
@@ -237,70 +239,25 @@ class FeatureDomainConfig:
             raise ValueError(f"min_delta_norm must be >= 0, got {self.min_delta_norm!r}.")
 
 
-@dataclass(frozen=True)
-class FeatureDomain:
-    """A built domain: what the learning core, the experiments and the study need.
-
-    Attributes:
-        config: how it was built.
-        source: the domain it was built from.
-        scale: per-feature scale, ``(d,)``; rewards are ``theta . Phi / scale``.
-        hypotheses: ``(H, d)``, unit norm.
-        truths: ground-truth indices into ``hypotheses``, ``(num_truths,)``.
-        plausible: the plausible rewards, ``(K, d)``, unit norm.
-        train_situations: ``(E,)`` situation ids; ``test_situations``: ``(S,)``.
-        train_actions: each plausible reward's optimal actions in each training situation,
-            ``(E, K, T, A)``; ``train_features``: their raw Phi, ``(E, K, d)``.
-        query_env: each query's training situation (an index into ``train_situations``),
-            ``(P,)``; ``query_pair``: its two plausible-reward indices (A, B), ``(P, 2)``.
-        delta_phi: ``(P, d)``, scaled, each of unit norm.
-        delta_norm: each query's scaled norm before normalisation, ``(P,)``.
-        test_features: every hypothesis' optimal trajectory's Phi / scale in every test
-            situation, ``(H, S, d)``; ``test_actions``: its actions, ``(H, S, T, A)``.
-    """
-
-    config: FeatureDomainConfig
-    source: TrajectorySource
-    scale: np.ndarray
-    hypotheses: np.ndarray
-    truths: np.ndarray
-    plausible: np.ndarray
-    train_situations: np.ndarray
-    test_situations: np.ndarray
-    train_actions: np.ndarray
-    train_features: np.ndarray
-    query_env: np.ndarray
-    query_pair: np.ndarray
-    delta_phi: np.ndarray
-    delta_norm: np.ndarray
-    test_features: np.ndarray
-    test_actions: np.ndarray
-
-    @property
-    def feature_names(self) -> tuple[str, ...]:
-        """The source's feature names, ``(d,)``."""
-        return tuple(self.source.feature_names)
-
-    def query_actions(self, query: int) -> tuple[np.ndarray, np.ndarray]:
-        """The action sequences of trajectories A and B of a query, each ``(T, A)``."""
-        env, (a, b) = self.query_env[query], self.query_pair[query]
-        return self.train_actions[env, a], self.train_actions[env, b]
-
-    def query_trajectories(self, query: int):
-        """The recorded trajectories A and B of a query."""
-        situation = int(self.train_situations[self.query_env[query]])
-        return tuple(self.source.rollout(situation, a) for a in self.query_actions(query))
-
-
-def _streams(seed: int) -> list[int]:
-    return [int(x) for x in np.random.SeedSequence(seed).generate_state(8)]
+GENERIC_STREAMS = (
+    "train_situations",
+    "test_situations",
+    "scales",
+    "hypotheses",
+    "truths",
+    "plausible",
+    "pool",
+    "regret",
+)
+"""The purposes the generic build drew seeds for by position (frozen: :mod:`~richpref.domains.
+seeds`); a new purpose gets its seed by name."""
 
 
 def build_feature_domain(
     source: TrajectorySource,
     config: FeatureDomainConfig | None = None,
     progress: Progress | None = None,
-) -> FeatureDomain:
+) -> Domain:
     """Builds a domain's pool, hypotheses and regret tables (module docstring).
 
     Args:
@@ -318,26 +275,28 @@ def build_feature_domain(
     source = check_source(source)
     config = config or FeatureDomainConfig()
     report = progress or (lambda stage, done, total: None)
-    streams = _streams(config.seed)
-    train = np.asarray(source.situations(config.num_train_situations, streams[0]), np.int64)
-    test = np.asarray(source.situations(config.num_test_situations, streams[1]), np.int64)
+    streams = SeedStreams(config.seed, positional=GENERIC_STREAMS)
+    train = np.asarray(
+        source.situations(config.num_train_situations, streams["train_situations"]), np.int64
+    )
+    test = np.asarray(
+        source.situations(config.num_test_situations, streams["test_situations"]), np.int64
+    )
     d = len(source.feature_names)
     report("scales", 0, 1)
-    scale = feature_scales(source, train, config.scale_samples, np.random.default_rng(streams[2]))
+    scale = feature_scales(source, train, config.scale_samples, streams.rng("scales"))
     report("scales", 1, 1)
-    hypotheses = sample_sphere(config.num_hypotheses, d, rng=np.random.default_rng(streams[3]))
+    hypotheses = sample_sphere(config.num_hypotheses, d, rng=streams.rng("hypotheses"))
     truths = np.sort(
-        np.random.default_rng(streams[4]).choice(
-            config.num_hypotheses, config.num_truths, replace=False
-        )
+        streams.rng("truths").choice(config.num_hypotheses, config.num_truths, replace=False)
     )
-    plausible = sample_sphere(config.num_plausible, d, rng=np.random.default_rng(streams[5]))
+    plausible = sample_sphere(config.num_plausible, d, rng=streams.rng("plausible"))
 
     num_e, num_k = train.size, config.num_plausible
     horizon, num_a = source.horizon, np.asarray(source.action_low).size
     train_actions = np.empty((num_e, num_k, horizon, num_a))
     train_features = np.empty((num_e, num_k, d))
-    rng = np.random.default_rng(streams[6])
+    rng = streams.rng("pool")
     for e, situation in enumerate(train):
         for k in range(num_k):
             train_actions[e, k], train_features[e, k] = cem_optimize(
@@ -356,7 +315,7 @@ def build_feature_domain(
     num_h, num_s = config.num_hypotheses, test.size
     test_features = np.empty((num_h, num_s, d))
     test_actions = np.empty((num_h, num_s, horizon, num_a))
-    rng = np.random.default_rng(streams[7])
+    rng = streams.rng("regret")
     for h in range(num_h):
         for s, situation in enumerate(test):
             actions, features = cem_optimize(
@@ -366,7 +325,7 @@ def build_feature_domain(
         report("regret tables", h + 1, num_h)
     best = best_known(hypotheses, test_features)
     situations = np.arange(num_s)[None, :]
-    return FeatureDomain(
+    return Domain(
         config=config,
         source=source,
         scale=scale,

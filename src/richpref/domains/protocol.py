@@ -17,7 +17,7 @@ driving world, a Gymnasium environment, a robot arm. It provides (:class:`Trajec
   least a threshold apart (the driving domain's perceptibility criterion generalised).
 
 From it, :func:`richpref.domains.build.build_feature_domain` builds what the learning core
-and the experiments need (:class:`~richpref.domains.build.FeatureDomain`): per-feature scales
+and the experiments need (:class:`~richpref.domains.Domain`): per-feature scales
 (the spread of Phi over random action sequences), hypotheses on the unit sphere and ground
 truths among them, a few "plausible" rewards whose optimal trajectories (by the cross-entropy
 method, :func:`~richpref.domains.build.cem_optimize`, seeded) in the training situations make

@@ -13,13 +13,13 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
-from richpref.domains.build import FeatureDomain
+from richpref.domains.domain import Domain
 
 GAP = 8
 """Pixels between the two trajectories' frames."""
 
 
-def query_frames(domain: FeatureDomain, query: int) -> tuple[np.ndarray, np.ndarray]:
+def query_frames(domain: Domain, query: int) -> tuple[np.ndarray, np.ndarray]:
     """The frames of trajectories A and B of a query, each ``(T + 1, height, width, 3)`` uint8.
 
     Raises:
@@ -45,9 +45,7 @@ def _side_by_side(a: Image.Image, b: Image.Image) -> Image.Image:
     return out
 
 
-def render_gif(
-    domain: FeatureDomain, query: int, path: str | os.PathLike, *, fps: int = 10
-) -> Path:
+def render_gif(domain: Domain, query: int, path: str | os.PathLike, *, fps: int = 10) -> Path:
     """Animates a query's two trajectories side by side (A left, B right) as a GIF."""
     a, b = query_frames(domain, query)
     images = [
@@ -58,9 +56,7 @@ def render_gif(
     return Path(path)
 
 
-def render_png(
-    domain: FeatureDomain, query: int, path: str | os.PathLike, *, steps: int = 4
-) -> Path:
+def render_png(domain: Domain, query: int, path: str | os.PathLike, *, steps: int = 4) -> Path:
     """A query as a PNG: ``steps`` evenly spaced time steps, A's frames above B's."""
     a, b = query_frames(domain, query)
     times = np.unique(np.linspace(0, a.shape[0] - 1, steps).round().astype(int))

@@ -1,11 +1,11 @@
-"""Saving and loading a built driving domain as one versioned artifact.
+"""The driving domain's recipe for the one artifact format, and its config files.
 
-An artifact is a directory holding ``arrays.npz`` (every array of the
-:class:`~richpref.driving.pool.DrivingDomain`) and ``manifest.json`` (the format version, the
-full config, the seed, library versions, the config's hash and the SHA-256 of ``arrays.npz``).
-:func:`load_or_build` keys the directory by the config hash, so a changed config builds a new
-artifact and an unchanged one is loaded instead of rebuilt. Writes go to a temporary
-directory that is renamed into place, so an interrupted build leaves nothing half-written.
+The format, :func:`save` and :func:`load` are :mod:`richpref.domains.artifact`'s, for every
+domain; this module is the driving domain's extension point there (:data:`RECIPE`): its
+config, checked field by field by type (:func:`config_from_dict`, :func:`read_config`), the
+config's hash that keys its artifact (``driving-<hash>``; :func:`load_or_build` loads an
+unchanged config's artifact instead of rebuilding it), and the check of stored arrays against
+the config's sizes.
 """
 
 from __future__ import annotations
@@ -14,30 +14,25 @@ import dataclasses
 import hashlib
 import json
 import os
-import platform
-import re
 import types
 import typing
 from pathlib import Path
 
-import numpy as np
-
-from richpref import __version__
+from richpref.domains import artifact as artifacts
+from richpref.domains.domain import Domain
 from richpref.driving.pool import (
     DomainConfig,
-    DrivingDomain,
+    DrivingExtension,
     Progress,
+    assemble,
     build_domain,
+    driving_parts,
 )
-from richpref.driving.scenarios import Environments
 from richpref.errors import ArtifactError
-from richpref.paths import atomic_directory
 
-FORMAT_VERSION = 2
-"""Bump when the arrays or the code that builds them change (part of every config hash)."""
-MANIFEST = "manifest.json"
-ARRAYS = "arrays.npz"
-_HASHED_NAME = re.compile(r"driving-[0-9a-f]{16}")
+BUILD_VERSION = 2
+"""Bump when the arrays or the code that builds them change (part of every config hash; it
+was the driving artifact's format version, and keeps its value so no artifact is renamed)."""
 
 
 # ArtifactError: defined in richpref.errors (the one error root), re-exported here.
@@ -205,173 +200,83 @@ def read_config(path: str | os.PathLike) -> DomainConfig:
 def config_hash(config: DomainConfig) -> str:
     """SHA-256 of the canonical JSON of the config and the format version."""
     payload = json.dumps(
-        {"format": FORMAT_VERSION, "config": config_to_dict(config)}, sort_keys=True
+        {"format": BUILD_VERSION, "config": config_to_dict(config)}, sort_keys=True
     ).encode()
     return hashlib.sha256(payload).hexdigest()
 
 
-def _file_hash(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
+class DrivingRecipe:
+    """The driving domain's recipe for the one artifact format (:mod:`richpref.domains.artifact`).
 
-
-def _arrays(domain: DrivingDomain) -> dict[str, np.ndarray]:
-    out = {}
-    for field in dataclasses.fields(domain):
-        value = getattr(domain, field.name)
-        if isinstance(value, Environments):
-            for sub in dataclasses.fields(value):
-                out[f"{field.name}.{sub.name}"] = getattr(value, sub.name)
-        elif isinstance(value, np.ndarray):
-            out[field.name] = value
-    out["norm"] = np.array(domain.norm)
-    return out
-
-
-def save(domain: DrivingDomain, directory: str | os.PathLike) -> Path:
-    """Writes ``domain`` to ``directory`` atomically (which must not exist yet).
-
-    Returns:
-        The directory.
+    Its config is the :class:`~richpref.driving.pool.DomainConfig` (checked field by field,
+    :func:`config_from_dict`); its hash is :func:`config_hash`; it needs no source
+    description (the config rebuilds the simulator); its arrays are the domain's and the
+    environments' (:class:`~richpref.driving.pool.DrivingExtension`), checked against the
+    config's sizes.
     """
-    directory = Path(directory)
-    with atomic_directory(directory) as tmp:
-        np.savez(tmp / ARRAYS, **_arrays(domain))
-        import jax
 
-        manifest = {
-            "format": FORMAT_VERSION,
-            "kind": "richpref.driving",
-            "config": config_to_dict(domain.config),
-            "config_hash": config_hash(domain.config),
-            "seed": domain.config.seed,
-            "arrays_sha256": _file_hash(tmp / ARRAYS),
-            "versions": {
-                "richpref": __version__,
-                "numpy": np.__version__,
-                "jax": jax.__version__,
-                "python": platform.python_version(),
-            },
-            "summary": {
-                "num_queries": int(domain.delta_phi.shape[0]),
-                "num_hypotheses": int(domain.hypotheses.shape[0]),
-                "num_test_situations": int(domain.test_features.shape[1]),
-                "num_plausible": int(domain.plausible.shape[0]),
-            },
-        }
-        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=True))
-    return directory
+    spec = "richpref.driving.artifact:RECIPE"
+    version = BUILD_VERSION
 
+    def config_to_dict(self, config: DomainConfig) -> dict:
+        """:meth:`~richpref.domains.artifact.Recipe.config_to_dict`."""
+        return config_to_dict(config)
 
-def read_manifest(directory: str | os.PathLike) -> dict:
-    """The manifest of an artifact.
+    def config_from_dict(self, data: dict) -> DomainConfig:
+        """:meth:`~richpref.domains.artifact.Recipe.config_from_dict`."""
+        return config_from_dict(data)
 
-    Raises:
-        ArtifactError: if it is missing, unreadable or of another format.
-    """
-    path = Path(directory) / MANIFEST
-    try:
-        manifest = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ArtifactError(f"{path} not found: {directory} is not a richpref artifact.") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise ArtifactError(
-            f"{path} is corrupt ({error}); delete the directory to rebuild."
-        ) from None
-    if manifest.get("kind") != "richpref.driving" or manifest.get("format") != FORMAT_VERSION:
-        raise ArtifactError(
-            f"{directory} holds format {manifest.get('format')!r} of {manifest.get('kind')!r}; "
-            f"this richpref reads format {FORMAT_VERSION} of 'richpref.driving'. Rebuild it."
+    def describe(self, domain_or_source: object) -> None:
+        """None: the config alone rebuilds the driving simulator."""
+        return None
+
+    def hash(self, config: DomainConfig, description: dict | None) -> str:
+        """:func:`config_hash`."""
+        return config_hash(config)
+
+    def prefix(self, description: dict | None) -> str:
+        """``"driving"``."""
+        return "driving"
+
+    def build(self, config: DomainConfig, source: object, progress: Progress | None) -> Domain:
+        """:func:`~richpref.driving.pool.build_domain`."""
+        return build_domain(config, progress)
+
+    def assemble(self, config: DomainConfig, description: dict | None, arrays: dict) -> Domain:
+        """The domain of stored arrays, checked against the config's sizes."""
+        extension = DrivingExtension.from_arrays(
+            {k.removeprefix("ext."): v for k, v in arrays.items() if k.startswith("ext.")}
         )
-    return manifest
+        common = {k: v for k, v in arrays.items() if not k.startswith("ext.")}
+        for name in ("train_situations", "test_situations", "difference_scale"):
+            common.pop(name, None)  # derived from the config and the environments
+        norm = float(common.pop("norm"))
+        scale = common.pop("scale")
+        domain = assemble(config, extension, scale=scale, norm=norm, **common)
+        mismatch = _shape_mismatch(domain)
+        if mismatch:
+            raise ArtifactError(f"the config does not fit the arrays ({mismatch})")
+        return domain
+
+    def libraries(self, description: dict | None) -> tuple[str, ...]:
+        """JAX, which the simulator and the optimiser run on."""
+        return ("jax",)
 
 
-def load(directory: str | os.PathLike, *, verify: bool = True) -> DrivingDomain:
-    """Loads an artifact written by :func:`save`.
-
-    Args:
-        directory: the artifact directory.
-        verify: check the arrays' SHA-256 against the manifest.
-
-    The manifest's config is checked like a config file, then against the config hash the
-    manifest records, against the directory's name where it is one of :func:`artifact_dir`'s
-    (``driving-<hash>``), against the recorded seed, and against the arrays' shapes: an edited
-    config is refused like edited arrays.
-
-    Raises:
-        ArtifactError: if the artifact is missing, corrupt or inconsistent.
-    """
-    directory = Path(directory)
-    manifest = read_manifest(directory)
-    rebuild = f"delete {directory} to rebuild"
-    missing = [key for key in ("config", "config_hash", "arrays_sha256") if key not in manifest]
-    if missing:
-        raise ArtifactError(f"{directory / MANIFEST} lacks {', '.join(missing)}; {rebuild}.")
-    arrays_path = directory / ARRAYS
-    if not arrays_path.exists():
-        raise ArtifactError(f"{arrays_path} is missing; {rebuild}.")
-    if verify and _file_hash(arrays_path) != manifest["arrays_sha256"]:
-        raise ArtifactError(
-            f"{arrays_path} does not match its manifest's SHA-256 (corrupt or edited); {rebuild}."
-        )
-    edited = f"(corrupt or edited); {rebuild}"
-    try:
-        config = config_from_dict(manifest["config"])
-    except ArtifactError as error:
-        raise ArtifactError(f"{directory / MANIFEST}: {error} {edited}.") from None
-    digest = config_hash(config)
-    if digest != manifest["config_hash"]:
-        raise ArtifactError(
-            f"{directory / MANIFEST}: the config does not match its recorded config hash {edited}."
-        )
-    name = directory.resolve().name
-    if _HASHED_NAME.fullmatch(name) and name != artifact_dir(config, "").name:
-        raise ArtifactError(
-            f"{directory / MANIFEST}: the config's hash {digest[:16]} is not the one in the "
-            f"directory's name {edited}."
-        )
-    if manifest.get("seed", config.seed) != config.seed:
-        raise ArtifactError(
-            f"{directory / MANIFEST}: the recorded seed {manifest['seed']!r} is not the config's "
-            f"{config.seed} {edited}."
-        )
-    try:
-        with np.load(arrays_path, allow_pickle=False) as data:
-            arrays = {key: data[key] for key in data.files}
-    except (OSError, ValueError) as error:
-        raise ArtifactError(
-            f"{arrays_path} cannot be read ({error}); delete it to rebuild."
-        ) from None
-    envs = {}
-    for name in ("train", "test"):
-        fields = [f.name for f in dataclasses.fields(Environments)]
-        envs[name] = Environments(**{f: arrays.pop(f"{name}.{f}") for f in fields})
-    norm = float(arrays.pop("norm"))
-    try:
-        domain = DrivingDomain(config=config, norm=norm, **envs, **arrays)
-    except TypeError as error:
-        raise ArtifactError(f"{arrays_path} has unexpected contents: {error}") from None
-    mismatch = _shape_mismatch(domain)
-    if mismatch:
-        raise ArtifactError(
-            f"{directory / MANIFEST}: the config does not fit the arrays ({mismatch}) {edited}."
-        )
-    return domain
+RECIPE = DrivingRecipe()
+"""The driving domain's recipe."""
 
 
-def _shape_mismatch(domain: DrivingDomain) -> str | None:
+def _shape_mismatch(domain: Domain) -> str | None:
     """Which array does not have the size the config gives it, if any."""
-    config = domain.config
+    config, parts = domain.config, driving_parts(domain)
     expected = {
         "hypotheses": (domain.hypotheses.shape[0], config.num_hypotheses),
         "truths": (domain.truths.size, config.num_truths),
         "plausible": (domain.plausible.shape[0], config.num_plausible),
-        "training environments": (len(domain.train), config.num_train_envs),
-        "test situations": (len(domain.test), config.num_test_envs * config.test_starts_per_env),
-        "horizon": (domain.train_controls.shape[2], config.world.horizon),
+        "training environments": (len(parts.train), config.num_train_envs),
+        "test situations": (len(parts.test), config.num_test_envs * config.test_starts_per_env),
+        "horizon": (domain.train_actions.shape[2], config.world.horizon),
     }
     for what, (found, wanted) in expected.items():
         if found != wanted:
@@ -379,28 +284,40 @@ def _shape_mismatch(domain: DrivingDomain) -> str | None:
     return None
 
 
+def save(domain: Domain, directory: str | os.PathLike) -> Path:
+    """Writes a driving domain to ``directory`` (:func:`richpref.domains.artifact.save`)."""
+    return artifacts.save(domain, directory)
+
+
+def load(directory: str | os.PathLike, *, verify: bool = True) -> Domain:
+    """Loads a driving artifact (:func:`richpref.domains.artifact.load`).
+
+    Raises:
+        ArtifactError: for a missing, corrupt or inconsistent artifact, or one of another
+            kind of domain.
+    """
+    domain = artifacts.load(directory, verify=verify)
+    if domain.kind != "driving":
+        raise ArtifactError(
+            f"{directory} holds a {domain.kind!r} domain ({domain.source.name}), not the "
+            "driving domain."
+        )
+    return domain
+
+
 def artifact_dir(config: DomainConfig, root: str | os.PathLike) -> Path:
     """Where :func:`load_or_build` keeps the artifact of ``config`` under ``root``."""
-    return Path(root) / f"driving-{config_hash(config)[:16]}"
+    return artifacts.recipe_dir(RECIPE, config, None, root)
 
 
 def load_or_build(
     config: DomainConfig | None = None,
     root: str | os.PathLike = "artifacts",
     progress: Progress | None = None,
-) -> tuple[DrivingDomain, Path, bool]:
+) -> tuple[Domain, Path, bool]:
     """Loads the artifact of ``config`` from ``root``, building and saving it if absent.
 
     Returns:
         ``(domain, directory, built)``; ``built`` says whether it was built now.
     """
-    config = config or DomainConfig()
-    directory = artifact_dir(config, root)
-    if directory.exists():
-        return load(directory), directory, False
-    domain = build_domain(config, progress)
-    try:
-        save(domain, directory)
-    except FileExistsError:  # built concurrently by another process: use theirs
-        return load(directory), directory, False
-    return domain, directory, True
+    return artifacts.build_or_load(RECIPE, config or DomainConfig(), None, root, progress)

@@ -63,3 +63,7 @@ def clip_controls(controls: jax.Array, world: World) -> jax.Array:
     """Clips controls ``(..., 2)`` to the world's bounds."""
     bounds = jnp.array([world.steer_bound, world.accel_bound])
     return jnp.clip(controls, -bounds, bounds)
+
+
+rollout_batch = jax.jit(jax.vmap(rollout, in_axes=(0, 0, None)), static_argnums=2)
+"""``rollout`` over a batch: starts ``(N, 4)``, controls ``(N, T, 2)``, world -> ``(N, T, 4)``."""

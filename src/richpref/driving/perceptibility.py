@@ -23,7 +23,9 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 
-from richpref.driving.pool import DrivingDomain, rollout_batch
+from richpref.domains.domain import Domain
+from richpref.driving.dynamics import rollout_batch
+from richpref.driving.pool import driving_parts
 from richpref.driving.world import CAR_LENGTH, World
 
 
@@ -56,27 +58,27 @@ class DomainPaths:
     test_other: np.ndarray
 
     @classmethod
-    def of(cls, domain: DrivingDomain) -> DomainPaths:
-        """Rolls out every stored control sequence of ``domain``."""
-        world = domain.config.world
-        num_env, num_k, horizon, _ = domain.train_controls.shape
-        starts = np.repeat(domain.train.starts, num_k, axis=0)
-        train = _with_start(starts, domain.train_controls.reshape(-1, horizon, 2), world)
-        num_h, num_s = domain.test_controls.shape[:2]
-        starts = np.tile(domain.test.starts, (num_h, 1))
-        test = _with_start(starts, domain.test_controls.reshape(-1, horizon, 2), world)
+    def of(cls, domain: Domain) -> DomainPaths:
+        """Rolls out every stored control sequence of the driving ``domain``."""
+        world, parts = domain.config.world, driving_parts(domain)
+        num_env, num_k, horizon, _ = domain.train_actions.shape
+        starts = np.repeat(parts.train.starts, num_k, axis=0)
+        train = _with_start(starts, domain.train_actions.reshape(-1, horizon, 2), world)
+        num_h, num_s = domain.test_actions.shape[:2]
+        starts = np.tile(parts.test.starts, (num_h, 1))
+        test = _with_start(starts, domain.test_actions.reshape(-1, horizon, 2), world)
 
         def other(envs):
             return np.concatenate([envs.other_start[:, None], envs.other_states], axis=1)
 
         return cls(
             train.reshape(num_env, num_k, horizon + 1, 4),
-            other(domain.train),
+            other(parts.train),
             test.reshape(num_h, num_s, horizon + 1, 4),
-            other(domain.test),
+            other(parts.test),
         )
 
-    def query(self, domain: DrivingDomain, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def query(self, domain: Domain, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The states of trajectories A and B of ``queries`` ``(Q,)``, each ``(Q, T + 1, 4)``."""
         queries = np.asarray(queries)
         env, pair = domain.query_env[queries], domain.query_pair[queries]
@@ -147,7 +149,7 @@ class PerceptibilityCriterion:
 
 
 def perceptible_queries(
-    domain: DrivingDomain,
+    domain: Domain,
     criterion: PerceptibilityCriterion | None = None,
     paths: DomainPaths | None = None,
 ) -> np.ndarray:

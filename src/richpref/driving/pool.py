@@ -48,9 +48,10 @@ share a trajectory and collapse the pool.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal, get_args
+from typing import ClassVar, Literal, get_args
 
 import jax
 import jax.numpy as jnp
@@ -58,11 +59,14 @@ import numpy as np
 
 from richpref.authors import AUTHORS_DELTA_SCALES
 from richpref.domains.build import best_known, pool_pairs
-from richpref.driving.dynamics import rollout
+from richpref.domains.domain import Domain
+from richpref.domains.seeds import SeedStreams
+from richpref.driving.dynamics import rollout_batch
 from richpref.driving.features import trajectory_features
 from richpref.driving.hypotheses import HYPOTHESIS_SETS, HypothesisSet, choose_ground_truths
 from richpref.driving.optimizer import Solution, optimize_trajectories
 from richpref.driving.scenarios import Environments, generate_environments, with_start_states
+from richpref.driving.source import DrivingSource
 from richpref.driving.world import World
 
 FORWARD_TOL = 1e-3
@@ -187,134 +191,136 @@ class DomainConfig:
 
 
 @dataclass(frozen=True)
-class DrivingDomain:
-    """The built domain: what the learning core, the experiments and the study need.
+class DrivingExtension:
+    """What the driving domain adds to the one :class:`~richpref.domains.Domain`.
 
-    Shapes use ``P`` = number of queries, ``H`` = hypotheses, ``K`` = plausible rewards,
-    ``E`` = training environments, ``S`` = test situations, ``T`` = horizon.
+    The domain's source (:class:`~richpref.driving.source.DrivingSource`) holds ``train``'s
+    environments, then ``test``'s: its ``train_situations`` are ``0 .. E - 1``, its
+    ``test_situations`` ``E .. E + S - 1``; ``train_actions`` and ``test_actions`` are the
+    user car's controls, ``(E, K, T, 2)`` and ``(H, S, T, 2)``; ``config`` is a
+    :class:`DomainConfig`.
 
     Attributes:
-        config: how it was built.
-        scale: per-feature scale, ``(7,)``; rewards are ``theta . Phi / scale`` (all ones for
-            ``units="authors"``).
-        norm: the constant regret tables (and, for ``"max"``, ``delta_phi``) are divided by.
-        hypotheses: ``(H, 7)``, unit norm.
-        truths: ground-truth indices into ``hypotheses``, ``(num_truths,)``.
-        plausible: the plausible reward weights, ``(K, 7)``.
         train: the training environments (``E``).
         test: the test situations (``S``).
-        train_controls: optimal controls of each plausible reward in each training
-            environment, ``(E, K, T, 2)``; ``train_features``: their raw Phi, ``(E, K, 7)``.
-        query_env: environment of each query, ``(P,)``.
-        query_pair: the two plausible-reward indices (A, B) of each query, ``(P, 2)``.
-        delta_phi: ``(P, 7)``, in scaled units with norms at most one.
-        delta_norm: each query's norm of ``(Phi_A - Phi_B) / scale`` (divided by
-            :data:`~richpref.authors.AUTHORS_DELTA_SCALES` for ``units="authors"``) before
-            normalisation, ``(P,)``.
-        test_features: every hypothesis' optimal trajectory's features in every test
-            situation, ``(H, S, 7)``, as ``Phi / scale / norm``.
-        test_controls: those trajectories' controls, ``(H, S, T, 2)``.
     """
 
-    config: DomainConfig
-    scale: np.ndarray
-    norm: float
-    hypotheses: np.ndarray
-    truths: np.ndarray
-    plausible: np.ndarray
     train: Environments
     test: Environments
-    train_controls: np.ndarray
-    train_features: np.ndarray
-    query_env: np.ndarray
-    query_pair: np.ndarray
-    delta_phi: np.ndarray
-    delta_norm: np.ndarray
-    test_features: np.ndarray
-    test_controls: np.ndarray
+    kind: ClassVar[str] = "driving"
+    recipe: ClassVar[str] = "richpref.driving.artifact:RECIPE"
+    """Where the artifact format finds the driving recipe (:mod:`richpref.driving.artifact`)."""
 
-    @property
-    def delta_scale(self) -> np.ndarray:
-        """What each raw feature difference is divided by before normalisation, ``(7,)``.
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The environments' arrays, ``train.starts``, ``test.kinds``, ..."""
+        return {
+            f"{split}.{f.name}": getattr(envs, f.name)
+            for split, envs in (("train", self.train), ("test", self.test))
+            for f in dataclasses.fields(Environments)
+        }
 
-        :attr:`scale` itself, or :data:`~richpref.authors.AUTHORS_DELTA_SCALES` for
-        ``units="authors"``.
-        """
-        if self.config.units == "authors":
-            return np.array(AUTHORS_DELTA_SCALES)
-        return self.scale
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> DrivingExtension:
+        """Inverse of :meth:`arrays`."""
+        names = [f.name for f in dataclasses.fields(Environments)]
+        return cls(
+            *(
+                Environments(**{n: arrays[f"{split}.{n}"] for n in names})
+                for split in ("train", "test")
+            )
+        )
 
-    def query_delta(self, features_a: np.ndarray, features_b: np.ndarray) -> np.ndarray:
-        """The learner's ``delta_phi`` of trajectory pairs that need not be in the pool.
+    def optimal_test_features(self, domain: Domain, thetas: np.ndarray, seed: int) -> np.ndarray:
+        """The optimal trajectories' features of rewards, by the driving optimiser.
 
-        The pool's own recipe: ``(Phi_A - Phi_B) / delta_scale``, then divided by its norm
-        (``"unit"``), by ``max(1, norm)`` (``"clip"``) or by the pool's largest norm
-        :attr:`norm` (``"max"``).
-
-        Args:
-            features_a: raw Phi of trajectories A, ``(N, 7)``.
-            features_b: raw Phi of trajectories B, ``(N, 7)``.
-
-        Returns:
-            ``(N, 7)``; rows of zero difference stay zero.
-        """
-        raw = np.asarray(features_a, np.float64) - np.asarray(features_b, np.float64)
-        raw = raw / self.delta_scale
-        norms = np.linalg.norm(raw, axis=1)
-        divisor = {
-            "unit": norms,
-            "clip": np.maximum(1.0, norms),
-            "max": np.full_like(norms, self.norm),
-        }[self.config.delta_normalization]
-        return raw / np.where(divisor > 0, divisor, 1.0)[:, None]
-
-    def query_controls(self, query: int) -> tuple[np.ndarray, np.ndarray]:
-        """Controls of trajectories A and B of a query, each ``(T, 2)``."""
-        env, (a, b) = self.query_env[query], self.query_pair[query]
-        return self.train_controls[env, a], self.train_controls[env, b]
-
-    def optimal_test_features(self, thetas: np.ndarray, seed: int = 0) -> np.ndarray:
-        """Features of the optimal trajectory of rewards that need not be hypotheses.
-
-        What :attr:`test_features` holds for the hypotheses, for any unit rewards (ground
-        truths off the grid, particles): each is optimised in every test situation with the
-        domain's optimiser, and where a trajectory stored for a hypothesis scores higher under
-        the reward, that one is kept (as :func:`best_known` does for the build), so regret
-        against these is never negative.
+        :meth:`Domain.optimal_test_features <richpref.domains.Domain.optimal_test_features>`
+        for the driving domain.
+        Each reward is optimised in every test situation; where a trajectory stored for a
+        hypothesis scores higher under the reward, that one is kept (as :func:`best_known`
+        does for the build), so regret against these is never negative.
 
         Args:
-            thetas: unit rewards, ``(N, 7)``, in the units of :attr:`hypotheses`.
+            domain: the driving domain.
+            thetas: unit rewards, ``(N, 7)``, in the units of its hypotheses.
             seed: the optimiser's random restarts.
 
         Returns:
             ``(N, S, 7)``, as ``Phi / scale / norm``.
         """
-        thetas = np.atleast_2d(np.asarray(thetas, dtype=np.float64))
         num, num_s = thetas.shape[0], len(self.test)
         index = np.tile(np.arange(num_s), num)
         solution = _solve(
-            np.repeat(thetas, num_s, axis=0) / self.scale, self.test, index, self.config, seed
+            np.repeat(thetas, num_s, axis=0) / domain.scale, self.test, index, domain.config, seed
         )
-        found = (solution.features / self.scale / self.norm).reshape(num, num_s, 7)
-        stored = np.einsum("nd,hsd->nhs", thetas, self.test_features)  # (N, H, S)
+        found = (solution.features / domain.scale / domain.norm).reshape(num, num_s, 7)
+        stored = np.einsum("nd,hsd->nhs", thetas, domain.test_features)  # (N, H, S)
         own = np.einsum("nd,nsd->ns", thetas, found)
         better = stored.max(axis=1) > own + 1e-12
-        best = self.test_features[stored.argmax(axis=1), np.arange(num_s)[None, :]]
+        best = domain.test_features[stored.argmax(axis=1), np.arange(num_s)[None, :]]
         return np.where(better[..., None], best, found)
 
-    def query_states(self, query: int) -> tuple[np.ndarray, np.ndarray]:
-        """States of trajectories A and B of a query, each ``(T, 4)``."""
-        starts = np.repeat(self.train.starts[self.query_env[query]][None], 2, axis=0)
-        controls = np.stack(self.query_controls(query))
-        states = rollout_batch(
-            jnp.asarray(starts, jnp.float32), jnp.asarray(controls, jnp.float32), self.config.world
+
+def driving_parts(domain: Domain) -> DrivingExtension:
+    """A driving domain's :class:`DrivingExtension`.
+
+    Raises:
+        TypeError: for a domain of another kind, naming it.
+    """
+    if not isinstance(domain.extension, DrivingExtension):
+        raise TypeError(
+            f"this needs the driving domain (its environments and simulator); a "
+            f"{domain.kind!r} domain ({domain.source.name}) has none: use a driving artifact."
         )
-        return np.asarray(states[0]), np.asarray(states[1])
+    return domain.extension
+
+
+def query_states(domain: Domain, query: int) -> tuple[np.ndarray, np.ndarray]:
+    """States of trajectories A and B of a driving query, each ``(T, 4)``."""
+    parts = driving_parts(domain)
+    starts = np.repeat(parts.train.starts[domain.query_env[query]][None], 2, axis=0)
+    controls = np.stack(domain.query_actions(query))
+    states = rollout_batch(
+        jnp.asarray(starts, jnp.float32), jnp.asarray(controls, jnp.float32), domain.config.world
+    )
+    return np.asarray(states[0]), np.asarray(states[1])
+
+
+def assemble(
+    config: DomainConfig,
+    extension: DrivingExtension,
+    *,
+    scale: np.ndarray,
+    norm: float,
+    **arrays: np.ndarray,
+) -> Domain:
+    """The :class:`~richpref.domains.Domain` of a driving build (or its artifact's arrays).
+
+    Args:
+        config: how it was built.
+        extension: its environments.
+        scale: per-feature scale, ``(7,)``.
+        norm: the regret tables' divisor.
+        **arrays: ``hypotheses``, ``truths``, ``plausible``, ``train_actions``,
+            ``train_features``, ``query_env``, ``query_pair``, ``delta_phi``, ``delta_norm``,
+            ``test_features``, ``test_actions``.
+    """
+    num_e, num_s = len(extension.train), len(extension.test)
+    authors = np.array(AUTHORS_DELTA_SCALES) if config.units == "authors" else None
+    return Domain(
+        config=config,
+        source=DrivingSource(config.world, extension.train.concatenate(extension.test)),
+        scale=scale,
+        train_situations=np.arange(num_e, dtype=np.int64),
+        test_situations=np.arange(num_e, num_e + num_s, dtype=np.int64),
+        difference_scale=authors,
+        norm=float(norm),
+        normalization=config.delta_normalization,
+        extension=extension,
+        **arrays,
+    )
 
 
 _features_batch = jax.jit(jax.vmap(trajectory_features, in_axes=(0, 0, 0, None)), static_argnums=3)
-rollout_batch = jax.jit(jax.vmap(rollout, in_axes=(0, 0, None)), static_argnums=2)
-"""``rollout`` over a batch: starts ``(N, 4)``, controls ``(N, T, 2)``, world -> ``(N, T, 4)``."""
 
 
 def feature_scales(envs: Environments, world: World, num_samples: int, seed: int) -> np.ndarray:
@@ -392,9 +398,7 @@ def trajectory_is_plausible(
     return ~inside.any(axis=1) & on_road.all(axis=1) & forward
 
 
-def build_domain(
-    config: DomainConfig | None = None, progress: Progress | None = None
-) -> DrivingDomain:
+def build_domain(config: DomainConfig | None = None, progress: Progress | None = None) -> Domain:
     """Builds the whole domain from its config (deterministic for a seed).
 
     Args:
@@ -410,17 +414,21 @@ def build_domain(
     config = config or DomainConfig()
     report = progress or (lambda stage, done, total: None)
     world, seed = config.world, config.seed
-    streams = _streams(seed)
-    train = generate_environments(config.num_train_envs, world, seed=streams[0])
-    test_envs = generate_environments(config.num_test_envs, world, seed=streams[1])
-    test = with_start_states(test_envs, config.test_starts_per_env, world, seed=streams[2])
+    streams = SeedStreams(seed, positional=DRIVING_STREAMS)
+    train = generate_environments(config.num_train_envs, world, seed=streams["train_envs"])
+    test_envs = generate_environments(config.num_test_envs, world, seed=streams["test_envs"])
+    test = with_start_states(
+        test_envs, config.test_starts_per_env, world, seed=streams["test_starts"]
+    )
     if config.units == "authors":
         scale, delta_scale = np.ones(len(AUTHORS_DELTA_SCALES)), np.array(AUTHORS_DELTA_SCALES)
     else:
-        scale = feature_scales(train, world, config.scale_samples, streams[3])
+        scale = feature_scales(train, world, config.scale_samples, streams["scales"])
         delta_scale = scale
-    hypotheses = HYPOTHESIS_SETS[config.hypotheses](config.num_hypotheses, seed=streams[4])
-    truths = choose_ground_truths(len(hypotheses), config.num_truths, seed=streams[5])
+    hypotheses = HYPOTHESIS_SETS[config.hypotheses](
+        config.num_hypotheses, seed=streams["hypotheses"]
+    )
+    truths = choose_ground_truths(len(hypotheses), config.num_truths, seed=streams["truths"])
 
     plausible, controls, features = _plausible_rewards(hypotheses, train, scale, config, report)
     query_env, query_pair, delta = pool_pairs(features, delta_scale, config.min_delta_norm)
@@ -436,42 +444,53 @@ def build_domain(
         rows = np.arange(start, min(start + block, num_h))
         h_index = np.repeat(rows, num_s)
         s_index = np.tile(np.arange(num_s), rows.size)
-        solution = _solve(hypotheses[h_index] / scale, test, s_index, config, streams[6] + start)
+        solution = _solve(
+            hypotheses[h_index] / scale, test, s_index, config, streams["regret"] + start
+        )
         test_features[rows] = (solution.features / scale / norm).reshape(rows.size, num_s, 7)
         test_controls[rows] = solution.controls.reshape(rows.size, num_s, world.horizon, 2)
         report("regret tables", int(rows[-1]) + 1, num_h)
     best = best_known(hypotheses, test_features)  # (H, S)
     situations = np.arange(num_s)[None, :]
     test_features, test_controls = test_features[best, situations], test_controls[best, situations]
-    return DrivingDomain(
-        config=config,
+    return assemble(
+        config,
+        DrivingExtension(train, test),
         scale=scale,
         norm=norm,
         hypotheses=hypotheses,
         truths=truths,
         plausible=plausible,
-        train=train,
-        test=test,
-        train_controls=controls,
+        train_actions=controls,
         train_features=features,
         query_env=query_env,
         query_pair=query_pair,
         delta_phi=delta_phi,
         delta_norm=delta_norm,
         test_features=test_features,
-        test_controls=test_controls,
+        test_actions=test_controls,
     )
 
 
-def _streams(seed: int) -> list[int]:
-    """Independent integer seeds for the build's steps, all derived from ``seed``."""
-    return [int(x) for x in np.random.SeedSequence(seed).generate_state(9)]
+DRIVING_STREAMS = (
+    "train_envs",
+    "test_envs",
+    "test_starts",
+    "scales",
+    "hypotheses",
+    "truths",
+    "regret",
+    "plausible_order",
+    "plausible",
+)
+"""The purposes the driving build drew seeds for by position (frozen:
+:mod:`~richpref.domains.seeds`); a new purpose gets its seed by name."""
 
 
 def _plausible_rewards(hypotheses, train: Environments, scale, config: DomainConfig, report):
     """Rejection-samples ``num_plausible`` rewards; returns them with their trajectories."""
-    streams = _streams(config.seed)
-    rng = np.random.default_rng(streams[7])
+    streams = SeedStreams(config.seed, positional=DRIVING_STREAMS)
+    rng = streams.rng("plausible_order")
     order = rng.permutation(len(hypotheses))[: config.max_plausible_candidates]
     num_e, world = len(train), config.world
     accepted, controls, features = [], [], []
@@ -481,7 +500,9 @@ def _plausible_rewards(hypotheses, train: Environments, scale, config: DomainCon
         candidates = order[start : start + batch]
         c_index = np.repeat(candidates, num_e)
         e_index = np.tile(np.arange(num_e), candidates.size)
-        solution = _solve(hypotheses[c_index] / scale, train, e_index, config, streams[8] + start)
+        solution = _solve(
+            hypotheses[c_index] / scale, train, e_index, config, streams["plausible"] + start
+        )
         ok = trajectory_is_plausible(
             train.starts[e_index], solution.controls, train.other_states[e_index], world
         ).reshape(candidates.size, num_e)

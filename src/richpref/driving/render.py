@@ -19,7 +19,8 @@ from matplotlib import animation
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from richpref.driving.pool import DrivingDomain
+from richpref.domains.domain import Domain
+from richpref.driving.pool import driving_parts, query_states
 from richpref.driving.synthesis import SynthesizedQuery
 from richpref.driving.world import CAR_LENGTH, CAR_WIDTH, World
 
@@ -87,13 +88,13 @@ def _canvas(world: World, paths: dict[str, np.ndarray]):
     return fig, ax
 
 
-def query_paths(domain: DrivingDomain, query: Query) -> tuple[dict[str, np.ndarray], str]:
+def query_paths(domain: Domain, query: Query) -> tuple[dict[str, np.ndarray], str]:
     """The three paths of a query, start first, and its name.
 
     Args:
         domain: the domain the query belongs to.
         query: a pool query's index, or a synthesised query (its other car is its training
-            environment's, ``domain.train`` at ``query.env``).
+            environment's, at ``query.env``).
 
     Returns:
         ``({"A": (T + 1, 4), "B": (T + 1, 4), "other": (T + 1, 4)}, name)``, e.g.
@@ -103,7 +104,7 @@ def query_paths(domain: DrivingDomain, query: Query) -> tuple[dict[str, np.ndarr
     Raises:
         IndexError: for a pool index or environment outside the domain.
     """
-    train = domain.train
+    train = driving_parts(domain).train
     if isinstance(query, SynthesizedQuery):
         env = int(query.env)
         if not 0 <= env < len(train):
@@ -117,7 +118,7 @@ def query_paths(domain: DrivingDomain, query: Query) -> tuple[dict[str, np.ndarr
         query = int(query)
         env = int(domain.query_env[query])
         start = train.starts[env]
-        states_a, states_b = (np.vstack([start, s]) for s in domain.query_states(query))
+        states_a, states_b = (np.vstack([start, s]) for s in query_states(domain, query))
         name = f"query {query} ({train.kinds[env]})"
     other = np.vstack([train.other_start[env], train.other_states[env]])
     return {"A": states_a, "B": states_b, "other": other}, name
@@ -215,20 +216,20 @@ def paths_gif(
     return Path(path)
 
 
-def query_figure(domain: DrivingDomain, query: Query) -> Figure:
+def query_figure(domain: Domain, query: Query) -> Figure:
     """A matplotlib figure of one query, a pool index or a synthesised query (no pyplot)."""
     paths, name = query_paths(domain, query)
     return paths_figure(domain.config.world, paths["A"], paths["B"], paths["other"], name)
 
 
-def render_png(domain: DrivingDomain, query: Query, path: str | os.PathLike) -> Path:
+def render_png(domain: Domain, query: Query, path: str | os.PathLike) -> Path:
     """Draws a query, a pool index or a synthesised query, as a PNG at ``path``."""
     query_figure(domain, query).savefig(path, dpi=120)
     return Path(path)
 
 
 def render_gif(
-    domain: DrivingDomain, query: Query, path: str | os.PathLike, *, fps: int = 4, pause: int = 3
+    domain: Domain, query: Query, path: str | os.PathLike, *, fps: int = 4, pause: int = 3
 ) -> Path:
     """Animates a query (a pool index or a synthesised query) as a GIF at ``path``."""
     paths, name = query_paths(domain, query)

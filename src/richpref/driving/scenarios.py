@@ -58,6 +58,15 @@ class Environments:
             self.kinds[index],
         )
 
+    def concatenate(self, other: Environments) -> Environments:
+        """These environments, then ``other``'s."""
+        return Environments(
+            *(
+                np.concatenate([getattr(self, name), getattr(other, name)])
+                for name in ("starts", "other_start", "other_controls", "other_states", "kinds")
+            )
+        )
+
 
 def sample_starts(num: int, world: World, rng: np.random.Generator) -> np.ndarray:
     """User start states drawn uniformly from the world's ranges, ``(num, 4)``."""

@@ -1,52 +1,49 @@
 """The driving domain through the domain protocol (:mod:`richpref.domains.protocol`).
 
 :class:`DrivingSource` is the driving world as a
-:class:`~richpref.domains.protocol.TrajectorySource`: a situation is one of a built domain's
-environments (training or test), an action sequence is the user car's controls ``(T, 2)``
-within the world's bounds, the recorded observations are the user car's state and the other
-car's side by side, ``(T + 1, 8)`` (the start first), Phi is the paper's seven features
-(:func:`~richpref.driving.features.trajectory_features`, the same function the pool was built
-with, so the numbers are the pool's), and the distance between two drives is the study's
-separation: the largest distance between the two user cars at one time step
+:class:`~richpref.domains.protocol.TrajectorySource`: a situation is one of its environments
+(a built domain's source holds the training environments, then the test situations: ids
+``0 .. E - 1`` and ``E .. E + S - 1``), an action sequence is the user car's controls
+``(T, 2)`` within the world's bounds, the recorded observations are the user car's state and
+the other car's side by side, ``(T + 1, 8)`` (the start first), Phi is the paper's seven
+features (:func:`~richpref.driving.features.trajectory_features`, the same function the pool
+was built with, so the numbers are the pool's), and the distance between two drives is the
+study's separation: the largest distance between the two user cars at one time step
 (:mod:`richpref.driving.perceptibility`). The driving study draws states on its own canvas, so
 ``frames`` returns None.
 
-The driving domain keeps its own builder (:func:`~richpref.driving.pool.build_domain`: the
-plausibility filter, the L-BFGS and Newton optimiser, the artifact); this is how generic code
-(:mod:`richpref.domains`) sees it.
+The driving domain has its own builder (:func:`~richpref.driving.pool.build_domain`: the
+plausibility filter, the L-BFGS and Newton optimiser); it returns the one
+:class:`~richpref.domains.Domain` with this source, so generic code sees driving as any domain.
 """
 
 from __future__ import annotations
-
-from typing import Literal
 
 import jax.numpy as jnp
 import numpy as np
 
 from richpref.domains.protocol import Trajectory
+from richpref.driving.dynamics import rollout_batch
 from richpref.driving.features import trajectory_features
-from richpref.driving.pool import DrivingDomain, rollout_batch
-from richpref.driving.world import FEATURE_DESCRIPTIONS, FEATURE_NAMES
+from richpref.driving.scenarios import Environments
+from richpref.driving.world import FEATURE_DESCRIPTIONS, FEATURE_NAMES, World
 
 
 class DrivingSource:
-    """A built driving domain's environments as a domain source (module docstring).
+    """Driving environments as a domain source (module docstring).
 
     Args:
-        domain: the built driving domain.
-        split: ``"train"`` (the pool's environments) or ``"test"`` (the regret situations).
+        world: the simulator's constants.
+        environments: the situations, in the order of their ids.
     """
 
     name = "driving"
     feature_names = FEATURE_NAMES
 
-    def __init__(self, domain: DrivingDomain, split: Literal["train", "test"] = "train") -> None:
+    def __init__(self, world: World, environments: Environments) -> None:
         self.feature_descriptions = dict(FEATURE_DESCRIPTIONS)
-        if split not in ("train", "test"):
-            raise ValueError(f"split must be 'train' or 'test', got {split!r}.")
-        self.domain = domain
-        self.world = domain.config.world
-        self.environments = domain.train if split == "train" else domain.test
+        self.world = world
+        self.environments = environments
         self.horizon = self.world.horizon
         self.action_high = np.array([self.world.steer_bound, self.world.accel_bound])
         self.action_low = -self.action_high
@@ -55,10 +52,10 @@ class DrivingSource:
         """``num`` distinct environment indices drawn from ``seed``, ``(num,)`` int64.
 
         Raises:
-            ValueError: when the domain has fewer environments.
+            ValueError: when the source has fewer environments.
         """
         if num > len(self.environments):
-            raise ValueError(f"the domain has {len(self.environments)} environments, not {num}.")
+            raise ValueError(f"the source has {len(self.environments)} environments, not {num}.")
         rng = np.random.default_rng(seed)
         return np.sort(rng.choice(len(self.environments), num, replace=False)).astype(np.int64)
 

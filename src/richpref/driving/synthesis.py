@@ -63,9 +63,11 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from richpref.domains.domain import Domain
+from richpref.driving.dynamics import rollout_batch
 from richpref.driving.features import trajectory_features
 from richpref.driving.perceptibility import PerceptibilityCriterion, visibility
-from richpref.driving.pool import DrivingDomain, rollout_batch
+from richpref.driving.pool import driving_parts
 from richpref.driving.world import World
 from richpref.learning import belief as belief_lib
 from richpref.learning.acquisition import Acquisition, get_acquisition, score_queries
@@ -444,7 +446,7 @@ class QuerySynthesizer:
 
     def __init__(
         self,
-        domain: DrivingDomain,
+        domain: Domain,
         model: ObservationModel,
         acquisition: str | Acquisition = "information_gain",
         *,
@@ -454,6 +456,7 @@ class QuerySynthesizer:
         pool: np.ndarray | None = None,
     ) -> None:
         self.domain = domain
+        self.train = driving_parts(domain).train
         self.model = model
         num_queries = domain.delta_phi.shape[0]
         self.pool = np.arange(num_queries) if pool is None else np.asarray(pool, dtype=np.int64)
@@ -489,7 +492,7 @@ class QuerySynthesizer:
             acquisition=self.acquisition,
             model=_surrogate_model(model, self.config.surrogate_beta),
             delta_scale=tuple(float(x) for x in domain.delta_scale),
-            normalization=domain.config.delta_normalization,
+            normalization=domain.normalization,
             pool_norm=float(domain.norm),
             min_norm=self.min_norm,
             margin=float(self.config.margin),
@@ -571,21 +574,21 @@ class QuerySynthesizer:
         best_pool = int(pool[0])
         warm = pool[: config.pool_starts]
         envs = np.concatenate(
-            [domain.query_env[warm], rng.integers(0, len(domain.train), config.random_starts)]
+            [domain.query_env[warm], rng.integers(0, len(self.train), config.random_starts)]
         )
         unit = rng.uniform(-1.0, 1.0, (config.random_starts, 2, world.horizon, 2))
         bounds = np.array([world.steer_bound, world.accel_bound])
         z0 = np.concatenate(
             [
                 _to_z(
-                    domain.train_controls[domain.query_env[warm][:, None], domain.query_pair[warm]],
+                    domain.train_actions[domain.query_env[warm][:, None], domain.query_pair[warm]],
                     world,
                 ),
                 _to_z(unit * bounds, world),
             ]
         )
-        starts = domain.train.starts[envs]
-        others = domain.train.other_states[envs]
+        starts = self.train.starts[envs]
+        others = self.train.other_states[envs]
         support = _support(probs, config.mass_tol)
         weights = probs[support] / probs[support].sum()
         f32 = functools.partial(jnp.asarray, dtype=jnp.float32)
@@ -619,8 +622,8 @@ class QuerySynthesizer:
             pair = domain.query_pair[best_pool]
             return SynthesizedQuery(
                 delta_phi=domain.delta_phi[best_pool].copy(),
-                controls=domain.train_controls[env, pair].copy(),
-                start=domain.train.starts[env].copy(),
+                controls=domain.train_actions[env, pair].copy(),
+                start=self.train.starts[env].copy(),
                 env=env,
                 objective=pool_value,
                 pool_query=best_pool,
@@ -694,7 +697,7 @@ class SynthesisLearner(RunCounts):
 
     def __init__(
         self,
-        domain: DrivingDomain,
+        domain: Domain,
         model: ObservationModel,
         acquisition: str | Acquisition = "information_gain",
         *,

@@ -12,8 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from richpref.domains.build import FeatureDomain
-from richpref.driving.pool import DrivingDomain
+from richpref.domains.domain import Domain
 from richpref.experiments.presets import Arm, get_preset
 from richpref.experiments.runner import Task, execute
 from richpref.paper import MEASURES
@@ -38,7 +37,7 @@ def run_demo(
     num_queries: int = 20,
     num_runs: int = 20,
     seed: int = 0,
-    domain: ToyDomain | FeatureDomain | DrivingDomain | None = None,
+    domain: ToyDomain | Domain | None = None,
     on_condition: Callable[[Arm], None] | None = None,
 ) -> dict[str, dict[str, np.ndarray]]:
     """Runs every demo condition on the toy domain.

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from richpref.driving.pool import DrivingDomain
+from richpref.domains.domain import Domain
 from richpref.driving.world import FEATURE_NAMES
 from richpref.experiments.presets import Arm
 from richpref.learning.anatomy import asked_anatomy, feature_evidence
@@ -26,7 +26,7 @@ SIGN_THRESHOLD = 0.05
 """A weight counts for sign errors when ``|theta_GT_i|`` exceeds this."""
 
 
-def final_maps(table: pd.DataFrame, arm: Arm, domain: DrivingDomain) -> pd.DataFrame:
+def final_maps(table: pd.DataFrame, arm: Arm, domain: Domain) -> pd.DataFrame:
     """Each run's MAP hypothesis after its last answer, rebuilt from the stored answers.
 
     Args:
@@ -67,7 +67,7 @@ def final_maps(table: pd.DataFrame, arm: Arm, domain: DrivingDomain) -> pd.DataF
     )
 
 
-def regret_by_feature(table: pd.DataFrame, arms: list[Arm], domain: DrivingDomain) -> pd.DataFrame:
+def regret_by_feature(table: pd.DataFrame, arms: list[Arm], domain: Domain) -> pd.DataFrame:
     """Each arm's final regret split by feature, with the MAP's sign errors and weight errors.
 
     The regret of a run is ``mean_e max(0, sum_i theta_GT_i (Phi_e,i(theta_GT) -
@@ -102,7 +102,7 @@ def regret_by_feature(table: pd.DataFrame, arms: list[Arm], domain: DrivingDomai
     return pd.DataFrame(rows)
 
 
-def regret_clip(domain: DrivingDomain, truths: np.ndarray | None = None) -> dict[str, float]:
+def regret_clip(domain: Domain, truths: np.ndarray | None = None) -> dict[str, float]:
     """How often the clip at zero in :func:`richpref.learning.metrics.regret` is active.
 
     Regret clips each test situation's loss ``theta_GT . (Phi_s(theta_GT) - Phi_s(theta_hat))``
@@ -132,7 +132,7 @@ def regret_clip(domain: DrivingDomain, truths: np.ndarray | None = None) -> dict
     }
 
 
-def asked_profile(table: pd.DataFrame, domain: DrivingDomain) -> pd.DataFrame:
+def asked_profile(table: pd.DataFrame, domain: Domain) -> pd.DataFrame:
     """What each arm asks: the mean ``|delta_phi_i|`` of its asked queries, per feature.
 
     Returns:
@@ -173,7 +173,7 @@ def effective_features(delta_phi: np.ndarray) -> np.ndarray:
         return np.sum(np.abs(delta_phi), axis=-1) ** 2 / squares
 
 
-def query_shape(table: pd.DataFrame, domain: DrivingDomain) -> pd.DataFrame:
+def query_shape(table: pd.DataFrame, domain: Domain) -> pd.DataFrame:
     """The asked queries' norm and spread over features, one row per answered step.
 
     Tests the pilot paragraph's "our algorithm selects queries with low norms that differ
@@ -207,7 +207,7 @@ def anatomy_runs(table: pd.DataFrame, max_runs: int = ANATOMY_MAX_RUNS) -> pd.Da
     return table[seeds <= np.ceil(max_runs / per_truth)]
 
 
-def replayed_beliefs(model, domain: DrivingDomain, queries, choices, features):
+def replayed_beliefs(model, domain: Domain, queries, choices, features):
     """Each run's belief before each of its answers, rebuilt from the stored answers.
 
     Runs are replayed :data:`RUN_CHUNK` at a time (eq. 2 from a uniform prior).
@@ -241,7 +241,7 @@ def replayed_beliefs(model, domain: DrivingDomain, queries, choices, features):
 
 
 def objective_anatomy(
-    table: pd.DataFrame, arms: list[Arm], domain: DrivingDomain, max_runs: int = ANATOMY_MAX_RUNS
+    table: pd.DataFrame, arms: list[Arm], domain: Domain, max_runs: int = ANATOMY_MAX_RUNS
 ) -> pd.DataFrame:
     """Each arm's asked queries split into eq. 7's noise and disagreement, with their information.
 
@@ -292,7 +292,7 @@ def objective_anatomy(
 
 
 def skip_evidence(
-    table: pd.DataFrame, arm: Arm, domain: DrivingDomain, max_runs: int = ANATOMY_MAX_RUNS
+    table: pd.DataFrame, arm: Arm, domain: Domain, max_runs: int = ANATOMY_MAX_RUNS
 ) -> dict[str, float]:
     """The evidence about theta_GT in skipped and in answered feature answers of one arm.
 

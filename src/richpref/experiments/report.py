@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from richpref.domains.artifact import is_domain_artifact
+from richpref.domains.artifact import artifact_kind
 from richpref.driving import artifact
 from richpref.experiments import claims as claims_lib
 from richpref.experiments import diagnostics, statistics
@@ -75,7 +75,7 @@ def _query_shape_stats(results: pd.DataFrame, manifest: dict) -> pd.DataFrame:
             or not rich
             or not artifact_dir
             or not Path(artifact_dir).exists()
-            or is_domain_artifact(artifact_dir)
+            or artifact_kind(artifact_dir) != "driving"
         ):
             continue
         shaped = diagnostics.query_shape(
@@ -233,7 +233,7 @@ def _skip_evidence(preset: str, table: pd.DataFrame, info: dict) -> list[str]:
         or "skips" not in table
         or not artifact_dir
         or not Path(artifact_dir).exists()
-        or is_domain_artifact(artifact_dir)
+        or artifact_kind(artifact_dir) != "driving"
         or "domain" in table  # one domain's hypotheses per replay
     ):
         return []
@@ -295,7 +295,7 @@ def _regret_diagnosis(preset: str, table: pd.DataFrame, info: dict) -> list[str]
         or spec is None
         or not artifact_dir
         or not Path(artifact_dir).exists()
-        or is_domain_artifact(artifact_dir)  # the diagnosis reads a driving domain
+        or artifact_kind(artifact_dir) != "driving"  # the diagnosis reads a driving domain
     ):
         return []
     arms = [  # pool arms only: the diagnosis reads each asked query from the pool

@@ -19,9 +19,7 @@ import numpy as np
 import pandas as pd
 
 from richpref.domains import artifact as domain_artifact
-from richpref.domains.build import FeatureDomain
-from richpref.driving import artifact
-from richpref.driving.pool import DrivingDomain
+from richpref.domains.domain import Domain
 from richpref.driving.synthesis import SynthesisLearner
 from richpref.experiments.presets import Arm, stable_hash
 from richpref.experiments.users import SimulatedUser, answer_batch
@@ -104,28 +102,22 @@ class TaskResult:
     beliefs: pd.DataFrame
 
 
-def load_artifact(path: str | Path) -> DrivingDomain | FeatureDomain:
-    """Any built artifact: a driving one, or a domain of :mod:`richpref.domains` (Gymnasium).
+def load_artifact(path: str | Path) -> Domain:
+    """Any built artifact (:func:`richpref.domains.artifact.load`).
 
     Raises:
-        ValueError: (an ``ArtifactError`` or ``DomainArtifactError``) for a missing or
-            corrupt artifact.
+        ArtifactError: for a missing or corrupt artifact.
     """
-    if domain_artifact.is_domain_artifact(path):
-        return domain_artifact.load(path)
-    return artifact.load(path)
+    return domain_artifact.load(path)
 
 
-def domain_hash(domain: DrivingDomain | FeatureDomain) -> str:
+def domain_hash(domain: Domain) -> str:
     """The hash that keys a domain's artifact (part of every task's key)."""
-    if isinstance(domain, FeatureDomain):
-        description = domain_artifact.describe_source(domain.source)
-        return domain_artifact.domain_hash(description, domain.config)
-    return artifact.config_hash(domain.config)
+    return domain_artifact.domain_key(domain)
 
 
 @functools.lru_cache(maxsize=2)
-def _domain(path: str) -> DrivingDomain | FeatureDomain:
+def _domain(path: str) -> Domain:
     return load_artifact(path)
 
 
@@ -223,9 +215,10 @@ def task_truths(task: Task, hypotheses: np.ndarray) -> np.ndarray:
 def truth_test_features(domain, truths: np.ndarray) -> np.ndarray:
     """Phi of each truth's optimal trajectory in each test situation, ``(R, S, d)``.
 
-    A driving domain optimises them (:meth:`DrivingDomain.optimal_test_features`); a toy
-    domain, whose trajectories are a fixed set of candidates, takes each truth's best of the
-    candidates its hypotheses chose.
+    A built domain gives them (:meth:`~richpref.domains.Domain.optimal_test_features`: the
+    driving domain optimises each truth, any other takes its best of its hypotheses' optima);
+    a toy domain, whose trajectories are a fixed set of candidates, takes each truth's best of
+    the candidates its hypotheses chose.
     """
     if hasattr(domain, "optimal_test_features"):
         return domain.optimal_test_features(truths)
@@ -234,7 +227,7 @@ def truth_test_features(domain, truths: np.ndarray) -> np.ndarray:
     return domain.test_features[rewards.argmax(axis=1), situations]
 
 
-def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> TaskResult:
+def execute(task: Task, domain: Domain | ToyDomain | None = None) -> TaskResult:
     """Runs a task and returns its tidy results.
 
     Args:
@@ -273,10 +266,11 @@ def execute(task: Task, domain: DrivingDomain | ToyDomain | None = None) -> Task
     common = {"num_runs": len(truths), "seed": list(learner_seeds)}
     grid = arm.beta_grid()
     if arm.synthesis is not None:
-        if not isinstance(domain, DrivingDomain):
+        if getattr(domain, "kind", None) != "driving":
             raise ValueError(
                 f"arm {arm.name!r} synthesises queries through the driving simulator; "
-                f"a {type(domain).__name__} has none: run it on a driving artifact."
+                f"a {getattr(domain, 'kind', type(domain).__name__)!r} domain has none: run "
+                "it on a driving artifact."
             )
         scorer = _scorer(task.artifact, arm.learner, arm.acquisition) if loaded else None
         learner = SynthesisLearner(
@@ -461,7 +455,7 @@ def _final_beliefs(task: Task, probs, hypotheses, vectors, runs=None) -> pd.Data
 def make_tasks(
     preset,
     scale,
-    domain: DrivingDomain,
+    domain: Domain,
     artifact_dir: str | Path,
     *,
     runs_per_task: int = 100,

@@ -10,8 +10,9 @@ import numpy as np
 import pandas as pd
 
 from richpref import __version__
+from richpref.domains.domain import Domain
 from richpref.driving import artifact
-from richpref.driving.pool import DomainConfig, DrivingDomain
+from richpref.driving.pool import DomainConfig
 from richpref.experiments.executors import Progress, RunSummary, run_tasks
 from richpref.experiments.presets import domain_config, get_preset
 from richpref.experiments.runner import domain_hash, load_artifact, make_tasks
@@ -24,7 +25,7 @@ def load_domain(
     progress=None,
     config: DomainConfig | None = None,
     reading: str = "ours",
-) -> tuple[DrivingDomain, Path]:
+) -> tuple[Domain, Path]:
     """Loads (building if needed) the driving artifact of a scale and reading, or of ``config``."""
     config = config or domain_config(scale, reading)
     domain, directory, _ = artifact.load_or_build(config, artifacts, progress)

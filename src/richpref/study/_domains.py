@@ -1,4 +1,4 @@
-"""The study on any built domain (:class:`~richpref.domains.FeatureDomain`): what it shows.
+"""The study on any built domain but driving: what it shows, as the domain's own frames.
 
 The driving study draws the cars' states on canvases; any other domain is shown by its own
 rendered frames (:meth:`~richpref.domains.protocol.TrajectorySource.frames`), downscaled to at
@@ -6,7 +6,9 @@ most :data:`MAX_WIDTH` pixels wide and sent as PNG data URLs, which the browser 
 by side. :class:`FrameContent` gives the :class:`~richpref.study.service.Study` of such a
 domain the queries it may show (those whose two trajectories are at least
 ``StudyConfig.min_distance`` apart by the domain's own ``distance``), the validation
-situations, the payloads and the features' labels; the rest of the study is the driving one's.
+situations, the payloads and the features' labels; the rest of the study is the same for
+every domain. (The driving domain's content is :class:`~richpref.study._driving.
+DrivingContent`, which draws the cars on the road's canvas.)
 
 Rendered frames are kept in a bounded in-memory cache (:data:`CACHED_TRAJECTORIES`): they can
 always be rendered again, and the database never holds them. The server's threads render one
@@ -25,7 +27,8 @@ import numpy as np
 from PIL import Image
 
 from richpref.domains.artifact import config_to_dict, describe_source, domain_hash
-from richpref.domains.build import FeatureDomain
+from richpref.domains.domain import Domain
+from richpref.study.config import StudyConfig
 
 MAX_WIDTH = 240
 """The widest frame sent to the browser, in pixels (larger ones are downscaled)."""
@@ -51,20 +54,29 @@ def png_data_url(frame: np.ndarray, max_width: int = MAX_WIDTH) -> str:
 
 
 class FrameContent:
-    """What a study on a :class:`~richpref.domains.FeatureDomain` shows.
+    """What a study on a rendered :class:`~richpref.domains.Domain` shows.
 
     Args:
         domain: the built domain; its source must render frames.
-        min_distance: the study shows only pool queries whose two trajectories are at least
-            this far apart (``source.distance``, the domain's own units); 0 shows them all.
+        config: the study's settings; it shows only pool queries whose two trajectories are
+            at least ``config.min_distance`` apart (``source.distance``, the domain's own
+            units); 0 shows them all.
+        report: called with the name of each start-up stage.
 
     Raises:
-        ValueError: when the source renders no frames.
+        ValueError: when the source renders no frames, or for a study with synthesis.
     """
 
-    def __init__(self, domain: FeatureDomain, min_distance: float = 0.0) -> None:
-        self.domain = domain
-        self.min_distance = float(min_distance)
+    def __init__(self, domain: Domain, config: StudyConfig, report=lambda stage: None) -> None:
+        if config.synthesis is not None:
+            raise ValueError(
+                "query synthesis runs on the driving domain only: serve this domain with "
+                "pool queries."
+            )
+        self.domain, self.config = domain, config
+        self.min_distance = float(config.min_distance)
+        self.feature_names = tuple(domain.feature_names)
+        report("checking that the domain renders its trajectories")
         self._frames = functools.lru_cache(maxsize=CACHED_TRAJECTORIES)(self._render)
         self._rendering = threading.Lock()  # a source's renderer is one environment
         situation = int(domain.train_situations[0])
@@ -72,6 +84,8 @@ class FrameContent:
             raise ValueError(
                 f"{domain.source.name} renders no frames: the study cannot show its trajectories."
             )
+        report("choosing the queries whose trajectories are far enough apart")
+        self._queries = self._far_apart()
 
     # ------------------------------------------------------------------ settings
     def settings(self) -> dict[str, str]:
@@ -92,6 +106,22 @@ class FrameContent:
     # --------------------------------------------------------------- what is shown
     def queries(self) -> np.ndarray:
         """The pool queries whose trajectories are at least ``min_distance`` apart, ``(Q,)``."""
+        return self._queries
+
+    def too_few(self, count: int) -> str:
+        """Why ``queries_per_block`` exceeds the ``count`` queries this content shows."""
+        return (
+            f"queries_per_block={self.config.queries_per_block} exceeds the {count} queries "
+            f"of the pool ({self.domain.delta_phi.shape[0]}) whose trajectories are at least "
+            f"min_distance={self.config.min_distance} apart; ask fewer queries, lower "
+            "--min-distance, or build a larger domain."
+        )
+
+    def meta(self) -> dict:
+        """Nothing beyond the features: the browser shows the frames as they are."""
+        return {}
+
+    def _far_apart(self) -> np.ndarray:
         domain = self.domain
         count = domain.delta_phi.shape[0]
         if self.min_distance <= 0:
@@ -115,8 +145,14 @@ class FrameContent:
         """The test situations in a random order."""
         return [int(s) for s in rng.permutation(self.domain.test_features.shape[1])]
 
-    def query_payload(self, query: int, a_on_left: bool) -> dict:
-        """A pool query's frames, left and right, and its ``delta_phi`` left minus right."""
+    def query_payload(self, row) -> dict:
+        """A pool query's frames, left and right, and its ``delta_phi`` left minus right.
+
+        Args:
+            row: the shown query (``query_index`` and ``a_on_left``, as a
+                :class:`~richpref.study.models.TrainingQuery` has them).
+        """
+        query, a_on_left = int(row.query_index), bool(row.a_on_left)
         domain = self.domain
         env, (a, b) = int(domain.query_env[query]), domain.query_pair[query]
         left, right = (int(a), int(b)) if a_on_left else (int(b), int(a))

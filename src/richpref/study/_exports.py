@@ -191,11 +191,17 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
 
 
 def _stored_feature_names(session: Session) -> tuple[str, ...]:
-    """The study's feature names: a domain other than driving stores its own."""
-    stored = session.get(Setting, "domain_source")
-    if stored is None:
-        return FEATURE_NAMES
-    return tuple(json.loads(stored.value)["feature_names"])
+    """The study's feature names, as its database records them (``feature_names``).
+
+    A database written before every study recorded them has a domain other than driving's in
+    ``domain_source``; a driving study's of then has the driving world's names.
+    """
+    for key in ("feature_names", "domain_source"):
+        stored = session.get(Setting, key)
+        if stored is not None:
+            value = json.loads(stored.value)
+            return tuple(value["feature_names"] if isinstance(value, dict) else value)
+    return FEATURE_NAMES  # a driving study database written by richpref before 2026-12-20
 
 
 def _feature_name(index: int | None, names: tuple[str, ...]) -> str | None:

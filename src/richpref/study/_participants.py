@@ -30,7 +30,6 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from richpref.driving.synthesis import SynthesizedQuery
-from richpref.driving.world import FEATURE_NAMES
 from richpref.learning import NO_FEATURE
 from richpref.study._credentials import hash_token
 from richpref.study._errors import InvalidAnswerError, UnknownParticipantError, WrongItemError
@@ -421,7 +420,7 @@ class Participants:
             raise InvalidAnswerError(f"choice must be 'left' or 'right', got {choice!r}.")
         if block == "comparison" and feature is not None:
             raise InvalidAnswerError("the comparison block asks no feature; send feature=null.")
-        names = tuple(getattr(self._content, "feature_names", FEATURE_NAMES))
+        names = self._content.feature_names
         if block == "rich" and feature not in (*names, UNKNOWN):
             raise InvalidAnswerError(
                 f"feature must be one of {[*names, UNKNOWN]} in the rich block, got {feature!r}."

@@ -41,8 +41,7 @@ from scipy import stats
 from statsmodels.stats.anova import AnovaRM
 
 from richpref import paper
-from richpref.driving.pool import DrivingDomain
-from richpref.driving.world import FEATURE_NAMES
+from richpref.domains.domain import Domain
 from richpref.experiments.figures import save
 from richpref.experiments.statistics import format_p
 from richpref.learning import NO_FEATURE, belief, estimate_beta_c, estimate_beta_f
@@ -321,15 +320,13 @@ def post_summary(post: pd.DataFrame) -> pd.DataFrame:
     return table
 
 
-def beta_estimates(
-    training: pd.DataFrame, domain: DrivingDomain, config: StudyConfig
-) -> pd.DataFrame:
+def beta_estimates(training: pd.DataFrame, domain: Domain, config: StudyConfig) -> pd.DataFrame:
     """Each participant's beta MLE (eq. 11-12) from their training answers.
 
     Args:
         training: the ``training`` export (its ``synthesised`` column, when present, gives
             synthesised queries' ``delta_phi``; pool queries use the domain's).
-        domain: the study's driving domain.
+        domain: the study's domain (any kind).
         config: the study's config (the blocks' models, for the reference weights).
 
     Returns:
@@ -353,7 +350,7 @@ def beta_estimates(
                     0 if r.choice == "A" else 1,
                     None
                     if r.feature in (None, "unknown") or pd.isna(r.feature)
-                    else FEATURE_NAMES.index(r.feature),
+                    else domain.feature_names.index(r.feature),
                     _synthesised(getattr(r, "synthesised", None)),
                 )
                 for r in table.itertuples()
@@ -404,7 +401,7 @@ def beta_estimates(
     return pd.DataFrame(rows, columns=list(BETA_COLUMNS))
 
 
-def answered_delta_phi(answers: list[Answer], domain: DrivingDomain) -> np.ndarray:
+def answered_delta_phi(answers: list[Answer], domain: Domain) -> np.ndarray:
     """Each answered query's own feature difference, ``(n, d)``.
 
     A pool query's is ``domain.delta_phi[query_index]``; a synthesised one's (``synthesised``
@@ -426,7 +423,7 @@ def _synthesised(cell) -> str | None:
 
 def analyze_tables(
     tables: dict[str, pd.DataFrame],
-    domain: DrivingDomain | None,
+    domain: Domain | None,
     config: StudyConfig,
     *,
     include_simulated: bool = False,
@@ -438,7 +435,7 @@ def analyze_tables(
 
     Args:
         tables: the export (``participants``, ``training``, ``validation``, ``post``).
-        domain: the study's driving domain; without it the beta estimates are empty.
+        domain: the study's domain (any kind); without it the beta estimates are empty.
         config: the study's config.
         include_simulated: also analyse (finished) simulated participants.
 

@@ -90,24 +90,24 @@ def _feature_domain_dir(domain_file: Path | None) -> Path | None:
 
     A folder that holds no domain artifact fails on one line.
     """
-    from richpref.domains.artifact import DomainArtifactError, read_manifest
+    from richpref.domains.artifact import ArtifactError, read_manifest
 
     if domain_file is None or not domain_file.is_dir():
         return None
     try:
         read_manifest(domain_file)
-    except DomainArtifactError as error:
+    except ArtifactError as error:
         _fail(f"--domain {error}")
     return domain_file
 
 
 def _load_feature_domain(directory: Path, stages: _Stages):
-    from richpref.domains.artifact import DomainArtifactError, load
+    from richpref.domains.artifact import ArtifactError, load
 
     stages(f"loading the domain artifact {directory}")
     try:
         domain = load(directory)
-    except DomainArtifactError as error:
+    except ArtifactError as error:
         _fail(f"--domain {error}")
     stages(f"{domain.source.name}: {domain.delta_phi.shape[0]} pool queries")
     return domain
@@ -450,25 +450,21 @@ def analyze(
     Finished participants only; simulated ones only with --include-simulated. The report
     opens with how many were analysed and excluded.
     """
-    from richpref.driving import artifact
+    from richpref.errors import ArtifactError
     from richpref.study import analysis
     from richpref.study.config import StudyConfig
     from richpref.study.models import Setting
-    from richpref.study.service import StudyMismatchError, export_tables, stored_domain_config
+    from richpref.study.service import StudyMismatchError, export_tables, stored_domain
 
     _check_out_folder(out)
     _, sessions = _open(db)
     try:
-        domain_config = stored_domain_config(sessions)
-    except (StudyMismatchError, artifact.ArtifactError) as error:
+        with console.status("loading (or building) the study's domain artifact…"):
+            domain = stored_domain(sessions, artifacts)
+    except (StudyMismatchError, ArtifactError, ImportError) as error:
         _fail(error)
     with sessions() as session:
         config = StudyConfig.from_json(session.get(Setting, "study_config").value)
-    try:
-        with console.status("loading the driving artifact…"):
-            domain, _, _ = artifact.load_or_build(domain_config, artifacts)
-    except artifact.ArtifactError as error:
-        _fail(error)
     result = analysis.analyze_tables(
         export_tables(sessions), domain, config, include_simulated=include_simulated
     )

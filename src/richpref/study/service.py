@@ -1,15 +1,18 @@
 """The study's logic, independent of HTTP: :class:`Study` and the names it is made of.
 
-A :class:`Study` ties a driving domain to a database: it chooses what participants are shown
-(the perceptible pool queries, each block's learner, the validation situations, the drives
-to draw) and serves the participant state machine, the admin's credentials and the
-researcher's exports. On any other built domain (a :class:`~richpref.domains.FeatureDomain`)
-it shows the pool queries far enough apart, as the domain's own rendered frames
-(:mod:`~richpref.study._domains`); all else is the same. Each concern has its own private
-module, re-exported here:
+A :class:`Study` ties a built domain to a database: it chooses each block's next query and
+serves the participant state machine, the admin's credentials and the researcher's exports.
+What it shows of the domain is its **content** (:mod:`~richpref.study._content`, chosen by
+the domain's kind): on the driving domain the perceptible pool queries as drives on the
+road's canvas (:mod:`~richpref.study._driving`), on any other the pool queries far enough
+apart as the domain's own rendered frames (:mod:`~richpref.study._domains`); all else is the
+same. Each concern has its own private module, re-exported here:
 
-* :mod:`~richpref.study._domains`: what a study on a domain other than driving shows (its
-  rendered frames, the queries far enough apart, its features' labels);
+* :mod:`~richpref.study._content`: the content seam, the content of each domain kind, and
+  the domain a database was created with (:func:`stored_domain`);
+* :mod:`~richpref.study._driving`: what the driving study shows (the drives, the road);
+* :mod:`~richpref.study._domains`: what a study on any other domain shows (its rendered
+  frames, the queries far enough apart, its features' labels);
 * :mod:`~richpref.study._participants`: the participant state machine (registration and
   resume, the current state, answers, validation items);
 * :mod:`~richpref.study._credentials`: token and password hashing, the admin password, the
@@ -42,7 +45,6 @@ its own ``delta_phi``.
 
 from __future__ import annotations
 
-import functools
 import json
 from collections.abc import Callable, Sequence
 
@@ -51,13 +53,10 @@ import pandas as pd
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
-from richpref.domains.build import FeatureDomain
-from richpref.driving import artifact
-from richpref.driving.perceptibility import DomainPaths, perceptible_queries, visibility
-from richpref.driving.pool import DomainConfig, DrivingDomain
+from richpref.domains.domain import Domain
 from richpref.driving.synthesis import QuerySynthesizer, SynthesizedQuery
-from richpref.driving.world import CAR_LENGTH, CAR_WIDTH, FEATURE_NAMES
 from richpref.learning import NO_FEATURE, Learner, OnlineBetaLearner, PoolScorer
+from richpref.study._content import CONTENTS, DomainContent, content_of, stored_domain
 from richpref.study._credentials import (
     check_admin_password,
     has_admin_password,
@@ -75,6 +74,7 @@ from richpref.study._domains import (
     feature_label,
     png_data_url,
 )
+from richpref.study._driving import DrivingContent
 from richpref.study._errors import (
     InvalidAnswerError,
     StudyError,
@@ -100,7 +100,6 @@ from richpref.study._synthesis import (
 )
 from richpref.study.answers import BLOCKS, SIDES, UNKNOWN, Answer, Block, Phase, Side
 from richpref.study.config import (
-    FEATURE_LABELS,
     LIKERT_POINTS,
     POST_ITEMS,
     VALIDATION_ITEMS,
@@ -112,6 +111,7 @@ from richpref.study.models import Setting, TrainingQuery, ValidationItem
 __all__ = [
     "BLOCKS",
     "CACHED_TRAJECTORIES",
+    "CONTENTS",
     "DEFAULT_CACHED_LEARNERS",
     "EXTERNAL_ID",
     "MAX_WIDTH",
@@ -122,6 +122,8 @@ __all__ = [
     "Answer",
     "Block",
     "CacheCounts",
+    "DomainContent",
+    "DrivingContent",
     "FrameContent",
     "InvalidAnswerError",
     "LearnerCache",
@@ -139,6 +141,7 @@ __all__ = [
     "WrongItemError",
     "check_admin_password",
     "check_external_id",
+    "content_of",
     "delete_participant",
     "export_tables",
     "feature_label",
@@ -151,7 +154,7 @@ __all__ = [
     "set_admin_password",
     "shared_secret",
     "stored_delta_phi",
-    "stored_domain_config",
+    "stored_domain",
     "synthesis_seed",
     "synthesised_text",
     "verify_password",
@@ -159,7 +162,7 @@ __all__ = [
 
 
 class Study:
-    """The study: a driving domain, a config, shared pool scorers and a database.
+    """The study: a built domain, a config, shared pool scorers and a database.
 
     The participant API (:meth:`register`, :meth:`state`, the ``answer_*`` methods) is the
     :class:`Participants` state machine's; the study is the :class:`StudyContent` it asks
@@ -167,7 +170,7 @@ class Study:
     :meth:`query_payload`, :meth:`validation_payload`).
 
     Args:
-        domain: the built driving domain (its pool, hypotheses and test situations).
+        domain: the built domain (its pool, hypotheses and test situations), of any kind.
         sessions: a session factory on a migrated database (:func:`~richpref.study.db.
             open_database`).
         config: the study's settings; stored in the database on first use, and checked
@@ -184,7 +187,7 @@ class Study:
 
     def __init__(
         self,
-        domain: DrivingDomain | FeatureDomain,
+        domain: Domain,
         sessions: sessionmaker[Session],
         config: StudyConfig | None = None,
         *,
@@ -203,49 +206,18 @@ class Study:
                 f"validation_items={self.config.validation_items} exceeds the domain's "
                 f"{domain.test_features.shape[1]} test situations."
             )
-        self.frames: FrameContent | None = None
-        """For a domain other than driving (a :class:`~richpref.domains.FeatureDomain`): what
-        the study shows of it, its rendered frames (:mod:`~richpref.study._domains`)."""
-        if isinstance(domain, FeatureDomain):
-            if self.config.synthesis is not None:
-                raise ValueError(
-                    "query synthesis runs on the driving domain only: serve this domain with "
-                    "pool queries."
-                )
-            report("checking that the domain renders its trajectories")
-            self.frames = FrameContent(domain, self.config.min_distance)
-            self.feature_names = tuple(domain.feature_names)
-            self.paths = None
-            report("choosing the queries whose trajectories are far enough apart")
-            self.queries = self.frames.queries()
-            if self.config.queries_per_block > len(self.queries):
-                raise ValueError(
-                    f"queries_per_block={self.config.queries_per_block} exceeds the "
-                    f"{len(self.queries)} queries of the pool ({domain.delta_phi.shape[0]}) "
-                    f"whose trajectories are at least min_distance={self.config.min_distance} "
-                    "apart; ask fewer queries, lower --min-distance, or build a larger domain."
-                )
-            settings = self.frames.settings()
-        else:
-            if self.config.min_distance:
-                raise ValueError(
-                    "min_distance applies to rendered domains; the driving study's criterion "
-                    "is min_separation and min_travel."
-                )
-            self.feature_names = FEATURE_NAMES
-            report("rolling out every drive of the domain")
-            self.paths = DomainPaths.of(domain)
-            report("choosing the queries people can tell apart")
-            self.queries = perceptible_queries(domain, self.config.criterion(), self.paths)
-            if self.config.queries_per_block > len(self.queries):
-                raise ValueError(
-                    f"queries_per_block={self.config.queries_per_block} exceeds the "
-                    f"{len(self.queries)} queries of the pool ({domain.delta_phi.shape[0]}) whose "
-                    f"drives pass the perceptibility criterion (min_separation="
-                    f"{self.config.min_separation}, min_travel={self.config.min_travel}); ask "
-                    "fewer queries, lower the criterion, or build a larger domain."
-                )
-            settings = _driving_settings(domain.config)
+        self.content: DomainContent = content_of(domain, self.config, report)
+        """What the study shows of its domain: the driving canvas's
+        (:class:`~richpref.study._driving.DrivingContent`) or any other domain's frames
+        (:class:`~richpref.study._domains.FrameContent`)."""
+        self.feature_names = self.content.feature_names
+        self.queries = self.content.queries()
+        if self.config.queries_per_block > len(self.queries):
+            raise ValueError(self.content.too_few(len(self.queries)))
+        settings = {
+            **self.content.settings(),
+            "feature_names": json.dumps(list(self.feature_names)),
+        }
         # self.queries: the pool queries the study shows, ``(Q,)``: the perceptible ones
         # (:mod:`~richpref.driving.perceptibility`), or those far enough apart.
         self._position = {int(q): k for k, q in enumerate(self.queries)}
@@ -288,7 +260,6 @@ class Study:
                     pool=self.queries,
                 )
                 self._warm_up(self.synthesizers[block])
-        self._drives = functools.lru_cache(maxsize=1024)(self._roll_out)
         self.learner_cache = LearnerCache(self._new_learner, cached_learners)
         """The learners kept between requests (not part of the study's state: see
         :mod:`~richpref.study._learners`)."""
@@ -480,34 +451,10 @@ class Study:
             probs, asked = learner.probabilities, learner.asked.copy()
         seed = synthesis_seed(self.config.seed, participant, block, len(steps))
         query = self.synthesizers[block].synthesize(probs, asked, np.random.default_rng(seed))
-        if query.synthesised and not self._perceptible(query):
+        if query.synthesised and not self.content.perceptible(query):
             # Not seen in practice (the synthesis checks the same drives): show the pool's.
-            domain, best = self.domain, query.pool_query
-            env, pair = int(domain.query_env[best]), domain.query_pair[best]
-            return SynthesizedQuery(
-                delta_phi=domain.delta_phi[best].copy(),
-                controls=domain.train_controls[env, pair].copy(),
-                start=domain.train.starts[env].copy(),
-                env=env,
-                objective=query.pool_objective,
-                pool_query=best,
-                pool_objective=query.pool_objective,
-                synthesised=False,
-                delta_norm=float(domain.delta_norm[best]),
-                seconds=query.seconds,
-            )
+            return self.content.pool_query(query)
         return query
-
-    def _perceptible(self, query: SynthesizedQuery) -> bool:
-        """Whether ``query``'s two drives, as :meth:`query_payload` draws them, pass."""
-        a, b = self._drives(synthesised_text(query))
-        return bool(self.config.criterion().passes(visibility(a[None], b[None]))[0])
-
-    def _roll_out(self, text: str) -> np.ndarray:
-        """The drives A and B of a stored synthesised query, ``(2, T + 1, 4)`` (read-only)."""
-        states = SynthesizedQuery.from_json(json.loads(text)).states(self.domain.config.world)
-        states.setflags(write=False)
-        return states
 
     def _warm_up(self, synthesizer: QuerySynthesizer) -> None:
         """Compiles ``synthesizer`` for every belief size it meets, and the drives' rollout."""
@@ -531,100 +478,33 @@ class Study:
             return int(np.argmax(learner.probabilities))
 
     def validation_situations(self, rng: np.random.Generator) -> list[int]:
-        """The test situations in the order the validation phase shows them.
-
-        One situation per test environment (a random start of it, the environments in a
-        random order) before any environment repeats; on a domain other than driving, the
-        test situations in a random order.
-        """
-        if self.frames is not None:
-            return self.frames.validation_situations(rng)
-        spe = self.domain.config.test_starts_per_env
-        num_envs = self.domain.test_features.shape[1] // spe
-        starts = rng.permuted(np.tile(np.arange(spe), (num_envs, 1)), axis=1)
-        return [
-            int(env * spe + starts[env, round_])
-            for round_ in range(spe)
-            for env in rng.permutation(num_envs)
-        ]
+        """The test situations in the order the validation phase shows them (the content's)."""
+        return self.content.validation_situations(rng)
 
     # --------------------------------------------------------------- what is shown
     def query_payload(self, row: TrainingQuery) -> dict:
-        """A training query's drives as the browser draws them, left and right.
-
-        A synthesised query's drives are its controls rolled out from its start state, beside
-        the other car of its training environment. On a domain other than driving, the two
-        trajectories' rendered frames (``frames``: ``left`` and ``right`` PNG data URLs).
-        """
-        if self.frames is not None:
-            return self.frames.query_payload(int(row.query_index), bool(row.a_on_left))
-        domain = self.domain
-        sign = 1.0 if row.a_on_left else -1.0
-        if getattr(row, "synthesised", None) is not None:
-            env = SynthesizedQuery.from_json(json.loads(row.synthesised)).env
-            drive_a, drive_b = self._drives(row.synthesised)
-            delta_phi = np.asarray(stored_delta_phi(row.synthesised))
-        else:
-            env, (a, b) = domain.query_env[row.query_index], domain.query_pair[row.query_index]
-            drive_a, drive_b = self.paths.train[env, a], self.paths.train[env, b]
-            delta_phi = domain.delta_phi[row.query_index]
-        left, right = (drive_a, drive_b) if row.a_on_left else (drive_b, drive_a)
-        return {
-            "kind": str(domain.train.kinds[env]),
-            "left": _states(left),
-            "right": _states(right),
-            "other": _states(self.paths.train_other[env]),
-            # The learner's view of the query, left minus right (for simulated participants).
-            "delta_phi": np.round(sign * delta_phi, 9).tolist(),
-        }
+        """A training query's two trajectories as the browser shows them, left and right."""
+        return self.content.query_payload(row)
 
     def validation_payload(self, item: ValidationItem) -> dict:
-        """A validation item's two drives (each block's MAP reward's optimum) for the browser."""
-        s = item.situation
+        """A validation item's two trajectories (each block's MAP reward's optimum)."""
         hyps = {"rich": item.rich_hypothesis, "comparison": item.comparison_hypothesis}
         left, right = ("rich", "comparison") if item.rich_on_left else ("comparison", "rich")
-        if self.frames is not None:
-            return self.frames.validation_payload(s, hyps[left], hyps[right])
-        return {
-            "kind": str(self.domain.test.kinds[s]),
-            "left": _states(self.paths.test[hyps[left], s]),
-            "right": _states(self.paths.test[hyps[right], s]),
-            "other": _states(self.paths.test_other[s]),
-            # Each trajectory's features (the units of the learner), for simulated participants.
-            "left_features": np.round(self.domain.test_features[hyps[left], s], 9).tolist(),
-            "right_features": np.round(self.domain.test_features[hyps[right], s], 9).tolist(),
-        }
+        return self.content.validation_payload(item.situation, hyps[left], hyps[right])
 
     def meta(self) -> dict:
-        """What the front end needs once: the features in plain words, items, the road.
+        """What the front end needs once: the features in plain words, the items, the road.
 
-        A domain other than driving has no road (``world``): the browser shows its frames.
+        The road's geometry (``world``) is the driving content's; rendered frames need none.
         """
-        common = {
+        return {
+            "features": self.content.features(),
             "validation_items": list(VALIDATION_ITEMS),
             "post_items": list(POST_ITEMS),
             "likert_points": LIKERT_POINTS,
             "queries_per_block": self.config.queries_per_block,
             "validation_total": self.config.validation_items,
-        }
-        if self.frames is not None:
-            return {"features": self.frames.features(), **common}
-        world = self.domain.config.world
-        return {
-            "features": [
-                {"name": name, "label": FEATURE_LABELS[name][0], "text": FEATURE_LABELS[name][1]}
-                for name in FEATURE_NAMES
-            ],
-            **common,
-            "world": {
-                "lane_centers": list(world.lane_centers),
-                "lane_width": world.lane_width,
-                "fences": list(world.fences),
-                "road_half_width": world.road_half_width,
-                "dt": world.dt,
-                "car_length": CAR_LENGTH,
-                "car_width": CAR_WIDTH,
-            },
+            **self.content.meta(),
         }
 
     # ----------------------------------------------------------------- credentials
@@ -665,19 +545,6 @@ class Study:
         return export_tables(self.sessions)
 
 
-def _states(array: np.ndarray) -> list[list[float]]:
-    """A drive's states for JSON: float64, rounded to 6 decimals."""
-    return np.round(np.asarray(array, dtype=np.float64), 6).tolist()
-
-
-def _driving_settings(domain_config: DomainConfig) -> dict[str, str]:
-    """The settings a study database records for a driving domain."""
-    return {
-        "domain": artifact.config_hash(domain_config),
-        "domain_config": json.dumps(artifact.config_to_dict(domain_config)),
-    }
-
-
 def _check_settings(
     sessions: sessionmaker[Session], config: StudyConfig, domain_settings: dict[str, str]
 ) -> None:
@@ -703,22 +570,3 @@ def _claim_settings(sessions: sessionmaker[Session], wanted: dict[str, str]) -> 
                     f"({stored.value[:300]}); start it with the same settings, or use "
                     "another database (--db) for a new study."
                 )
-
-
-def stored_domain_config(sessions: sessionmaker[Session]) -> DomainConfig:
-    """The :class:`~richpref.driving.pool.DomainConfig` a study database was created with.
-
-    Raises:
-        StudyMismatchError: when the database holds no study yet.
-    """
-    with sessions() as session:
-        stored = session.get(Setting, "domain_config")
-        other = session.get(Setting, "domain_source")
-    if stored is None and other is not None:
-        raise StudyMismatchError(
-            "this database holds a study on a domain other than driving; its analysis needs "
-            "the driving domain (export its answers with `richpref study export`)."
-        )
-    if stored is None:
-        raise StudyMismatchError("this database holds no study yet: serve it once first.")
-    return artifact.config_from_dict(json.loads(stored.value))

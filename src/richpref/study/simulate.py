@@ -22,9 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from richpref import paper
-from richpref.domains.build import FeatureDomain
-from richpref.driving.pool import DrivingDomain
-from richpref.driving.world import FEATURE_NAMES
+from richpref.domains.domain import Domain
 from richpref.experiments.users import SimulatedUser
 from richpref.learning import CHOICE_A, NO_FEATURE, ObservationModel, sample_answer
 from richpref.study.answers import Block, Phase
@@ -112,9 +110,7 @@ class SimulatedParticipant:
         return np.clip(np.rint(noisy), 1, 7).astype(int).tolist()
 
 
-def participant_for(
-    domain: DrivingDomain | FeatureDomain, number: int, seed: int = 0
-) -> SimulatedParticipant:
+def participant_for(domain: Domain, number: int, seed: int = 0) -> SimulatedParticipant:
     """Simulated participant ``number``: a ground truth of ``domain`` and its own stream.
 
     Ground truths cycle through the domain's ``truths``; each stream comes from
@@ -122,8 +118,7 @@ def participant_for(
     """
     truth = domain.hypotheses[domain.truths[number % len(domain.truths)]]
     rng = np.random.default_rng(np.random.SeedSequence([seed, number]))
-    names = tuple(domain.feature_names) if isinstance(domain, FeatureDomain) else FEATURE_NAMES
-    return SimulatedParticipant(np.asarray(truth), rng, names)
+    return SimulatedParticipant(np.asarray(truth), rng, tuple(domain.feature_names))
 
 
 def run_participant(

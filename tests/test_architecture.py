@@ -234,3 +234,82 @@ def test_relative_imports_resolve_against_the_package():
     assert names("from .. import driving", "richpref.study", True) == ["richpref.driving"]
     assert names("from . import study", "richpref.paper") == ["richpref.study"]
     assert names("from richpref import a, b", "richpref.cli") == ["richpref.a", "richpref.b"]
+
+
+# ------------------------------------------------------------------ the domain seam
+ABOVE_DOMAINS = ("experiments", "study", "cli")
+"""The layers above the one Domain: they read its common fields, never a kind's classes."""
+DOMAIN_TYPES = {
+    "Domain",
+    "DomainExtension",
+    "DrivingExtension",
+    "DrivingSource",
+    "Environments",
+    "GymnasiumSource",
+    "FeatureDomain",
+    "DrivingDomain",
+}
+"""Classes whose ``isinstance`` would branch on the kind of a domain."""
+DRIVING_SEAM = {"DrivingExtension", "DrivingSource", "Environments", "driving_parts", "extension"}
+"""The driving domain's own parts: only its extension points above ``domains/`` name them."""
+DRIVING_EXTENSION_POINTS = {"richpref.study._driving"}
+"""The modules above ``domains/`` that are the driving domain's extension points."""
+
+
+def seam_violations(source: str, module: str) -> list[str]:
+    """Where ``source`` (a module above ``domains/``) branches on, or opens, a domain's kind."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Call) and getattr(node.func, "id", None) in (
+            "isinstance",
+            "issubclass",
+        ):
+            kinds = node.args[1] if len(node.args) > 1 else None
+            names = {
+                getattr(n, "id", getattr(n, "attr", None))
+                for n in ast.walk(kinds)
+                if isinstance(n, ast.Name | ast.Attribute)
+            }
+            if names & DOMAIN_TYPES:
+                found.append(f"{module}, line {node.lineno}: isinstance on {names & DOMAIN_TYPES}")
+        if isinstance(node, ast.Call) and getattr(node.func, "id", None) in ("getattr", "hasattr"):
+            target = node.args[0] if node.args else None
+            if isinstance(target, ast.Name) and target.id == "domain":
+                found.append(f"{module}, line {node.lineno}: {node.func.id} on the domain")
+        named = set()
+        if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("richpref."):
+            named = {alias.name for alias in node.names}
+        elif isinstance(node, ast.Attribute):
+            named = {node.attr}
+        elif isinstance(node, ast.Name):
+            named = {node.id}
+        if named & DRIVING_SEAM and module not in DRIVING_EXTENSION_POINTS:
+            found.append(f"{module}, line {node.lineno}: names {named & DRIVING_SEAM}")
+    return found
+
+
+SEAM_MODULES = [
+    p for p in MODULES if _layer(p) in ABOVE_DOMAINS and module_name(p)[0] != "richpref.cli"
+] + [PACKAGE / "cli.py"]
+
+
+@pytest.mark.parametrize("path", SEAM_MODULES, ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_nothing_above_domains_branches_on_the_kind_of_domain(path):
+    """One Domain: no ``isinstance`` on a domain class, no ``getattr`` fallback on the domain,
+    and the driving domain's parts named only by its own extension points."""
+    assert seam_violations(path.read_text(), module_name(path)[0]) == []
+
+
+@pytest.mark.parametrize(
+    "source",
+    [
+        "if isinstance(domain, FeatureDomain):\n    pass",
+        "ok = isinstance(d, (Domain, int))",
+        "names = getattr(domain, 'feature_names', ())",
+        "from richpref.driving.pool import DrivingExtension",
+        "starts = domain.extension.train.starts if driving_parts(domain) else 0",
+    ],
+)
+def test_the_seam_checker_reports_each_branch(source):
+    assert seam_violations(source, "richpref.study.service")
+    assert not seam_violations("x = domain.feature_names", "richpref.study.service")

@@ -9,9 +9,11 @@ features (driving, a robot arm, a recommender) hands the core the same arrays.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
+from richpref.learning.metrics import best_stored_features
 from richpref.learning.particles import sample_sphere
 
 
@@ -31,11 +33,20 @@ class ToyDomain:
     delta_phi: np.ndarray
     test_features: np.ndarray
     truths: np.ndarray
+    kind: ClassVar[str] = "toy"
+    """The kind of domain (a built :class:`~richpref.domains.Domain`'s is its extension's)."""
 
     @property
     def num_features(self) -> int:
         """Number of features."""
         return self.hypotheses.shape[1]
+
+    def optimal_test_features(self, thetas: np.ndarray, seed: int = 0) -> np.ndarray:
+        """Each reward's best of the candidates its hypotheses chose, ``(R, S, d)``.
+
+        The toy domain's trajectories are a fixed set of candidates (``seed`` is unused).
+        """
+        return best_stored_features(np.atleast_2d(thetas), self.test_features)
 
 
 def make_toy_domain(

@@ -28,6 +28,7 @@ from typing import Any, Literal, Protocol, runtime_checkable
 import numpy as np
 
 from richpref.domains.protocol import Trajectory, TrajectorySource
+from richpref.learning.metrics import best_stored_features
 
 Normalization = Literal["unit", "clip", "max"]
 """How a query's scaled difference is brought to norm at most one: divided by its norm
@@ -173,9 +174,7 @@ class Domain:
         optimise = getattr(self.extension, "optimal_test_features", None)
         if optimise is not None:
             return optimise(self, thetas, seed)
-        rewards = np.einsum("rd,hsd->rhs", thetas, self.test_features)
-        situations = np.arange(self.test_features.shape[1])[None, :]
-        return self.test_features[rewards.argmax(axis=1), situations]
+        return best_stored_features(thetas, self.test_features)
 
     def summary(self) -> dict[str, int]:
         """Its sizes, as a manifest and ``richpref pool info`` report them."""

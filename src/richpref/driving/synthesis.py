@@ -738,18 +738,26 @@ class SynthesisLearner(RunCounts):
         self._pending = queries
         return list(queries) if self._batched else queries[0]
 
-    def observe(self, choice, feature=None) -> None:
+    def observe(self, choice, feature=None, query_index=None) -> None:
         """Updates the belief with the answers to the pending queries (eq. 2).
 
         Args:
             choice: 0 (A) or 1 (B); ``(num_runs,)`` when batched.
             feature: a feature index, or ``None`` /
                 :data:`~richpref.learning.observation.NO_FEATURE` for none.
+            query_index: must be None: the answered queries are the ones :meth:`select`
+                synthesised (the :class:`~richpref.learning.ActiveLearner` signature).
 
         Raises:
-            ValueError: for no pending query, or answers of the wrong shape or range.
+            ValueError: for no pending query, a ``query_index``, or answers of the wrong
+                shape or range.
             ImpossibleObservationError: when an answer has zero likelihood everywhere.
         """
+        if query_index is not None:
+            raise ValueError(
+                "a synthesising learner observes the answers to the queries it synthesised; "
+                "it takes no query_index."
+            )
         if self._pending is None:
             raise ValueError("no query is pending: call select() first.")
         runs = self.num_runs

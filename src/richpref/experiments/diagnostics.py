@@ -15,7 +15,6 @@ import numpy as np
 import pandas as pd
 
 from richpref.domains.domain import Domain
-from richpref.driving.world import FEATURE_NAMES
 from richpref.experiments.presets import Arm
 from richpref.learning.anatomy import asked_anatomy, feature_evidence
 from richpref.learning.belief import replay, uniform
@@ -88,7 +87,7 @@ def regret_by_feature(table: pd.DataFrame, arms: list[Arm], domain: Domain) -> p
         contribution = terms.mean(axis=1).mean(axis=0)  # (7,)
         counted = np.abs(theta) > SIGN_THRESHOLD
         wrong = (np.sign(theta_hat) != np.sign(theta)) & counted
-        for i, name in enumerate(FEATURE_NAMES):
+        for i, name in enumerate(domain.feature_names):
             rows.append(
                 {
                     "arm": arm.name,
@@ -147,7 +146,7 @@ def asked_profile(table: pd.DataFrame, domain: Domain) -> pd.DataFrame:
         distinct[arm] = np.unique(queries).size
     rows["(pool)"] = np.abs(domain.delta_phi).mean(axis=0)
     distinct["(pool)"] = domain.delta_phi.shape[0]
-    profile = pd.DataFrame(rows, index=list(FEATURE_NAMES)).T
+    profile = pd.DataFrame(rows, index=list(domain.feature_names)).T
     profile["distinct"] = pd.Series(distinct)
     return profile
 
@@ -352,12 +351,13 @@ def anatomy_markdown(anatomy: pd.DataFrame) -> str:
 
 def profile_markdown(profile: pd.DataFrame) -> str:
     """A Markdown table of :func:`asked_profile`."""
+    names = [c for c in profile.columns if c != "distinct"]
     lines = [
-        "| arm | " + " | ".join(FEATURE_NAMES) + " | distinct queries |",
-        "|---" * (len(FEATURE_NAMES) + 2) + "|",
+        "| arm | " + " | ".join(names) + " | distinct queries |",
+        "|---" * (len(names) + 2) + "|",
     ]
     for arm, row in profile.iterrows():
-        values = " | ".join(f"{row[name]:.3f}" for name in FEATURE_NAMES)
+        values = " | ".join(f"{row[name]:.3f}" for name in names)
         lines.append(f"| {arm} | {values} | {int(row['distinct'])} |")
     return "\n".join(lines) + "\n"
 
@@ -367,7 +367,7 @@ def to_markdown(diagnosis: pd.DataFrame) -> str:
     arms = list(dict.fromkeys(diagnosis["arm"]))
     head = "| feature | " + " | ".join(f"{a}: regret part / sign errors / abs. error" for a in arms)
     lines = [head + " |", "|---" * (len(arms) + 1) + "|"]
-    for name in FEATURE_NAMES:
+    for name in dict.fromkeys(diagnosis["feature"]):
         cells = []
         for arm in arms:
             row = diagnosis[(diagnosis.arm == arm) & (diagnosis.feature == name)].iloc[0]

@@ -27,7 +27,7 @@ from richpref.authors import (
 from richpref.driving.pool import DomainConfig, OptimizerConfig
 from richpref.driving.synthesis import SynthesisConfig
 from richpref.experiments.users import SKIP_RULES, SkipRule
-from richpref.learning import AcquisitionName, BetaGrid, ObservationModel
+from richpref.learning import AcquisitionName, BetaGrid, LearnerSpec, ObservationModel
 from richpref.paper import (
     FIG4_BETA_C_COMPARISON,
     FIG4_BETA_C_RICH,
@@ -128,6 +128,14 @@ class Arm:
             return BetaGrid.around(self.learner, self.beta_factors)
         except ValueError as error:
             raise ValueError(f"arm {self.name!r}: beta_factors: {error}") from None
+
+    def spec(self) -> LearnerSpec:
+        """The arm's learner, as :func:`~richpref.learning.make_learner` builds it.
+
+        A synthesising arm's learner is the driving domain's
+        :class:`~richpref.driving.synthesis.SynthesisLearner` instead.
+        """
+        return LearnerSpec(self.learner, self.acquisition, self.beta_grid(), self.num_particles)
 
     @property
     def query_type(self) -> str:

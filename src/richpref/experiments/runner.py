@@ -23,7 +23,7 @@ from richpref.domains.domain import Domain
 from richpref.driving.synthesis import SynthesisLearner
 from richpref.experiments.presets import Arm, stable_hash
 from richpref.experiments.users import SimulatedUser, answer_batch
-from richpref.learning import NO_FEATURE, Learner, OnlineBetaLearner, ParticleLearner, PoolScorer
+from richpref.learning import NO_FEATURE, PoolScorer, make_learner
 from richpref.learning.metrics import close_mass, truth_measures
 from richpref.paper import MEASURES
 from richpref.toy import ToyDomain
@@ -215,16 +215,11 @@ def task_truths(task: Task, hypotheses: np.ndarray) -> np.ndarray:
 def truth_test_features(domain, truths: np.ndarray) -> np.ndarray:
     """Phi of each truth's optimal trajectory in each test situation, ``(R, S, d)``.
 
-    A built domain gives them (:meth:`~richpref.domains.Domain.optimal_test_features`: the
-    driving domain optimises each truth, any other takes its best of its hypotheses' optima);
-    a toy domain, whose trajectories are a fixed set of candidates, takes each truth's best of
-    the candidates its hypotheses chose.
+    The domain gives them (:meth:`~richpref.domains.Domain.optimal_test_features`: the
+    driving domain optimises each truth; any other, and a toy domain, takes each truth's best
+    of its hypotheses' optima).
     """
-    if hasattr(domain, "optimal_test_features"):
-        return domain.optimal_test_features(truths)
-    rewards = np.einsum("rd,hsd->rhs", truths, domain.test_features)
-    situations = np.arange(domain.test_features.shape[1])[None, :]
-    return domain.test_features[rewards.argmax(axis=1), situations]
+    return domain.optimal_test_features(truths)
 
 
 def execute(task: Task, domain: Domain | ToyDomain | None = None) -> TaskResult:
@@ -264,32 +259,23 @@ def execute(task: Task, domain: Domain | ToyDomain | None = None) -> TaskResult:
     if arm.num_particles is not None:
         return _execute_particles(task, domain, users, vectors, learner_seeds)
     common = {"num_runs": len(truths), "seed": list(learner_seeds)}
-    grid = arm.beta_grid()
-    if arm.synthesis is not None:
-        if getattr(domain, "kind", None) != "driving":
+    spec = arm.spec()
+    grid = spec.beta_grid
+    if arm.synthesis is not None:  # the driving domain's own learner (its extension point)
+        if domain.kind != "driving":
             raise ValueError(
                 f"arm {arm.name!r} synthesises queries through the driving simulator; "
-                f"a {getattr(domain, 'kind', type(domain).__name__)!r} domain has none: run "
-                "it on a driving artifact."
+                f"a {domain.kind!r} domain has none: run it on a driving artifact."
             )
         scorer = _scorer(task.artifact, arm.learner, arm.acquisition) if loaded else None
         learner = SynthesisLearner(
             domain, arm.learner, arm.acquisition, config=arm.synthesis, scorer=scorer, **common
         )
-    elif grid is not None:
-        scorers = None
-        if arm.acquisition != "random" and loaded:
-            scorers = [_scorer(task.artifact, model, arm.acquisition) for model in grid.models]
-        learner = OnlineBetaLearner(
-            domain.hypotheses, domain.delta_phi, grid, arm.acquisition, scorers=scorers, **common
-        )
-    elif arm.acquisition == "random" or not loaded:
-        learner = Learner(
-            domain.hypotheses, domain.delta_phi, arm.learner, arm.acquisition, **common
-        )
     else:
-        scorer = _scorer(task.artifact, arm.learner, arm.acquisition)
-        learner = Learner(None, None, arm.learner, arm.acquisition, scorer=scorer, **common)
+        scorers = None  # shared across tasks where the domain is the artifact's
+        if arm.acquisition != "random" and loaded:
+            scorers = [_scorer(task.artifact, model, arm.acquisition) for model in spec.models]
+        learner = make_learner(spec, domain.hypotheses, domain.delta_phi, scorers=scorers, **common)
 
     num_runs, steps = len(truths), task.num_queries + 1
     measures = {name: np.empty((steps, num_runs)) for name in MEASURES}
@@ -398,11 +384,10 @@ def _execute_particles(task: Task, domain, users, vectors, learner_seeds) -> Tas
     features = np.full((steps, num_runs), NO_FEATURE)
     final = []
     for run, (user, seed) in enumerate(zip(users, learner_seeds, strict=True)):
-        learner = ParticleLearner(
+        learner = make_learner(
+            arm.spec(),
+            None,
             domain.delta_phi,
-            arm.learner,
-            arm.acquisition,
-            num_particles=arm.num_particles,
             seed=seed,
             kernel="jax",  # oracles too: their near-ties are re-scored exactly anyway
         )

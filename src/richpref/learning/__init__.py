@@ -51,6 +51,7 @@ from richpref.learning.particles import (
     sample_sphere,
     systematic_resample,
 )
+from richpref.learning.protocol import ActiveLearner, LearnerSpec, make_learner
 from richpref.learning.scoring import PoolScorer
 
 __all__ = [
@@ -60,6 +61,7 @@ __all__ = [
     "NO_FEATURE",
     "Acquisition",
     "AcquisitionName",
+    "ActiveLearner",
     "Anatomy",
     "AnswerHistory",
     "AnswerTable",
@@ -70,6 +72,7 @@ __all__ = [
     "ImpossibleObservationError",
     "InformationGain",
     "Learner",
+    "LearnerSpec",
     "Observation",
     "ObservationModel",
     "OnlineBetaLearner",
@@ -92,6 +95,7 @@ __all__ = [
     "feature_scores",
     "fused",
     "get_acquisition",
+    "make_learner",
     "map_alignment",
     "objective_anatomy",
     "observation_log_likelihood",

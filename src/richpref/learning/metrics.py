@@ -64,6 +64,24 @@ def map_alignment(
     return np.sum(theta_hat * truth, axis=-1)
 
 
+def best_stored_features(thetas: np.ndarray, test_features: np.ndarray) -> np.ndarray:
+    """Each reward's best, in each test situation, of the trajectories stored for hypotheses.
+
+    What a domain without an optimiser takes as the optimum of a reward that is not a
+    hypothesis: regret against it is never negative among the stored trajectories.
+
+    Args:
+        thetas: rewards, ``(R, d)``.
+        test_features: the hypotheses' optimal trajectories' features, ``(H, S, d)``.
+
+    Returns:
+        ``(R, S, d)``.
+    """
+    rewards = np.einsum("rd,hsd->rhs", thetas, test_features)
+    situations = np.arange(test_features.shape[1])[None, :]
+    return test_features[rewards.argmax(axis=1), situations]
+
+
 def regret_losses(
     belief_probs: np.ndarray,
     test_features: np.ndarray,

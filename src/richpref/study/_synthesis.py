@@ -106,6 +106,19 @@ class SynthesisBelief:
         """The belief, ``(H,)``."""
         return belief_lib.probabilities(self.log_belief)
 
+    def select(self) -> int:
+        """Refused: the study synthesises this block's queries from :attr:`probabilities`.
+
+        (It is here so that the belief is an :class:`~richpref.learning.ActiveLearner`.)
+
+        Raises:
+            TypeError: always.
+        """
+        raise TypeError(
+            "a synthesis belief selects nothing: the study synthesises the next query from "
+            "its probabilities and asked pool queries (Study.synthesise)."
+        )
+
     def observe(self, choice: int, feature: int | None = None, query_index=None) -> None:
         """Updates the belief with one answer (eq. 2).
 

@@ -16,7 +16,13 @@ from richpref import paper
 from richpref.driving.perceptibility import PerceptibilityCriterion
 from richpref.driving.synthesis import SynthesisConfig
 from richpref.driving.world import CAR_LENGTH
-from richpref.learning import ACQUISITIONS, AcquisitionName, BetaGrid, ObservationModel
+from richpref.learning import (
+    ACQUISITIONS,
+    AcquisitionName,
+    BetaGrid,
+    LearnerSpec,
+    ObservationModel,
+)
 from richpref.study.answers import BLOCKS, Block
 
 FEATURE_LABELS = {
@@ -172,6 +178,10 @@ class StudyConfig:
     def criterion(self) -> PerceptibilityCriterion:
         """Which pool queries the study may show."""
         return PerceptibilityCriterion(self.min_separation, self.min_travel)
+
+    def spec(self, block: Block) -> LearnerSpec:
+        """The learner of ``block`` (:func:`~richpref.learning.make_learner`)."""
+        return LearnerSpec(self.model(block), self.acquisition, self.beta_grid(block))
 
     def model(self, block: Block) -> ObservationModel:
         """The learner's model in ``block``.

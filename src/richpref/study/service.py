@@ -55,7 +55,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from richpref.domains.domain import Domain
 from richpref.driving.synthesis import QuerySynthesizer, SynthesizedQuery
-from richpref.learning import NO_FEATURE, Learner, OnlineBetaLearner, PoolScorer
+from richpref.learning import NO_FEATURE, ActiveLearner, PoolScorer, make_learner
 from richpref.study._content import CONTENTS, DomainContent, content_of, stored_domain
 from richpref.study._credentials import (
     check_admin_password,
@@ -319,9 +319,7 @@ class Study:
         return self._participants.answer_post(token, ratings, comment)
 
     # ---------------------------------------------------------------------- learners
-    def learner(
-        self, block: Block, answers: Sequence
-    ) -> Learner | OnlineBetaLearner | SynthesisBelief:
+    def learner(self, block: Block, answers: Sequence) -> ActiveLearner:
         """A new learner of ``block`` that has observed ``answers`` (in order): a replay.
 
         The learner's pool is the study's query set (:attr:`queries`): its query ``k`` is
@@ -359,7 +357,7 @@ class Study:
             return stored_delta_phi(text)
         return self._position[int(row.query_index)]
 
-    def _new_learner(self, block: Block) -> Learner | OnlineBetaLearner | SynthesisBelief:
+    def _new_learner(self, block: Block) -> ActiveLearner:
         """A learner of ``block`` on the study's query set that has observed nothing."""
         if block in self.synthesizers:
             return SynthesisBelief(
@@ -367,22 +365,9 @@ class Study:
                 self.domain.delta_phi[self.queries],
                 self.config.model(block),
             )
-        if block in self.grid_scorers:
-            own = self.scorers[block]
-            return OnlineBetaLearner(
-                own.hypotheses,
-                own.delta_phi,
-                self.config.beta_grid(block),
-                self.config.acquisition,
-                scorers=self.grid_scorers[block],
-            )
-        return Learner(
-            None,
-            None,
-            self.config.model(block),
-            self.config.acquisition,
-            scorer=self.scorers[block],
-        )
+        own = self.scorers[block]
+        scorers = self.grid_scorers.get(block, [own])
+        return make_learner(self.config.spec(block), own.hypotheses, own.delta_phi, scorers=scorers)
 
     def next_query(
         self, block: Block, answers: Sequence, participant: int | None = None

@@ -169,7 +169,7 @@ def test_a_custom_source_saves_and_loads_through_its_factory(tmp_path):
         domain_artifact.load(directory)
     manifest["hash"] = "0" * 16  # an edited hash
     (directory / "manifest.json").write_text(json.dumps(manifest))
-    with pytest.raises(domain_artifact.ArtifactError, match="recorded hash"):
+    with pytest.raises(domain_artifact.ArtifactError, match="recorded config hash"):
         domain_artifact.load(directory)
 
 

@@ -114,12 +114,12 @@ def test_an_edited_manifest_is_refused_like_edited_arrays(saved, tmp_path):
         manifest["config"]["seed"] = 7
 
     def set_hash(manifest):
-        manifest["config_hash"] = "0" * 64
+        manifest["hash"] = "0" * 64
 
     def set_size_and_hash(manifest):  # a consistent edit: only the arrays can tell
         manifest["config"]["num_hypotheses"] += 1
         config = artifact.config_from_dict(manifest["config"])
-        manifest["config_hash"] = artifact.config_hash(config)
+        manifest["hash"] = artifact.config_hash(config)
 
     def set_type(manifest):
         manifest["config"]["world"]["horizon"] = "5"
@@ -151,7 +151,7 @@ def test_an_artifact_directory_must_hold_its_own_config(saved, tmp_path):
 
     def set_seed(manifest):  # consistent edit of config, hash and seed ...
         manifest["config"] = artifact.config_to_dict(changed)
-        manifest["config_hash"] = artifact.config_hash(changed)
+        manifest["hash"] = artifact.config_hash(changed)
         manifest["seed"] = changed.seed
 
     # ... in the directory keyed by the original config's hash: refused by its name

@@ -307,7 +307,7 @@ def load(directory: str | os.PathLike, *, verify: bool = True) -> Domain:
     digest = recipe.hash(config, description)
     if digest != manifest["hash"]:
         raise ArtifactError(
-            f"{directory / MANIFEST}: the config does not match its recorded hash {edited}."
+            f"{directory / MANIFEST}: the config does not match its recorded config hash {edited}."
         )
     name = _HASHED_NAME.fullmatch(directory.resolve().name)
     if name and name.group(1) == recipe.prefix(description) and name.group(0)[-16:] != digest[:16]:

@@ -19,6 +19,7 @@ import typing
 from pathlib import Path
 
 from richpref.domains import artifact as artifacts
+from richpref.domains.artifact import ARRAYS, MANIFEST, read_manifest  # re-exported
 from richpref.domains.domain import Domain
 from richpref.driving.pool import (
     DomainConfig,
@@ -262,6 +263,24 @@ class DrivingRecipe:
         """JAX, which the simulator and the optimiser run on."""
         return ("jax",)
 
+
+__all__ = [
+    "ARRAYS",
+    "BUILD_VERSION",
+    "MANIFEST",
+    "RECIPE",
+    "ArtifactError",
+    "DrivingRecipe",
+    "artifact_dir",
+    "config_from_dict",
+    "config_hash",
+    "config_to_dict",
+    "load",
+    "load_or_build",
+    "read_config",
+    "read_manifest",
+    "save",
+]
 
 RECIPE = DrivingRecipe()
 """The driving domain's recipe."""

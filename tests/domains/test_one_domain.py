@@ -15,7 +15,8 @@ from richpref.domains.classic_control import PENDULUM
 from richpref.domains.gymnasium_source import GymnasiumSource
 from richpref.domains.seeds import name_key
 from richpref.driving import artifact as driving_artifact
-from richpref.driving.pool import DRIVING_STREAMS, DrivingExtension, build_domain, driving_parts
+from richpref.driving.extension import DrivingExtension, driving_parts
+from richpref.driving.pool import DRIVING_STREAMS, build_domain
 
 COMMON = [f.name for f in dataclasses.fields(Domain) if f.name not in ("config", "source")]
 

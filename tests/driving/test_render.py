@@ -3,7 +3,7 @@ import dataclasses
 import numpy as np
 from PIL import Image
 
-from richpref.driving.pool import query_states
+from richpref.driving.extension import query_states
 from richpref.driving.render import query_figure, query_paths, render_gif, render_png
 from richpref.driving.synthesis import QuerySynthesizer, SynthesisConfig
 from richpref.learning.observation import ObservationModel

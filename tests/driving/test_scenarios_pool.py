@@ -4,13 +4,14 @@ import math
 import numpy as np
 import pytest
 
+from richpref.driving.extension import query_states
 from richpref.driving.hypotheses import (
     choose_ground_truths,
     grid_hypotheses,
     plausible,
     sphere_hypotheses,
 )
-from richpref.driving.pool import DomainConfig, best_known, build_domain, query_states
+from richpref.driving.pool import DomainConfig, best_known, build_domain
 from richpref.driving.scenarios import KINDS, generate_environments, with_start_states
 from richpref.driving.world import World
 

@@ -21,14 +21,8 @@ from pathlib import Path
 from richpref.domains import artifact as artifacts
 from richpref.domains.artifact import ARRAYS, MANIFEST, read_manifest  # re-exported
 from richpref.domains.domain import Domain
-from richpref.driving.pool import (
-    DomainConfig,
-    DrivingExtension,
-    Progress,
-    assemble,
-    build_domain,
-    driving_parts,
-)
+from richpref.driving.extension import DrivingExtension, assemble, driving_parts
+from richpref.driving.pool import DomainConfig, Progress, build_domain
 from richpref.errors import ArtifactError
 
 BUILD_VERSION = 2
@@ -212,7 +206,7 @@ class DrivingRecipe:
     Its config is the :class:`~richpref.driving.pool.DomainConfig` (checked field by field,
     :func:`config_from_dict`); its hash is :func:`config_hash`; it needs no source
     description (the config rebuilds the simulator); its arrays are the domain's and the
-    environments' (:class:`~richpref.driving.pool.DrivingExtension`), checked against the
+    environments' (:class:`~richpref.driving.extension.DrivingExtension`), checked against the
     config's sizes.
     """
 

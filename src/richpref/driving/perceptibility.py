@@ -25,7 +25,7 @@ import numpy as np
 
 from richpref.domains.domain import Domain
 from richpref.driving.dynamics import rollout_batch
-from richpref.driving.pool import driving_parts
+from richpref.driving.extension import driving_parts
 from richpref.driving.world import CAR_LENGTH, World
 
 

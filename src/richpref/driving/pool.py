@@ -48,10 +48,9 @@ share a trajectory and collapse the pool.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import ClassVar, Literal, get_args
+from typing import Literal, get_args
 
 import jax
 import jax.numpy as jnp
@@ -62,11 +61,10 @@ from richpref.domains.build import best_known, pool_pairs
 from richpref.domains.domain import Domain
 from richpref.domains.seeds import SeedStreams
 from richpref.driving.dynamics import rollout_batch
+from richpref.driving.extension import DrivingExtension, assemble, solve
 from richpref.driving.features import trajectory_features
 from richpref.driving.hypotheses import HYPOTHESIS_SETS, HypothesisSet, choose_ground_truths
-from richpref.driving.optimizer import Solution, optimize_trajectories
 from richpref.driving.scenarios import Environments, generate_environments, with_start_states
-from richpref.driving.source import DrivingSource
 from richpref.driving.world import World
 
 FORWARD_TOL = 1e-3
@@ -190,136 +188,6 @@ class DomainConfig:
             raise ValueError("num_truths must not exceed num_hypotheses.")
 
 
-@dataclass(frozen=True)
-class DrivingExtension:
-    """What the driving domain adds to the one :class:`~richpref.domains.Domain`.
-
-    The domain's source (:class:`~richpref.driving.source.DrivingSource`) holds ``train``'s
-    environments, then ``test``'s: its ``train_situations`` are ``0 .. E - 1``, its
-    ``test_situations`` ``E .. E + S - 1``; ``train_actions`` and ``test_actions`` are the
-    user car's controls, ``(E, K, T, 2)`` and ``(H, S, T, 2)``; ``config`` is a
-    :class:`DomainConfig`.
-
-    Attributes:
-        train: the training environments (``E``).
-        test: the test situations (``S``).
-    """
-
-    train: Environments
-    test: Environments
-    kind: ClassVar[str] = "driving"
-    recipe: ClassVar[str] = "richpref.driving.artifact:RECIPE"
-    """Where the artifact format finds the driving recipe (:mod:`richpref.driving.artifact`)."""
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The environments' arrays, ``train.starts``, ``test.kinds``, ..."""
-        return {
-            f"{split}.{f.name}": getattr(envs, f.name)
-            for split, envs in (("train", self.train), ("test", self.test))
-            for f in dataclasses.fields(Environments)
-        }
-
-    @classmethod
-    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> DrivingExtension:
-        """Inverse of :meth:`arrays`."""
-        names = [f.name for f in dataclasses.fields(Environments)]
-        return cls(
-            *(
-                Environments(**{n: arrays[f"{split}.{n}"] for n in names})
-                for split in ("train", "test")
-            )
-        )
-
-    def optimal_test_features(self, domain: Domain, thetas: np.ndarray, seed: int) -> np.ndarray:
-        """The optimal trajectories' features of rewards, by the driving optimiser.
-
-        :meth:`Domain.optimal_test_features <richpref.domains.Domain.optimal_test_features>`
-        for the driving domain.
-        Each reward is optimised in every test situation; where a trajectory stored for a
-        hypothesis scores higher under the reward, that one is kept (as :func:`best_known`
-        does for the build), so regret against these is never negative.
-
-        Args:
-            domain: the driving domain.
-            thetas: unit rewards, ``(N, 7)``, in the units of its hypotheses.
-            seed: the optimiser's random restarts.
-
-        Returns:
-            ``(N, S, 7)``, as ``Phi / scale / norm``.
-        """
-        num, num_s = thetas.shape[0], len(self.test)
-        index = np.tile(np.arange(num_s), num)
-        solution = _solve(
-            np.repeat(thetas, num_s, axis=0) / domain.scale, self.test, index, domain.config, seed
-        )
-        found = (solution.features / domain.scale / domain.norm).reshape(num, num_s, 7)
-        stored = np.einsum("nd,hsd->nhs", thetas, domain.test_features)  # (N, H, S)
-        own = np.einsum("nd,nsd->ns", thetas, found)
-        better = stored.max(axis=1) > own + 1e-12
-        best = domain.test_features[stored.argmax(axis=1), np.arange(num_s)[None, :]]
-        return np.where(better[..., None], best, found)
-
-
-def driving_parts(domain: Domain) -> DrivingExtension:
-    """A driving domain's :class:`DrivingExtension`.
-
-    Raises:
-        TypeError: for a domain of another kind, naming it.
-    """
-    if not isinstance(domain.extension, DrivingExtension):
-        raise TypeError(
-            f"this needs the driving domain (its environments and simulator); a "
-            f"{domain.kind!r} domain ({domain.source.name}) has none: use a driving artifact."
-        )
-    return domain.extension
-
-
-def query_states(domain: Domain, query: int) -> tuple[np.ndarray, np.ndarray]:
-    """States of trajectories A and B of a driving query, each ``(T, 4)``."""
-    parts = driving_parts(domain)
-    starts = np.repeat(parts.train.starts[domain.query_env[query]][None], 2, axis=0)
-    controls = np.stack(domain.query_actions(query))
-    states = rollout_batch(
-        jnp.asarray(starts, jnp.float32), jnp.asarray(controls, jnp.float32), domain.config.world
-    )
-    return np.asarray(states[0]), np.asarray(states[1])
-
-
-def assemble(
-    config: DomainConfig,
-    extension: DrivingExtension,
-    *,
-    scale: np.ndarray,
-    norm: float,
-    **arrays: np.ndarray,
-) -> Domain:
-    """The :class:`~richpref.domains.Domain` of a driving build (or its artifact's arrays).
-
-    Args:
-        config: how it was built.
-        extension: its environments.
-        scale: per-feature scale, ``(7,)``.
-        norm: the regret tables' divisor.
-        **arrays: ``hypotheses``, ``truths``, ``plausible``, ``train_actions``,
-            ``train_features``, ``query_env``, ``query_pair``, ``delta_phi``, ``delta_norm``,
-            ``test_features``, ``test_actions``.
-    """
-    num_e, num_s = len(extension.train), len(extension.test)
-    authors = np.array(AUTHORS_DELTA_SCALES) if config.units == "authors" else None
-    return Domain(
-        config=config,
-        source=DrivingSource(config.world, extension.train.concatenate(extension.test)),
-        scale=scale,
-        train_situations=np.arange(num_e, dtype=np.int64),
-        test_situations=np.arange(num_e, num_e + num_s, dtype=np.int64),
-        difference_scale=authors,
-        norm=float(norm),
-        normalization=config.delta_normalization,
-        extension=extension,
-        **arrays,
-    )
-
-
 _features_batch = jax.jit(jax.vmap(trajectory_features, in_axes=(0, 0, 0, None)), static_argnums=3)
 
 
@@ -347,23 +215,6 @@ def feature_scales(envs: Environments, world: World, num_samples: int, seed: int
     if np.any(scale <= 0):
         raise ValueError(f"a feature does not vary over random controls: scales {scale}.")
     return scale
-
-
-def _solve(thetas, envs: Environments, index, config: DomainConfig, seed: int) -> Solution:
-    return optimize_trajectories(
-        thetas,
-        envs.starts[index],
-        envs.other_states[index],
-        config.world,
-        num_restarts=config.optimizer.num_restarts,
-        num_samples=config.optimizer.num_samples,
-        iterations=config.optimizer.iterations,
-        linesearch_steps=config.optimizer.linesearch_steps,
-        polish_restarts=config.optimizer.polish_restarts,
-        polish_steps=config.optimizer.polish_steps,
-        tolerance=config.optimizer.tolerance,
-        seed=seed,
-    )
 
 
 def trajectory_is_plausible(
@@ -444,7 +295,7 @@ def build_domain(config: DomainConfig | None = None, progress: Progress | None =
         rows = np.arange(start, min(start + block, num_h))
         h_index = np.repeat(rows, num_s)
         s_index = np.tile(np.arange(num_s), rows.size)
-        solution = _solve(
+        solution = solve(
             hypotheses[h_index] / scale, test, s_index, config, streams["regret"] + start
         )
         test_features[rows] = (solution.features / scale / norm).reshape(rows.size, num_s, 7)
@@ -500,7 +351,7 @@ def _plausible_rewards(hypotheses, train: Environments, scale, config: DomainCon
         candidates = order[start : start + batch]
         c_index = np.repeat(candidates, num_e)
         e_index = np.tile(np.arange(num_e), candidates.size)
-        solution = _solve(
+        solution = solve(
             hypotheses[c_index] / scale, train, e_index, config, streams["plausible"] + start
         )
         ok = trajectory_is_plausible(

@@ -20,7 +20,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from richpref.domains.domain import Domain
-from richpref.driving.pool import driving_parts, query_states
+from richpref.driving.extension import driving_parts, query_states
 from richpref.driving.synthesis import SynthesizedQuery
 from richpref.driving.world import CAR_LENGTH, CAR_WIDTH, World
 

@@ -65,9 +65,9 @@ import optax
 
 from richpref.domains.domain import Domain
 from richpref.driving.dynamics import rollout_batch
+from richpref.driving.extension import driving_parts
 from richpref.driving.features import trajectory_features
 from richpref.driving.perceptibility import PerceptibilityCriterion, visibility
-from richpref.driving.pool import driving_parts
 from richpref.driving.world import World
 from richpref.learning import belief as belief_lib
 from richpref.learning.acquisition import Acquisition, get_acquisition, score_queries

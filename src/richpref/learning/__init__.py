@@ -43,11 +43,11 @@ from richpref.learning.observation import (
     sample_answer,
 )
 from richpref.learning.online_beta import BetaGrid, OnlineBetaLearner
+from richpref.learning.particle_learner import ParticleLearner
 from richpref.learning.particles import (
     AnswerHistory,
     ParticleBelief,
     ParticleConfig,
-    ParticleLearner,
     sample_sphere,
     systematic_resample,
 )

@@ -27,7 +27,7 @@ from richpref.learning.acquisition import Acquisition, get_acquisition
 from richpref.learning.learner import Learner
 from richpref.learning.observation import ObservationModel
 from richpref.learning.online_beta import BetaGrid, OnlineBetaLearner
-from richpref.learning.particles import ParticleLearner
+from richpref.learning.particle_learner import ParticleLearner
 from richpref.learning.scoring import Kernel, PoolScorer
 
 

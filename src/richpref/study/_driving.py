@@ -18,8 +18,8 @@ import numpy as np
 
 from richpref.domains.domain import Domain
 from richpref.driving import artifact
+from richpref.driving.extension import driving_parts
 from richpref.driving.perceptibility import DomainPaths, perceptible_queries, visibility
-from richpref.driving.pool import driving_parts
 from richpref.driving.synthesis import SynthesizedQuery
 from richpref.driving.world import CAR_LENGTH, CAR_WIDTH
 from richpref.study._synthesis import stored_delta_phi, synthesised_text

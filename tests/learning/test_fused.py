@@ -214,3 +214,20 @@ def test_streamed_learners_choose_what_cached_learners_choose_with_sharp_models(
         choices, features = sample_answer(model, truths, p.delta_phi[queries], rng)
         cached.observe(choices, features)
         stream.observe(choices, features)
+
+
+def test_each_streamed_form_is_its_acquisitions_own():
+    """No second registry: the fused kernel covers exactly the objectives with a streamed form."""
+    from richpref.learning.acquisition import ACQUISITIONS, Acquisition
+
+    streamed = [name for name in ACQUISITIONS if get_acquisition(name).streamed]
+    assert tuple(streamed) == fused.FUSED_ACQUISITIONS
+    p = make_problem(11, 5, 3, 2)
+    model = ObservationModel("rich", beta_c=2.0, beta_f=1.0)
+    for name in streamed:
+        acquisition = get_acquisition(name)
+        terms = acquisition.pair_terms(model, p.hypotheses.T, p.delta_phi)
+        assert len(terms) == acquisition.num_moments(model, 3)
+        assert type(acquisition).pair_terms is not Acquisition.pair_terms
+    with pytest.raises(ValueError, match="no streamed form"):
+        get_acquisition("skip_volume_removal").pair_terms(model, p.hypotheses.T, p.delta_phi)

@@ -24,6 +24,7 @@ from typing import ClassVar, Literal
 
 import numpy as np
 
+from richpref.learning import fused
 from richpref.learning._math import errstate
 from richpref.learning.observation import ObservationModel, answer_probabilities, answer_table
 
@@ -86,6 +87,31 @@ class Acquisition:
         """
         raise NotImplementedError
 
+    @property
+    def streamed(self) -> bool:
+        """Whether the objective has a streamed form (:meth:`pair_terms` is its own)."""
+        return type(self).pair_terms is not Acquisition.pair_terms
+
+    def pair_terms(self, model: ObservationModel, hypotheses_t, delta_phi, xp=np) -> list:
+        """The streamed form: :meth:`moments` per (query, hypothesis) pair, as products.
+
+        Moment ``k`` is ``base_k * factor_k`` (``factor_k`` None: one), each ``(num_queries,
+        num_hypotheses)``, built from :mod:`richpref.learning.fused`'s primitives, equal to
+        :meth:`moments` to rounding (tested); :func:`~richpref.learning.fused.supports` says
+        for which models. An objective without one (this base) is scored by
+        :meth:`moments` alone.
+
+        Args:
+            model: finite betas, no ``epsilon``.
+            hypotheses_t: the hypotheses transposed, ``(num_features, num_hypotheses)``.
+            delta_phi: ``(num_queries, num_features)``.
+            xp: the array module.
+
+        Raises:
+            ValueError: for an objective without a streamed form.
+        """
+        raise ValueError(f"{self.name!r} has no streamed form.")
+
 
 @dataclass(frozen=True)
 class VolumeRemoval(Acquisition):
@@ -137,6 +163,10 @@ class VolumeRemoval(Acquisition):
     def score(self, model, expected, xp=np):
         """See :meth:`Acquisition.score`: ``sum_a p̄_a - sum_a p̄_a^2`` (two passes, no copy)."""
         return xp.sum(expected, axis=-1) - xp.einsum("...k,...k->...", expected, expected)
+
+    def pair_terms(self, model, hypotheses_t, delta_phi, xp=np):
+        """See :meth:`Acquisition.pair_terms`: every answer's probability."""
+        return fused.answer_terms(model, hypotheses_t, delta_phi, xp)[0]
 
 
 @dataclass(frozen=True)
@@ -341,6 +371,22 @@ class InformationGain(Acquisition):
         """See :meth:`Acquisition.score`."""
         return _entropy_terms(expected[..., :-1], xp).sum(axis=-1) - expected[..., -1]
 
+    def pair_terms(self, model, hypotheses_t, delta_phi, xp=np):
+        """See :meth:`Acquisition.pair_terms`: the answers, then each hypothesis' own entropy.
+
+        Rich: ``H(c) + sum_c P(c) H(f | c)`` (the chain rule), with one logarithm per pair
+        where the feature score does not depend on the choice.
+        """
+        terms, choice, softmaxes = fused.answer_terms(model, hypotheses_t, delta_phi, xp)
+        if not softmaxes:
+            own = choice.entropy()
+        elif len(softmaxes) == 1:
+            own = choice.entropy_with(softmaxes[0])
+        else:
+            soft_a, soft_b = softmaxes
+            own = choice.entropy() + choice.p_a * soft_a.entropy() + choice.p_b * soft_b.entropy()
+        return [*terms, (own, None)]
+
 
 @dataclass(frozen=True)
 class Disagreement(Acquisition):
@@ -402,6 +448,19 @@ class Disagreement(Acquisition):
         """See :meth:`Acquisition.score`."""
         p_bar = expected[..., :-1]
         return expected[..., -1] - xp.sum(p_bar * p_bar, axis=-1)
+
+    def pair_terms(self, model, hypotheses_t, delta_phi, xp=np):
+        """See :meth:`Acquisition.pair_terms`: the answers, then ``sum_a P(a | theta)^2``."""
+        terms, choice, softmaxes = fused.answer_terms(model, hypotheses_t, delta_phi, xp)
+        squares_a, squares_b = choice.p_a * choice.p_a, choice.p_b * choice.p_b
+        if not softmaxes:
+            square = squares_a + squares_b
+        elif len(softmaxes) == 1:
+            square = (squares_a + squares_b) * softmaxes[0].square_sum()
+        else:
+            soft_a, soft_b = softmaxes
+            square = squares_a * soft_a.square_sum() + squares_b * soft_b.square_sum()
+        return [*terms, (square, None)]
 
 
 @dataclass(frozen=True)

@@ -42,15 +42,19 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from richpref.learning._math import errstate
-from richpref.learning.acquisition import Acquisition
 from richpref.learning.observation import ObservationModel
 
+if TYPE_CHECKING:
+    from richpref.learning.acquisition import Acquisition
+
 FUSED_ACQUISITIONS = ("volume_removal", "information_gain", "disagreement")
-"""The acquisitions whose moments :func:`expected_moments` computes."""
+"""The acquisitions whose moments :func:`expected_moments` computes: those with a streamed
+form (``Acquisition.streamed``; a test keeps this list equal to the registry's)."""
 EXP_RANGE = {np.dtype(np.float32): 80.0, np.dtype(np.float64): 700.0}
 """The most negative exponent each precision evaluates without underflow to zero."""
 
@@ -73,7 +77,7 @@ def supports(
             :data:`EXP_RANGE` (for float32, ``beta_f`` times the largest weighted difference
             up to 40).
     """
-    if acquisition.name not in FUSED_ACQUISITIONS or model.epsilon is not None:
+    if not acquisition.streamed or model.epsilon is not None:
         return False
     if math.isinf(model.beta_c) or (model.is_rich and math.isinf(model.beta_f)):
         return False
@@ -141,12 +145,15 @@ def pair_moments(
 ) -> list[tuple[object, object]]:
     """The acquisition's moments per (query, hypothesis) pair, as ``(base, factor)`` products.
 
-    Moment ``k`` is ``base_k * factor_k`` (``factor_k`` may be ``None``: one), each of shape
-    ``(num_queries, num_hypotheses)``, in the order of :meth:`Acquisition.moments`; several
-    moments share a factor (the same object), so a weighted sum folds it once.
+    The acquisition's own streamed form (:meth:`Acquisition.pair_terms
+    <richpref.learning.acquisition.Acquisition.pair_terms>`), built from this module's
+    primitives (:func:`answer_terms`). Moment ``k`` is ``base_k * factor_k`` (``factor_k`` may
+    be ``None``: one), each of shape ``(num_queries, num_hypotheses)``, in the order of
+    :meth:`Acquisition.moments`; several moments share a factor (the same object), so a
+    weighted sum folds it once.
 
     Args:
-        acquisition: one of :data:`FUSED_ACQUISITIONS`.
+        acquisition: one with a streamed form (``acquisition.streamed``).
         model: the learner's model (finite betas, no ``epsilon``).
         hypotheses_t: shape ``(num_features, num_hypotheses)``.
         delta_phi: shape ``(num_queries, num_features)``.
@@ -154,39 +161,46 @@ def pair_moments(
 
     Returns:
         ``K`` pairs ``(base, factor)``.
+
+    Raises:
+        ValueError: for an acquisition without a streamed form.
     """
-    name = acquisition.name
-    if name not in FUSED_ACQUISITIONS:
-        raise ValueError(f"no fused kernel for {name!r}; it covers {FUSED_ACQUISITIONS}.")
-    choice = _choice(model, hypotheses_t, delta_phi, xp)
+    if not acquisition.streamed:
+        raise ValueError(
+            f"no fused kernel for {acquisition.name!r}; it covers {FUSED_ACQUISITIONS}."
+        )
+    return acquisition.pair_terms(model, hypotheses_t, delta_phi, xp)
+
+
+def answer_terms(model: ObservationModel, hypotheses_t, delta_phi, xp=np):
+    """Every answer's probability per pair, and the pieces the other moments are made of.
+
+    Eq. 3 (comparison) or eq. 5 (rich) as ``(base, factor)`` products, the answers in
+    :func:`~richpref.learning.observation.answer_probabilities`' order: ``(A, B)``, or ``(A,
+    f_1), ..., (A, f_F), (B, f_1), ..., (B, f_F)``.
+
+    Args:
+        model: finite betas, no ``epsilon``.
+        hypotheses_t: shape ``(num_features, num_hypotheses)``.
+        delta_phi: shape ``(num_queries, num_features)``.
+        xp: the array module.
+
+    Returns:
+        ``(terms, choice, softmaxes)``: the answers' ``(base, factor)`` pairs, eq. 3's
+        :class:`Choice`, and eq. 4's :class:`Softmax` per choice (one when the feature score
+        does not depend on the choice; none for a comparison model).
+    """
+    choice = choice_of(model, hypotheses_t, delta_phi, xp)
     if not model.is_rich:
-        terms = [(choice.p_a, None), (choice.p_b, None)]
-        if name == "information_gain":
-            terms.append((choice.entropy(), None))
-        elif name == "disagreement":
-            terms.append((choice.p_a * choice.p_a + choice.p_b * choice.p_b, None))
-        return terms
-    softmaxes = _feature_softmaxes(model, hypotheses_t, delta_phi, choice.products, xp)
+        return [(choice.p_a, None), (choice.p_b, None)], choice, []
+    softmaxes = feature_softmaxes(model, hypotheses_t, delta_phi, choice.products, xp)
     soft_a, soft_b = softmaxes[0], softmaxes[-1]
     factor_a, factor_b = choice.p_a * soft_a.inverse, choice.p_b * soft_b.inverse
     terms = [(e, factor_a) for e in soft_a.exps] + [(e, factor_b) for e in soft_b.exps]
-    if name == "information_gain":
-        if len(softmaxes) == 1:
-            own = choice.entropy_with(soft_a)
-        else:
-            own = choice.entropy() + choice.p_a * soft_a.entropy() + choice.p_b * soft_b.entropy()
-        terms.append((own, None))
-    elif name == "disagreement":
-        squares_a, squares_b = choice.p_a * choice.p_a, choice.p_b * choice.p_b
-        if len(softmaxes) == 1:
-            square = (squares_a + squares_b) * soft_a.square_sum()
-        else:
-            square = squares_a * soft_a.square_sum() + squares_b * soft_b.square_sum()
-        terms.append((square, None))
-    return terms
+    return terms, choice, softmaxes
 
 
-class _Choice:
+class Choice:
     """Eq. 3 per pair: both choices' probabilities, the products ``theta_i delta_phi_i``."""
 
     def __init__(self, products: list, z, xp) -> None:
@@ -209,7 +223,7 @@ class _Choice:
         """``-sum_c P(c) log P(c) = log1p(t) + |z| t / (1 + t)``."""
         return self._xp.log1p(self._t) + self._surprise()
 
-    def entropy_with(self, softmax: _Softmax):
+    def entropy_with(self, softmax: Softmax):
         """This entropy plus a choice-independent softmax's, with one logarithm per pair.
 
         ``log1p(t) + log S = log((1 + t) S)``: a logarithm is as dear as an exponential here.
@@ -222,14 +236,15 @@ class _Choice:
         )
 
 
-def _choice(model: ObservationModel, hypotheses_t, delta_phi, xp) -> _Choice:
+def choice_of(model: ObservationModel, hypotheses_t, delta_phi, xp) -> Choice:
+    """Eq. 3 per (query, hypothesis) pair (:class:`Choice`)."""
     num_features = delta_phi.shape[-1]
     products = [delta_phi[:, i, None] * hypotheses_t[i][None, :] for i in range(num_features)]
     utility = functools.reduce(lambda a, b: a + b, products)
-    return _Choice(products, model.beta_c * utility, xp)
+    return Choice(products, model.beta_c * utility, xp)
 
 
-class _Softmax:
+class Softmax:
     """Eq. 4 per pair for one choice: shifted exponentials ``e_i``, ``1 / S`` and the logits."""
 
     def __init__(self, logits: list, xp) -> None:
@@ -257,8 +272,8 @@ class _Softmax:
         return functools.reduce(lambda a, b: a + b, squares)
 
 
-def _feature_softmaxes(model: ObservationModel, hypotheses_t, delta_phi, products, xp) -> list:
-    """One :class:`_Softmax` (the score does not depend on the choice) or two (``"signed"``)."""
+def feature_softmaxes(model: ObservationModel, hypotheses_t, delta_phi, products, xp) -> list:
+    """One :class:`Softmax` (the score does not depend on the choice) or two (``"signed"``)."""
     beta_f = model.beta_f
     magnitude = xp.abs(delta_phi)
     reach = xp.max(xp.abs(hypotheses_t), axis=1)  # (F,)
@@ -269,4 +284,4 @@ def _feature_softmaxes(model: ObservationModel, hypotheses_t, delta_phi, product
         scores = [[hypotheses_t[i][None, :] * magnitude[:, i, None] for i in range(len(products))]]
     else:  # signed: P(f | c) favours features whose weighted difference favours the choice
         scores = [products, [-p for p in products]]
-    return [_Softmax([beta_f * s - shift for s in choice], xp) for choice in scores]
+    return [Softmax([beta_f * s - shift for s in choice], xp) for choice in scores]

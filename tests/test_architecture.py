@@ -288,9 +288,7 @@ def seam_violations(source: str, module: str) -> list[str]:
     return found
 
 
-SEAM_MODULES = [
-    p for p in MODULES if _layer(p) in ABOVE_DOMAINS and module_name(p)[0] != "richpref.cli"
-] + [PACKAGE / "cli.py"]
+SEAM_MODULES = [p for p in MODULES if _layer(p) in ABOVE_DOMAINS]
 
 
 @pytest.mark.parametrize("path", SEAM_MODULES, ids=lambda p: str(p.relative_to(PACKAGE)))

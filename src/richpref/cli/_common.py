@@ -1,0 +1,56 @@
+"""What every ``richpref`` command shares: the app, the console, one-line failures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+
+from richpref import __version__
+
+app = typer.Typer(
+    help="Learn what a person wants a robot to do from rich queries (HRI 2018).",
+    no_args_is_help=True,
+    add_completion=False,
+)
+console = Console()
+
+
+def _fail(error: object) -> None:
+    """Prints an error on one unwrapped line and exits with status 1."""
+    from rich.markup import escape
+
+    console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True, highlight=False)
+    raise typer.Exit(code=1)
+
+
+def _version(value: bool) -> None:
+    if value:
+        console.print(f"richpref {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
+    ),
+) -> None:
+    """Learn what a person wants a robot to do from rich queries (HRI 2018)."""
+
+
+def _check_out(path: Path, option: str = "--out", *, folder: bool = False) -> None:
+    """Fails on one line when ``path`` (a file, or a folder to make) cannot be written."""
+    from richpref.paths import OutputPathError, check_file_folder, check_output_folder
+
+    try:
+        (check_output_folder if folder else check_file_folder)(path)
+    except OutputPathError as error:
+        _fail(f"{option}: {error}")
+
+
+def _check_choice(value: str, choices, name: str) -> str:
+    if value not in choices:
+        raise typer.BadParameter(f"choose one of {', '.join(choices)}.", param_hint=name)
+    return value

@@ -1,0 +1,300 @@
+"""``richpref demo``, ``simulate``, ``analyze`` and ``reproduce``: the experiments."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import typer
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from richpref.cli._common import _check_choice, _check_out, _fail, app, console
+from richpref.cli.pool import _load_config
+
+MEASURE_TITLES = {
+    "p_truth": "P(θ_GT)",
+    "close_mass": "mass θ·θ_GT>0.9",
+    "map_alignment": "θ_GT·θ̂",
+    "regret": "regret",
+}
+
+
+@app.command()
+def demo(
+    queries: int = typer.Option(20, min=1, max=500, help="Answers per run."),
+    runs: int = typer.Option(20, min=1, max=10_000, help="Runs per condition."),
+    seed: int = typer.Option(0, help="Seed of the toy domain and the simulated users."),
+    every: int = typer.Option(5, min=1, help="Print the measures every this many queries."),
+    domain: Path | None = typer.Option(
+        None,
+        "--domain",
+        help="A built artifact of any domain to teach instead of the toy domain (see "
+        "`richpref pool build --domain`).",
+    ),
+) -> None:
+    """Oracle and noisy simulated users teach a domain (a random toy one by default)."""
+    from richpref.experiments.demo import MEASURES, demo_conditions, run_demo
+
+    built = None
+    if domain is not None:
+        from richpref.experiments.runner import load_artifact
+
+        try:
+            built = load_artifact(domain)
+        except (ValueError, ImportError) as error:
+            _fail(f"--domain {domain}: {error}")
+        if queries > built.delta_phi.shape[0]:
+            raise typer.BadParameter(
+                f"the pool has {built.delta_phi.shape[0]} queries.", param_hint="--queries"
+            )
+    conditions = demo_conditions()
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} conditions"),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+    ) as progress:
+        task = progress.add_task("demo", total=len(conditions))
+        results = run_demo(
+            num_queries=queries,
+            num_runs=runs,
+            seed=seed,
+            domain=built,
+            on_condition=lambda c: progress.update(task, advance=1, description=c.name),
+        )
+    steps = sorted({*range(0, queries + 1, every), queries})
+    where = "toy domain" if built is None else str(domain)
+    for name, history in results.items():
+        table = Table(title=f"{name} — mean over {runs} runs ({where}, seed {seed})")
+        table.add_column("queries", justify="right")
+        for measure in MEASURES:
+            table.add_column(MEASURE_TITLES[measure], justify="right")
+        for step in steps:
+            table.add_row(str(step), *(f"{history[m][step].mean():.3f}" for m in MEASURES))
+        console.print(table)
+
+
+def _progress_columns():
+    from rich.progress import MofNCompleteColumn, TimeRemainingColumn
+
+    return (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[rate]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    )
+
+
+def _domain_option(path: Path | None, option: str = "--domain"):
+    """``--domain``: ``(a DomainConfig or None, an artifact directory or None)``.
+
+    A directory is a built artifact of any domain (driving, or a Gymnasium environment's);
+    a file is a JSON DomainConfig of the driving domain.
+    """
+    if path is None:
+        return None, None
+    if path.is_dir():
+        from richpref.experiments.runner import load_artifact
+
+        try:
+            load_artifact(path)
+        except (ValueError, ImportError) as error:
+            _fail(f"{option} {path}: {error}")
+        return None, path
+    return _load_config(path, option), None
+
+
+def _simulate_one(
+    preset: str,
+    scale: str,
+    out: Path,
+    executor: str,
+    workers,
+    scheduler,
+    runs_per_task,
+    domain,
+    artifacts=None,
+    artifact_path=None,
+):
+    from richpref.experiments.simulate import simulate
+
+    with Progress(*_progress_columns(), console=console) as progress:
+        domain_tasks: dict[str, int] = {}
+
+        def domain_report(stage: str, done: int, total: int) -> None:
+            if stage not in domain_tasks:
+                domain_tasks[stage] = progress.add_task(f"artifact: {stage}", total=total, rate="")
+            progress.update(domain_tasks[stage], completed=done, total=total)
+
+        task = progress.add_task(f"{preset} ({scale})", total=None, rate="")
+
+        def report(done: int, total: int, rate: float) -> None:
+            progress.update(task, completed=done, total=total, rate=f"{rate:.1f} runs/s")
+
+        try:
+            results, summary = simulate(
+                preset,
+                scale,
+                out,
+                executor=executor,
+                workers=workers,
+                scheduler=scheduler,
+                runs_per_task=runs_per_task,
+                domain=domain,
+                artifacts=artifacts,
+                artifact_path=artifact_path,
+                progress=report,
+                domain_progress=domain_report,
+            )
+        except (ValueError, RuntimeError) as error:
+            progress.stop()
+            _fail(error)
+    console.print(
+        f"{preset}: {summary.computed} tasks computed, {summary.skipped} already done, "
+        f"{summary.seconds:.1f} s; {len(results)} rows under {out}"
+    )
+    return results
+
+
+@app.command()
+def simulate(
+    preset: str = typer.Argument(
+        ...,
+        help="oracle, noisy, noisy_fig4, noisy_fig4_caption, beta_sweep, skip, beta_online, "
+        "off_grid, synthesis_oracle, synthesis_noisy, or the authors' reading: authors_oracle, "
+        "authors_noisy, authors_beta_sweep, authors_skip.",
+    ),
+    scale: str = typer.Option("quick", "--scale", help="quick or paper."),
+    executor: str = typer.Option("process", "--executor", help="inline, process or dask."),
+    workers: int | None = typer.Option(None, "--workers", min=1, help="Default: all cores."),
+    scheduler: str | None = typer.Option(
+        None, "--scheduler", help="Dask scheduler address, e.g. tcp://HOST:8786 (implies dask)."
+    ),
+    out: Path = typer.Option(Path("runs"), "--out", help="Output directory."),
+    runs_per_task: int = typer.Option(100, "--runs-per-task", min=1),
+    domain: Path | None = typer.Option(
+        None,
+        "--domain",
+        help="A JSON DomainConfig to use instead of the scale's driving domain, or a built "
+        "artifact directory of any domain (see `richpref pool build --domain`).",
+    ),
+    artifacts: Path | None = typer.Option(
+        None, "--artifacts", help="Where driving artifacts live (default OUT/artifacts)."
+    ),
+) -> None:
+    """Runs (or resumes) one preset's simulations; results go to OUT/results."""
+    from richpref.experiments.executors import EXECUTORS
+    from richpref.experiments.presets import PRESETS, SCALES
+
+    _check_choice(preset, sorted(PRESETS), "PRESET")
+    _check_choice(scale, SCALES, "--scale")
+    executor = "dask" if scheduler else _check_choice(executor, EXECUTORS, "--executor")
+    config, artifact_path = _domain_option(domain)
+    _check_out(out, folder=True)
+    _simulate_one(
+        preset,
+        scale,
+        out,
+        executor,
+        workers,
+        scheduler,
+        runs_per_task,
+        config,
+        artifacts,
+        artifact_path,
+    )
+
+
+@app.command()
+def analyze(
+    out: Path = typer.Argument(Path("runs"), help="A directory written by `richpref simulate`."),
+) -> None:
+    """Statistics, figures, claims and report.md from stored results."""
+    from richpref.experiments.report import analyze as run_analysis
+
+    try:
+        analysis = run_analysis(out)
+    except ValueError as error:
+        _fail(error)
+    console.print(
+        f"wrote {analysis.report}, {analysis.stats_csv}, {analysis.claims_csv} and "
+        f"{len(analysis.figures)} figures"
+    )
+    import pandas as pd
+
+    claims = pd.read_csv(analysis.claims_csv)
+    table = Table(title="claims of the paper")
+    table.add_column("claim")
+    table.add_column("reproduces")
+    for row in claims.itertuples():
+        table.add_row(row.claim, row.reproduces)
+    console.print(table)
+
+
+@app.command()
+def reproduce(
+    scale: str = typer.Option("quick", "--scale", help="quick (minutes) or paper."),
+    executor: str = typer.Option("process", "--executor", help="inline, process or dask."),
+    workers: int | None = typer.Option(None, "--workers", min=1),
+    scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address."),
+    out: Path = typer.Option(Path("runs"), "--out", help="Output directory."),
+    domain: Path | None = typer.Option(
+        None,
+        "--domain",
+        help="A JSON DomainConfig to use instead of the scale's driving domain, or a built "
+        "artifact directory of any domain (presets that need the driving simulator are then "
+        "skipped unless it is a driving artifact).",
+    ),
+    artifacts: Path | None = typer.Option(
+        None, "--artifacts", help="Where driving artifacts live (default OUT/artifacts)."
+    ),
+) -> None:
+    """Builds or loads the artifact, runs every preset, then writes stats, figures and report."""
+    from richpref.experiments.executors import EXECUTORS
+    from richpref.experiments.presets import PRESETS, SCALES
+
+    _check_choice(scale, SCALES, "--scale")
+    executor = "dask" if scheduler else _check_choice(executor, EXECUTORS, "--executor")
+    start = time.perf_counter()
+    config, artifact_path = _domain_option(domain)
+    _check_out(out, folder=True)
+    from richpref.domains.artifact import artifact_kind
+
+    other_domain = artifact_path is not None and artifact_kind(artifact_path) != "driving"
+
+    def runs(preset) -> bool:
+        simulator = any(arm.synthesis is not None for arm in preset.arms)
+        return scale in preset.reproduce and not (other_domain and simulator)
+
+    for name, preset in PRESETS.items():
+        if runs(preset):
+            _simulate_one(
+                name,
+                scale,
+                out,
+                executor,
+                workers,
+                scheduler,
+                100,
+                config,
+                artifacts,
+                artifact_path,
+            )
+    later = [name for name, preset in PRESETS.items() if scale not in preset.reproduce]
+    if later:
+        console.print(
+            f"not run at scale {scale} (run each with `richpref simulate NAME --scale {scale}`): "
+            + ", ".join(later)
+        )
+    driving = [n for n, p in PRESETS.items() if not runs(p) and n not in later]
+    if driving:
+        console.print(
+            f"not run on {artifact_path} (they need the driving simulator): " + ", ".join(driving)
+        )
+    analyze(out)
+    console.print(f"reproduce ({scale}) finished in {time.perf_counter() - start:.1f} s")

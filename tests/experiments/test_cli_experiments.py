@@ -69,7 +69,7 @@ def test_bad_arguments(tmp_path):
 def test_reproduce_runs_the_presets_of_its_scale(tmp_path, monkeypatch):
     # The synthesis presets run in `reproduce --scale quick` only; at paper scale they are
     # named as not run (simulate runs them), and every other preset runs.
-    import richpref.cli as cli
+    import richpref.cli.experiments as cli
     from richpref.experiments.presets import PRESETS
 
     ran = []

@@ -13,8 +13,9 @@ and changes nothing; a different answer to an answered item, or an answer to an 
 is not the current one, is a :class:`WrongItemError`.
 
 What a participant is shown (which query the learner asks, which validation situations,
-each item's drives) comes from a :class:`StudyContent`, which the
-:class:`~richpref.study.service.Study` provides from its driving domain.
+each item's trajectories) comes from a :class:`StudyContent`, which the
+:class:`~richpref.study.service.Study` provides from its domain's content
+(:mod:`~richpref.study._content`).
 """
 
 from __future__ import annotations

@@ -2,4 +2,5 @@
 
 from richpref.cli import app
 
-app()
+if __name__ == "__main__":  # importing the module (a walk over the package) runs nothing
+    app()

@@ -12,14 +12,9 @@ import pytest
 from tests.learning import reference as ref
 
 from richpref.driving.perceptibility import PerceptibilityCriterion, visibility
-from richpref.driving.synthesis import (
-    QuerySynthesizer,
-    SynthesisConfig,
-    SynthesisLearner,
-    SynthesizedQuery,
-    query_delta,
-    surrogate_objective,
-)
+from richpref.driving.synthesis import QuerySynthesizer, SynthesisConfig, SynthesizedQuery
+from richpref.driving.synthesis_learner import SynthesisLearner
+from richpref.driving.synthesis_objective import query_delta, surrogate_objective
 from richpref.learning import ObservationModel, belief, score_queries
 from richpref.learning.observation import sample_answer
 
@@ -326,7 +321,7 @@ def test_a_pool_subset_serves_as_the_warm_starts(small_domain):
 
 
 def test_support_sizes_are_the_compiled_shapes():
-    from richpref.driving.synthesis import _support, support_sizes
+    from richpref.driving.synthesis_objective import belief_support, support_sizes
 
     assert support_sizes(2000, 1e-6) == (64, 256, 2000)
     assert support_sizes(500, 1e-6) == (64, 500)
@@ -334,6 +329,6 @@ def test_support_sizes_are_the_compiled_shapes():
     rng = np.random.default_rng(0)
     for concentration in (0.01, 0.1, 1.0, 100.0):
         probs = rng.dirichlet(np.full(2000, concentration))
-        assert _support(probs, 1e-6).size in support_sizes(2000, 1e-6)
-        kept = probs[_support(probs, 1e-6)].sum()
+        assert belief_support(probs, 1e-6).size in support_sizes(2000, 1e-6)
+        kept = probs[belief_support(probs, 1e-6)].sum()
         assert kept >= 1 - 1e-6 - 1e-12

@@ -104,7 +104,8 @@ def test_a_spec_refuses_what_no_learner_is():
 
 
 def test_the_driving_and_study_learners_are_active_learners(small_domain):
-    from richpref.driving.synthesis import SynthesisConfig, SynthesisLearner
+    from richpref.driving.synthesis import SynthesisConfig
+    from richpref.driving.synthesis_learner import SynthesisLearner
     from richpref.study._synthesis import SynthesisBelief
 
     config = SynthesisConfig(pool_starts=1, random_starts=1, steps=2)

@@ -54,29 +54,31 @@ import functools
 import json
 import math
 import time
-from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
 from richpref.domains.domain import Domain
 from richpref.driving.dynamics import rollout_batch
 from richpref.driving.extension import driving_parts
-from richpref.driving.features import trajectory_features
 from richpref.driving.perceptibility import PerceptibilityCriterion, visibility
+from richpref.driving.synthesis_objective import (
+    SynthesisSpec,
+    ascend,
+    belief_support,
+    candidate_deltas,
+    rolled_out,
+    support_sizes,
+    surrogate_model,
+    to_s,
+    to_z,
+)
 from richpref.driving.world import World
-from richpref.learning import belief as belief_lib
 from richpref.learning.acquisition import Acquisition, get_acquisition, score_queries
-from richpref.learning.learner import RunCounts, run_seeds
-from richpref.learning.observation import ObservationModel, check_answers
+from richpref.learning.observation import ObservationModel
 from richpref.learning.scoring import PoolScorer
-
-Z_LIMIT = 0.999
-"""Warm starts' controls at a bound enter ``z = arctanh(u / bound)`` at this fraction of it."""
 
 
 @dataclass(frozen=True)
@@ -237,191 +239,6 @@ class SynthesizedQuery:
         return cls.from_json(data)
 
 
-# ---------------------------------------------------------------- the differentiable pipeline
-
-
-@dataclass(frozen=True)
-class _Spec:
-    """Everything static about one compiled ascent (hashable: a ``jit`` static argument)."""
-
-    world: World
-    acquisition: Acquisition
-    model: ObservationModel
-    delta_scale: tuple[float, ...]
-    normalization: str
-    pool_norm: float
-    min_norm: float
-    margin: float
-    penalty: float
-    optimize_start: bool
-    steps: int
-    learning_rate: float
-
-
-def _start_ranges(world: World) -> tuple[jax.Array, jax.Array]:
-    ranges = (world.start_x, world.start_y, world.start_heading, world.start_speed)
-    low = jnp.array([r[0] for r in ranges])
-    return low, jnp.array([r[1] for r in ranges]) - low
-
-
-def _unpack(params, base_start, spec: _Spec):
-    """Controls ``(2, T, 2)`` and the start ``(4,)`` of a parameter pair ``(z, s)``."""
-    z, s = params
-    bounds = jnp.array([spec.world.steer_bound, spec.world.accel_bound])
-    controls = bounds * jnp.tanh(z)
-    if not spec.optimize_start:
-        return controls, base_start
-    low, width = _start_ranges(spec.world)
-    return controls, low + width * jax.nn.sigmoid(s)
-
-
-def query_delta(params, base_start, other, spec: _Spec):
-    """The learner's ``delta_phi`` ``(d,)`` and the scaled norm of a parameter pair."""
-    controls, start = _unpack(params, base_start, spec)
-    phi_a = trajectory_features(start, controls[0], other, spec.world)
-    phi_b = trajectory_features(start, controls[1], other, spec.world)
-    raw = (phi_a - phi_b) / jnp.asarray(spec.delta_scale, phi_a.dtype)
-    norm = jnp.sqrt(jnp.sum(raw * raw) + 1e-30)
-    if spec.normalization == "unit":
-        divisor = norm
-    elif spec.normalization == "clip":
-        divisor = jnp.maximum(1.0, norm)
-    else:
-        divisor = spec.pool_norm
-    return raw / divisor, norm
-
-
-def surrogate_objective(params, base_start, other, hypotheses, weights, spec: _Spec):
-    """The penalised objective one restart ascends, and its unpenalised part.
-
-    Args:
-        params: ``(z (2, T, 2), s (4,))``.
-        base_start: the environment's start state, ``(4,)``.
-        other: the other car's states, ``(T, 4)``.
-        hypotheses: ``(M, d)``.
-        weights: the belief over them, ``(M,)``.
-        spec: the static settings.
-
-    Returns:
-        ``(penalised, (objective, norm))``, scalars.
-    """
-    delta, norm = query_delta(params, base_start, other, spec)
-    value = score_queries(spec.acquisition, spec.model, hypotheses, delta[None], weights, xp=jnp)[0]
-    shortfall = 0.0
-    if spec.min_norm > 0:
-        shortfall = jnp.maximum(0.0, 1.0 - norm / (spec.margin * spec.min_norm)) ** 2
-    return value - spec.penalty * shortfall, (value, norm)
-
-
-@functools.partial(jax.jit, static_argnames=("spec",))
-def _ascend(z0, s0, starts, others, hypotheses, weights, *, spec: _Spec):
-    """Adam on every restart at once; each restart's best point by the penalised objective.
-
-    Args:
-        z0: the restarts' unconstrained controls, ``(k, 2, T, 2)``.
-        s0: their unconstrained start states, ``(k, 4)`` (unused unless optimised).
-        starts: their environments' start states, ``(k, 4)``.
-        others: their environments' other-car states, ``(k, T, 4)``.
-        hypotheses: ``(M, d)``.
-        weights: one run's belief over them, ``(M,)``.
-        spec: the static settings.
-
-    Returns:
-        ``(z (k, 2, T, 2), s (k, 4), penalised (k,))`` at each restart's best iterate.
-    """
-    optimizer = optax.adam(spec.learning_rate)
-
-    def one(z, s, start, other):
-        def loss(params):
-            penalised, _ = surrogate_objective(params, start, other, hypotheses, weights, spec)
-            return -penalised
-
-        grad_fn = jax.value_and_grad(loss)
-
-        def body(_, carry):
-            params, state, best_params, best = carry
-            value, grad = grad_fn(params)
-            better = value < best
-            best_params = jax.tree.map(lambda b, p: jnp.where(better, p, b), best_params, params)
-            best = jnp.where(better, value, best)
-            updates, state = optimizer.update(grad, state, params)
-            return optax.apply_updates(params, updates), state, best_params, best
-
-        params = (z, s)
-        init = (params, optimizer.init(params), params, jnp.asarray(jnp.inf, z.dtype))
-        params, _, best_params, best = jax.lax.fori_loop(0, spec.steps, body, init)
-        last = loss(params)
-        better = last < best
-        best_params = jax.tree.map(lambda b, p: jnp.where(better, p, b), best_params, params)
-        return best_params[0], best_params[1], -jnp.minimum(last, best)
-
-    return jax.vmap(one)(z0, s0, starts, others)
-
-
-@functools.partial(jax.jit, static_argnames=("spec",))
-def _deltas(z, s, starts, others, *, spec: _Spec):
-    """Controls ``(k, 2, T, 2)``, starts ``(k, 4)`` and raw Phi ``(k, 2, d)`` of restarts."""
-
-    def one(z, s, start, other):
-        controls, start = _unpack((z, s), start, spec)
-        phi = jax.vmap(trajectory_features, in_axes=(None, 0, None, None))(
-            start, controls, other, spec.world
-        )
-        return controls, start, phi
-
-    return jax.vmap(one)(z, s, starts, others)
-
-
-def _surrogate_model(model: ObservationModel, beta: float) -> ObservationModel:
-    """``model`` with infinite betas replaced by ``beta`` (the oracle's gradient is zero)."""
-    import dataclasses
-
-    beta_c = beta if math.isinf(model.beta_c) else model.beta_c
-    beta_f = beta if math.isinf(model.beta_f) else model.beta_f
-    return dataclasses.replace(model, beta_c=beta_c, beta_f=beta_f)
-
-
-def _to_z(controls: np.ndarray, world: World) -> np.ndarray:
-    bounds = np.array([world.steer_bound, world.accel_bound])
-    return np.arctanh(np.clip(controls / bounds, -Z_LIMIT, Z_LIMIT))
-
-
-def _to_s(starts: np.ndarray, world: World) -> np.ndarray:
-    low, width = (np.asarray(a, np.float64) for a in _start_ranges(world))
-    unit = np.clip((starts - low) / width, 1e-3, 1 - 1e-3)
-    return np.log(unit) - np.log1p(-unit)
-
-
-def support_sizes(num_hypotheses: int, mass_tol: float) -> tuple[int, ...]:
-    """Every number of hypotheses :func:`_support` can hand the ascent, ascending.
-
-    Powers of four from 64 while twice one is below ``num_hypotheses``, then all of them;
-    only all of them when ``mass_tol`` is 0. Each is one compilation of the ascent.
-    """
-    if mass_tol <= 0:
-        return (num_hypotheses,)
-    sizes, size = [], 64
-    while 2 * size < num_hypotheses:
-        sizes.append(size)
-        size *= 4
-    return (*sizes, num_hypotheses)
-
-
-def _support(probs: np.ndarray, mass_tol: float) -> np.ndarray:
-    """The most probable hypotheses holding all but ``mass_tol`` of ``probs`` ``(H,)``.
-
-    Their count is rounded up to the next of :func:`support_sizes` (powers of four of at least
-    64, or all ``H`` when that is no more than twice as many): each size is a compilation
-    (seconds), so a run meets only a few. Returns indices, most probable first.
-    """
-    order = np.argsort(-probs, kind="stable")
-    if mass_tol <= 0:
-        return order
-    kept = int(np.searchsorted(np.cumsum(probs[order]), 1.0 - mass_tol)) + 1
-    size = next(s for s in support_sizes(probs.size, mass_tol) if s >= min(kept, probs.size))
-    return order[:size]
-
-
 class QuerySynthesizer:
     """Synthesises the next query for a belief over a driving domain's hypotheses.
 
@@ -487,10 +304,10 @@ class QuerySynthesizer:
         if min_norm is None:
             min_norm = domain.config.min_delta_norm
         self.min_norm = float(min_norm)
-        self.spec = _Spec(
+        self.spec = SynthesisSpec(
             world=domain.config.world,
             acquisition=self.acquisition,
-            model=_surrogate_model(model, self.config.surrogate_beta),
+            model=surrogate_model(model, self.config.surrogate_beta),
             delta_scale=tuple(float(x) for x in domain.delta_scale),
             normalization=domain.normalization,
             pool_norm=float(domain.norm),
@@ -580,21 +397,21 @@ class QuerySynthesizer:
         bounds = np.array([world.steer_bound, world.accel_bound])
         z0 = np.concatenate(
             [
-                _to_z(
+                to_z(
                     domain.train_actions[domain.query_env[warm][:, None], domain.query_pair[warm]],
                     world,
                 ),
-                _to_z(unit * bounds, world),
+                to_z(unit * bounds, world),
             ]
         )
         starts = self.train.starts[envs]
         others = self.train.other_states[envs]
-        support = _support(probs, config.mass_tol)
+        support = belief_support(probs, config.mass_tol)
         weights = probs[support] / probs[support].sum()
         f32 = functools.partial(jnp.asarray, dtype=jnp.float32)
-        z, s, _ = _ascend(
+        z, s, _ = ascend(
             f32(z0),
-            f32(_to_s(starts, world)),
+            f32(to_s(starts, world)),
             f32(starts),
             f32(others),
             f32(domain.hypotheses[support]),
@@ -603,14 +420,14 @@ class QuerySynthesizer:
         )
         controls, found_starts, phi = (
             np.asarray(a, np.float64)
-            for a in _deltas(z, s, f32(starts), f32(others), spec=self.spec)
+            for a in candidate_deltas(z, s, f32(starts), f32(others), spec=self.spec)
         )
         raw = (phi[:, 0] - phi[:, 1]) / domain.delta_scale
         norms = np.linalg.norm(raw, axis=1)
         deltas = domain.query_delta(phi[:, 0], phi[:, 1])
         allowed = (norms > self.min_norm) & np.all(np.isfinite(deltas), axis=1)
         if self.criterion is not None:
-            states = _states(found_starts, controls, world)
+            states = rolled_out(found_starts, controls, world)
             allowed &= self.criterion.passes(visibility(states[:, 0], states[:, 1]))
         candidates = np.concatenate([domain.delta_phi[best_pool][None], deltas])
         exact = self.exact_objective(probs, candidates)
@@ -645,139 +462,3 @@ class QuerySynthesizer:
             delta_norm=float(norms[k]),
             seconds=time.perf_counter() - began,
         )
-
-
-def _states(starts: np.ndarray, controls: np.ndarray, world: World) -> np.ndarray:
-    """States with the start first of ``controls`` ``(k, 2, T, 2)`` from ``starts`` ``(k, 4)``."""
-    k, _, horizon, _ = controls.shape
-    rep = np.repeat(np.asarray(starts, np.float32), 2, axis=0)
-    states = np.asarray(
-        rollout_batch(
-            jnp.asarray(rep), jnp.asarray(controls.reshape(-1, horizon, 2), jnp.float32), world
-        )
-    )
-    states = np.concatenate([rep[:, None], states], axis=1)
-    return states.reshape(k, 2, horizon + 1, 4)
-
-
-@dataclass(frozen=True)
-class SynthesisStep:
-    """One step of a batch of runs of a :class:`SynthesisLearner`.
-
-    Attributes:
-        queries: the query each run asked.
-        choices: ``(num_runs,)``; features: ``(num_runs,)``
-            (:data:`~richpref.learning.observation.NO_FEATURE` for none).
-    """
-
-    queries: tuple[SynthesizedQuery, ...]
-    choices: np.ndarray
-    features: np.ndarray
-
-
-class SynthesisLearner(RunCounts):
-    """An active learner that asks synthesised queries instead of pool queries.
-
-    The belief is the exact one over the domain's hypotheses (eq. 2), updated with each asked
-    query's own ``delta_phi``; the pool serves as warm starts, and a pool query that wins a
-    step is not offered again in that run. Otherwise as :class:`~richpref.learning.Learner`:
-    one run or a batch (``num_runs``), each run with its own random stream.
-
-    Args:
-        domain: the built domain.
-        model: the learner's model of the user.
-        acquisition: the objective (not ``"random"``).
-        num_runs: ``None`` for one run, or the size of a batch.
-        prior: ``(H,)`` or ``(num_runs, H)``; uniform by default.
-        seed: one seed, or one per run (as :class:`~richpref.learning.Learner` takes them).
-        config: the synthesis settings.
-        scorer: the pool's scorer for ``model`` and ``acquisition``, to share.
-        criterion: a perceptibility criterion synthesised queries must pass (the study's).
-    """
-
-    def __init__(
-        self,
-        domain: Domain,
-        model: ObservationModel,
-        acquisition: str | Acquisition = "information_gain",
-        *,
-        num_runs: int | None = None,
-        prior: np.ndarray | None = None,
-        seed: int | np.random.SeedSequence | Sequence | None = 0,
-        config: SynthesisConfig | None = None,
-        scorer: PoolScorer | None = None,
-        criterion: PerceptibilityCriterion | None = None,
-    ) -> None:
-        if num_runs is not None and (int(num_runs) != num_runs or num_runs < 1):
-            raise ValueError(f"num_runs must be a positive integer or None, got {num_runs!r}.")
-        self.synthesizer = QuerySynthesizer(
-            domain, model, acquisition, config=config, scorer=scorer, criterion=criterion
-        )
-        self.domain, self.model = domain, model
-        self.hypotheses = domain.hypotheses
-        self._batched = num_runs is not None
-        runs = 1 if num_runs is None else int(num_runs)
-        self._rngs = [np.random.default_rng(s) for s in run_seeds(seed, runs)]
-        self.log_belief = belief_lib.initial(self.hypotheses.shape[0], runs, prior)
-        self.asked = np.zeros((runs, domain.delta_phi.shape[0]), dtype=bool)
-        self.history: list[SynthesisStep] = []
-        self._pending: tuple[SynthesizedQuery, ...] | None = None
-
-    @property
-    def probabilities(self) -> np.ndarray:
-        """The belief, ``(H,)`` or ``(num_runs, H)``."""
-        return self._out(belief_lib.probabilities(self.log_belief))
-
-    def select(self) -> SynthesizedQuery | list[SynthesizedQuery]:
-        """Synthesises each run's next query; :meth:`observe` expects its answer next."""
-        probs = belief_lib.probabilities(self.log_belief)
-        queries = tuple(
-            self.synthesizer.synthesize(probs[run], self.asked[run], self._rngs[run])
-            for run in range(self.num_runs)
-        )
-        self._pending = queries
-        return list(queries) if self._batched else queries[0]
-
-    def observe(self, choice, feature=None, query_index=None) -> None:
-        """Updates the belief with the answers to the pending queries (eq. 2).
-
-        Args:
-            choice: 0 (A) or 1 (B); ``(num_runs,)`` when batched.
-            feature: a feature index, or ``None`` /
-                :data:`~richpref.learning.observation.NO_FEATURE` for none.
-            query_index: must be None: the answered queries are the ones :meth:`select`
-                synthesised (the :class:`~richpref.learning.ActiveLearner` signature).
-
-        Raises:
-            ValueError: for no pending query, a ``query_index``, or answers of the wrong
-                shape or range.
-            ImpossibleObservationError: when an answer has zero likelihood everywhere.
-        """
-        if query_index is not None:
-            raise ValueError(
-                "a synthesising learner observes the answers to the queries it synthesised; "
-                "it takes no query_index."
-            )
-        if self._pending is None:
-            raise ValueError("no query is pending: call select() first.")
-        runs = self.num_runs
-        if feature is not None:
-            feature = np.reshape(np.asarray(feature, dtype=object), -1)
-        choices, features = check_answers(
-            self.model, np.reshape(choice, -1), feature, self.hypotheses.shape[1], (runs,)
-        )
-        delta = np.stack([q.delta_phi for q in self._pending])
-        self.log_belief = belief_lib.replay(
-            self.model,
-            self.hypotheses,
-            delta,
-            np.arange(runs)[:, None],
-            choices[:, None],
-            features[:, None],
-            log_prior=self.log_belief,
-        )
-        for run, query in enumerate(self._pending):
-            if not query.synthesised:
-                self.asked[run, query.pool_query] = True
-        self.history.append(SynthesisStep(self._pending, choices, features))
-        self._pending = None

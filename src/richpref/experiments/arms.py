@@ -106,7 +106,7 @@ class Arm:
         """The arm's learner, as :func:`~richpref.learning.make_learner` builds it.
 
         A synthesising arm's learner is the driving domain's
-        :class:`~richpref.driving.synthesis.SynthesisLearner` instead.
+        :class:`~richpref.driving.synthesis_learner.SynthesisLearner` instead.
         """
         return LearnerSpec(self.learner, self.acquisition, self.beta_grid(), self.num_particles)
 

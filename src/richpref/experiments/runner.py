@@ -20,7 +20,7 @@ import pandas as pd
 
 from richpref.domains import artifact as domain_artifact
 from richpref.domains.domain import Domain
-from richpref.driving.synthesis import SynthesisLearner
+from richpref.driving.synthesis_learner import SynthesisLearner
 from richpref.experiments.presets import Arm, stable_hash
 from richpref.experiments.users import SimulatedUser, answer_batch
 from richpref.learning import NO_FEATURE, PoolScorer, make_learner

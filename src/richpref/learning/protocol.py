@@ -3,7 +3,7 @@
 Every active learner of richpref is an :class:`ActiveLearner`: the exact
 :class:`~richpref.learning.Learner`, the :class:`~richpref.learning.OnlineBetaLearner` (which
 learns beta too), the :class:`~richpref.learning.ParticleLearner` (a particle belief), the
-driving domain's :class:`~richpref.driving.synthesis.SynthesisLearner` (it synthesises its
+driving domain's :class:`~richpref.driving.synthesis_learner.SynthesisLearner` (it synthesises its
 queries) and the study's :class:`~richpref.study._synthesis.SynthesisBelief` (a belief the
 study synthesises from; its ``select`` refuses). What a learner is (its model, objective,
 beta grid or particles) is one :class:`LearnerSpec`, and :func:`make_learner` builds it:

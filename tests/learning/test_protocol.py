@@ -111,8 +111,7 @@ def test_the_driving_and_study_learners_are_active_learners(small_domain):
     config = SynthesisConfig(pool_starts=1, random_starts=1, steps=2)
     synthesising = SynthesisLearner(small_domain, RICH, "information_gain", config=config)
     assert isinstance(synthesising, ActiveLearner)
-    synthesising.select()
-    with pytest.raises(ValueError, match="no query_index"):
+    with pytest.raises(ValueError, match="no query_index"):  # checked before anything else
         synthesising.observe(0, 0, query_index=3)
     belief = SynthesisBelief(small_domain.hypotheses, small_domain.delta_phi, RICH)
     assert isinstance(belief, ActiveLearner)

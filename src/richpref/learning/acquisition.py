@@ -14,7 +14,14 @@ followed by an elementwise ``score(m̄)``. An :class:`Acquisition` therefore say
 ``M`` it needs (shape ``(num_hypotheses, num_queries, num_moments)``, computed once per pool
 from :func:`~richpref.learning.observation.answer_probabilities`) and how to score them.
 :class:`richpref.learning.scoring.PoolScorer` caches ``M`` and evaluates ``m̄`` for a batch of
-beliefs as one matrix product. :data:`ACQUISITIONS` maps each objective's name to its class.
+beliefs as one matrix product. Where the table does not fit, an objective's streamed form
+(:meth:`Acquisition.pair_terms`, built from :mod:`~richpref.learning.fused`'s primitives)
+gives the same moments pair by pair. :data:`ACQUISITIONS` maps each objective's name to its
+class.
+
+One piece above 500 lines: one class per objective, each with all its forms (moments,
+score, streamed form) beside its equation, so that an objective is read and checked in one
+place.
 """
 
 from __future__ import annotations

@@ -109,7 +109,7 @@ def _recipe(spec: str) -> Recipe:
     Raises:
         ArtifactError: when there is none there.
     """
-    module_name, _, attribute = _RECIPE_MOVED.get(spec, spec).partition(":")
+    module_name, _, attribute = spec.partition(":")
     try:
         recipe = getattr(importlib.import_module(module_name), attribute)
     except (ImportError, AttributeError, ValueError) as error:
@@ -248,10 +248,6 @@ def _legacy_driving(manifest: dict) -> dict:
 def _legacy_generic(manifest: dict) -> dict:
     """A format-version-1 domain manifest in this format's shape."""
     return manifest | {"recipe": GENERIC.spec, "domain_kind": "generic"}
-
-
-_RECIPE_MOVED = {"richpref.domains.artifact:GENERIC": GENERIC.spec}
-"""Recipe specs of earlier manifests that live elsewhere now."""
 
 
 _LEGACY: dict[tuple[object, object], Callable[[dict], dict]] = {

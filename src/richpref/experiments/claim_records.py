@@ -4,6 +4,9 @@ A record says which preset, arms and measures a claim rests on, the direction th
 states, its significance level and numbers, and, for a claim that does not reproduce at paper
 scale, the cause we found and the command that shows it. How a record is judged is
 :mod:`richpref.experiments.claims` (which re-exports everything here).
+
+One piece above 500 lines because it is a table: one record per claim, each beside the
+paper's words it encodes; there is no logic here beyond validating a record.
 """
 
 from __future__ import annotations

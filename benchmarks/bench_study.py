@@ -191,7 +191,7 @@ def main() -> None:
         study = Study(domain, sessions, config)
         uniform = np.full((1, len(domain.hypotheses)), 1 / len(domain.hypotheses))
         for block in BLOCKS:
-            study.scorers[block].scores(uniform)
+            study.learners.scorers[block].scores(uniform)
         ready = time.perf_counter()
         http = (
             {} if args.service_only else http_latencies(study, domain, args.port, args.participants)

@@ -11,6 +11,7 @@ from tests.learning import reference
 from richpref.driving.world import FEATURE_NAMES
 from richpref.learning import estimate_beta_c, estimate_beta_f
 from richpref.study import analysis
+from richpref.study import report as reports
 from richpref.study.service import export_tables
 from richpref.study.simulate import participant_for, run_participant
 
@@ -137,7 +138,7 @@ def test_the_report_and_figure_are_written(make_study, study_domain, tmp_path):
     result = analysis.analyze_tables(
         export_tables(study.sessions), study_domain, study.config, include_simulated=True
     )
-    written = analysis.write(result, tmp_path / "out")
+    written = reports.write(result, tmp_path / "out")
     names = {p.name for p in written}
     assert {"sample.csv", "likert.csv", "betas.csv", "study.png", "study.pdf"} <= names
     assert "study_report.md" in names
@@ -147,7 +148,7 @@ def test_the_report_and_figure_are_written(make_study, study_domain, tmp_path):
     empty = analysis.analyze_tables(
         export_tables(make_study(db=tmp_path / "e.db").sessions), None, study.config
     )
-    assert "No participant" in analysis.to_markdown(empty)
+    assert "No participant" in reports.to_markdown(empty)
 
 
 def _take(study, participant, *, simulated=False, until=None):
@@ -178,7 +179,7 @@ def test_simulated_participants_are_excluded_unless_asked_for(make_study, study_
     assert default.post["mean"].tolist() == analysis.post_summary(real_post)["mean"].tolist()
     sample = default.sample.set_index("participant")
     assert sample.loc[fake, "excluded"].eq("simulated").all() and sample.loc[real, "analysed"].all()
-    report = analysis.to_markdown(default)
+    report = reports.to_markdown(default)
     assert report.index("## Participants") < report.index("## Validation ratings")
     assert "**2 participants analysed**: finished, none of them simulated." in report
     assert "- 2 participants simulated (finished): excluded" in report
@@ -189,7 +190,7 @@ def test_simulated_participants_are_excluded_unless_asked_for(make_study, study_
     assert pooled.post["n"].tolist() == [4] * 5
     assert pooled.choice_summary["situations"] == 4 * study.config.validation_items
     assert default.choice_summary["situations"] == 2 * study.config.validation_items
-    report = analysis.to_markdown(pooled)
+    report = reports.to_markdown(pooled)
     assert "**4 participants analysed**: finished, 2 of them simulated." in report
     assert "simulated (finished): included" in report and "pooled" in report
 
@@ -207,7 +208,7 @@ def test_unfinished_participants_are_excluded(make_study, study_domain):
     assert result.choices["participant"].tolist() == [done]
     assert result.sample.set_index("participant").loc[stopped, "excluded"] == "unfinished"
     assert "- 1 participant unfinished (no completion time): excluded." in (
-        analysis.to_markdown(result)
+        reports.to_markdown(result)
     )
 
 
@@ -217,7 +218,7 @@ def test_a_study_with_nobody_left_says_so(make_study, study_domain, tmp_path):
     _take(study, participant_for(study_domain, 1), until="validation")
     result = analysis.analyze_tables(export_tables(study.sessions), study_domain, study.config)
     assert result.counts["analysed"] == 0 and result.betas.empty
-    analysis.write(result, tmp_path / "out")  # tables and an empty figure, no failure
+    reports.write(result, tmp_path / "out")  # tables and an empty figure, no failure
     report = (tmp_path / "out" / "study_report.md").read_text()
     assert "No participant is left to analyse" in report
     assert "1 participant unfinished" in report and "1 participant simulated" in report
@@ -279,7 +280,7 @@ def test_beta_bounds_are_flagged_and_reported_as_bounds(make_study, study_domain
     assert (row.beta_c_comparison, row.beta_c_comparison_at_bound) == (0.01, "lower")
     assert (row.beta_c_rich, row.beta_c_rich_at_bound) == (100.0, "upper")
     assert np.isnan(row.beta_f) and row.beta_f_at_bound == "unidentified"
-    report = analysis.to_markdown(result)
+    report = reports.to_markdown(result)
     assert f"| {code} | ≤ 0.01 | ≥ 100 | n/a | {k} |" in report
     assert "| beta_c_rich | ≥ 100.00 | 1 | 0 | 0 |" in report
     assert "| beta_c_comparison | ≤ 0.01 | 0 | 1 | 0 |" in report
@@ -296,10 +297,10 @@ def test_beta_bound_and_format():
     assert analysis.beta_bound(mixed) == "" and 0.01 < mixed.beta < 100
     skips = estimate_beta_f(delta, np.zeros(3, dtype=int), np.full(3, -1), theta, 1.0)
     assert analysis.beta_bound(skips) == "unidentified"
-    assert analysis.format_beta(100.0, "upper") == "≥ 100"
-    assert analysis.format_beta(0.01, "lower") == "≤ 0.01"
-    assert analysis.format_beta(2.345, "") == "2.35"
-    assert analysis.format_beta(0.01, "unidentified") == "n/a"
+    assert reports.format_beta(100.0, "upper") == "≥ 100"
+    assert reports.format_beta(0.01, "lower") == "≤ 0.01"
+    assert reports.format_beta(2.345, "") == "2.35"
+    assert reports.format_beta(0.01, "unidentified") == "n/a"
 
 
 def test_the_analysis_imports_neither_the_service_nor_the_database():

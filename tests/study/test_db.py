@@ -1,10 +1,12 @@
 import sys
 from concurrent.futures import ThreadPoolExecutor
 
+import pandas as pd
 import pytest
 import sqlalchemy as sa
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
+from sqlalchemy.orm import sessionmaker
 from tests.study.conftest import SMALL_STUDY
 
 from richpref.study.db import (
@@ -88,6 +90,109 @@ def _training_rows(engine) -> list[tuple]:
         return [
             tuple(r) for r in connection.execute(sa.text(f"SELECT {columns} FROM training_queries"))
         ]
+
+
+VALIDATION_0003 = (
+    "id, participant_id, position, situation, rich_hypothesis, comparison_hypothesis, "
+    "rich_on_left, chosen, rich_q1, rich_q2, rich_q3, rich_q4, comparison_q1, comparison_q2, "
+    "comparison_q3, comparison_q4"
+)
+
+
+def _validation_rows(engine) -> list[tuple]:
+    """The validation items in revision 0003's columns (booleans as bool)."""
+    with engine.connect() as connection:
+        rows = connection.execute(sa.text(f"SELECT {VALIDATION_0003} FROM validation_items"))
+        return sorted(tuple(bool(v) if k == 6 else v for k, v in enumerate(r)) for r in rows)
+
+
+def _check_the_validation_migration(engine) -> None:
+    """0003 -> 0004 moves each item's sides, hypotheses and ratings into rows, exactly."""
+    migrate(engine, "0003")
+    now = "2026-12-13 10:00:00"
+    with engine.begin() as connection:
+        connection.execute(
+            sa.text(
+                "INSERT INTO participants (id, code, block_order, seed, simulated, created_at, "
+                "updated_at) VALUES (1, 'ABCD', 'comparison,rich', 7, :no, :now, :now)"
+            ),
+            {"now": now, "no": False},
+        )
+        items = [  # answered, the rich drive on the left; not yet answered, on the right
+            (1, 0, 4, 3, 5, True, "rich", 7, 6, 5, 4, 1, 2, 3, 4),
+            (2, 1, 6, 8, 9, False, None, *[None] * 8),
+        ]
+        for item in items:
+            connection.execute(
+                sa.text(
+                    f"INSERT INTO validation_items ({VALIDATION_0003}, shown_at) VALUES (:id, 1, "
+                    ":position, :situation, :rh, :ch, :left, :chosen, :r1, :r2, :r3, :r4, :c1, "
+                    ":c2, :c3, :c4, :now)"
+                ),
+                dict(
+                    zip(
+                        ("id position situation rh ch left chosen r1 r2 r3 r4 c1 c2 c3 c4").split(),
+                        item,
+                        strict=True,
+                    )
+                )
+                | {"now": now},
+            )
+    before = _validation_rows(engine)
+    migrate(engine)
+    assert _schema_matches(engine) == []
+    validation = export_tables(sessionmaker(engine))["validation"].set_index("position")
+    first, second = validation.loc[0], validation.loc[1]
+    assert (first["left_block"], first["right_block"]) == ("rich", "comparison")
+    assert (second["left_block"], second["right_block"]) == ("comparison", "rich")
+    assert (first["rich_hypothesis"], first["comparison_hypothesis"]) == (3, 5)
+    assert (second["rich_hypothesis"], second["comparison_hypothesis"]) == (8, 9)
+    assert first["chosen"] == "rich" and pd.isna(second["chosen"])
+    assert [first[f"rich_q{k}"] for k in range(1, 5)] == [7, 6, 5, 4]
+    assert [first[f"comparison_q{k}"] for k in range(1, 5)] == [1, 2, 3, 4]
+    assert second[[f"rich_q{k}" for k in range(1, 5)]].isna().all()
+    downgrade(engine, "0003")
+    assert _validation_rows(engine) == before
+
+
+def test_the_validation_blocks_migration_keeps_every_value(tmp_path):
+    engine = make_engine(str(tmp_path / "old.db"))
+    _check_the_validation_migration(engine)
+    engine.dispose()
+
+
+def test_the_validation_blocks_migration_on_postgresql(postgres_url):
+    engine = make_engine(postgres_url)
+    _check_the_validation_migration(engine)
+    engine.dispose()
+
+
+def test_a_downgrade_refuses_blocks_its_columns_cannot_hold(tmp_path):
+    engine = make_engine(str(tmp_path / "three.db"))
+    migrate(engine)
+    with engine.begin() as connection:
+        connection.execute(
+            sa.text(
+                "INSERT INTO participants (id, code, block_order, seed, simulated, created_at, "
+                "updated_at) VALUES (1, 'ABCD', 'comparison,rich,other', 7, 0, :now, :now)"
+            ),
+            {"now": "2026-12-13 10:00:00"},
+        )
+        connection.execute(
+            sa.text(
+                "INSERT INTO validation_items (id, participant_id, position, situation, shown_at)"
+                " VALUES (1, 1, 0, 0, '2026-12-13 10:00:00')"
+            )
+        )
+        connection.execute(
+            sa.text(
+                "INSERT INTO validation_shown (item_id, side, block, hypothesis) VALUES "
+                "(1, 'left', 'other', 2), (1, 'right', 'rich', 3)"
+            )
+        )
+    with pytest.raises(RuntimeError, match="blocks other than rich and comparison"):
+        downgrade(engine, "0003")
+    engine.dispose()
 
 
 def test_a_database_from_a_newer_richpref_is_refused(tmp_path):

@@ -260,7 +260,7 @@ def test_a_participant_completes_a_short_study_in_chromium(server, page):
     validation = tables["validation"]
     assert len(validation) == SMALL_STUDY.validation_items
     for row in validation.itertuples():
-        left = "rich" if row.rich_on_left else "comparison"
+        left = row.left_block
         right = "comparison" if left == "rich" else "rich"
         assert row.chosen == left
         assert [getattr(row, f"{left}_q{q}") for q in range(1, 5)] == [4, 5, 6, 7]
@@ -616,7 +616,7 @@ def test_another_process_synthesises_the_queries_the_server_stored(
     for participant, block in {(r.participant_id, r.block) for r in rows}:
         shown = [r for r in rows if (r.participant_id, r.block) == (participant, block)]
         for k, row in enumerate(shown):
-            query = study.next_query(block, shown[:k], row.participant_id)
+            query = study.learners.next_query(block, shown[:k], row.participant_id)
             if row.synthesised is None:
                 assert query == row.query_index
             else:

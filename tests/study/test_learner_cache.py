@@ -27,12 +27,14 @@ def random_answer(rng, block, query) -> Answer:
 
 def assert_same_as_replay(study, block, answers, participant) -> None:
     """The cached learner's query, MAP and belief are a fresh replay's, bit for bit."""
-    fresh = study.learner(block, answers)
+    fresh = study.learners.learner(block, answers)
     expected_query = int(study.queries[fresh.select()])
-    assert study.next_query(block, answers, participant) == expected_query
-    assert study.map_hypothesis(block, answers, participant) == int(np.argmax(fresh.probabilities))
-    steps = study.steps(answers)
-    with study.learner_cache.learner(participant, block, steps) as cached:
+    assert study.learners.next_query(block, answers, participant) == expected_query
+    assert study.learners.map_hypothesis(block, answers, participant) == int(
+        np.argmax(fresh.probabilities)
+    )
+    steps = study.learners.steps(answers)
+    with study.learners.cache.learner(participant, block, steps) as cached:
         assert np.array_equal(cached.log_belief, fresh.log_belief)
         assert np.array_equal(cached.probabilities, fresh.probabilities)
         assert np.array_equal(cached.asked, fresh.asked)
@@ -44,7 +46,7 @@ def walk(study, block, participant, rng, length):
     answers = []
     for _ in range(length):
         assert_same_as_replay(study, block, answers, participant)
-        query = study.next_query(block, answers, participant)
+        query = study.learners.next_query(block, answers, participant)
         answers.append(random_answer(rng, block, query))
     assert_same_as_replay(study, block, answers, participant)
     return answers
@@ -62,41 +64,41 @@ def test_random_answer_sequences_match_a_fresh_replay(make_study, seed):
 def test_each_answer_observes_one_answer_whatever_came_before(make_study):
     study = make_study(LONG_BLOCKS)
     token, _ = study.create_participant()
-    observed = [study.learner_cache.counts.observed]
+    observed = [study.learners.cache.counts.observed]
     state = study.state(token)
     while state["phase"] == "training":
         feature = "speed" if state["block"] == "rich" else None
         state = study.answer_query(token, state["block"], state["position"], "left", feature)
-        observed.append(study.learner_cache.counts.observed)
+        observed.append(study.learners.cache.counts.observed)
     # Each answer observes itself; the last of each block starts the next block (nothing)
     # or, at the very end, brings both blocks' learners to the MAP (one answer each).
     n = LONG_BLOCKS.queries_per_block
     assert np.diff(observed).tolist() == [1] * (n - 1) + [0] + [1] * (n - 1) + [2]
-    assert study.learner_cache.counts.rebuilt == 2  # each block's first query, from scratch
+    assert study.learners.cache.counts.rebuilt == 2  # each block's first query, from scratch
 
 
 def test_an_evicted_learner_is_rebuilt_from_the_answers(make_study):
     study = make_study(LONG_BLOCKS)
-    study.learner_cache = LearnerCache(study._new_learner, size=2)
+    study.learners.cache = LearnerCache(study.learners.new_learner, size=2)
     rng = np.random.default_rng(7)
     answers = {(p, b): [] for p in range(3) for b in BLOCKS}
     for _ in range(LONG_BLOCKS.queries_per_block):
         for (participant, block), given in answers.items():  # six keys share two places
-            query = study.next_query(block, given, participant)
+            query = study.learners.next_query(block, given, participant)
             given.append(random_answer(rng, block, query))
-            assert len(study.learner_cache) <= 2
+            assert len(study.learners.cache) <= 2
     for (participant, block), given in answers.items():
         assert_same_as_replay(study, block, given, participant)
-    assert study.learner_cache.counts.rebuilt > len(answers)
+    assert study.learners.cache.counts.rebuilt > len(answers)
 
 
 def test_a_cache_of_size_zero_replays_every_time(make_study):
     study = make_study(LONG_BLOCKS)
-    study.learner_cache = LearnerCache(study._new_learner, size=0)
+    study.learners.cache = LearnerCache(study.learners.new_learner, size=0)
     walk(study, "rich", 1, np.random.default_rng(0), 4)
-    assert len(study.learner_cache) == 0 and study.learner_cache.counts.reused == 0
+    assert len(study.learners.cache) == 0 and study.learners.cache.counts.reused == 0
     with pytest.raises(ValueError, match="non-negative"):
-        LearnerCache(study._new_learner, size=-1)
+        LearnerCache(study.learners.new_learner, size=-1)
 
 
 def test_answers_that_were_not_stored_are_never_served(make_study):
@@ -105,20 +107,20 @@ def test_answers_that_were_not_stored_are_never_served(make_study):
     answers = walk(study, "rich", 5, rng, 4)
     # The cache saw an answer that another request then failed to commit ...
     diverged = [*answers[:-1], Answer(answers[-1].query_index, 1 - answers[-1].choice, None)]
-    study.next_query("rich", diverged, 5)
+    study.learners.next_query("rich", diverged, 5)
     # ... and the stored answers, shorter or different, are replayed, not continued.
-    rebuilt = study.learner_cache.counts.rebuilt
+    rebuilt = study.learners.cache.counts.rebuilt
     assert_same_as_replay(study, "rich", answers, 5)
     assert_same_as_replay(study, "rich", answers[:2], 5)
-    assert study.learner_cache.counts.rebuilt == rebuilt + 2
+    assert study.learners.cache.counts.rebuilt == rebuilt + 2
 
 
 def test_a_failed_request_puts_no_learner_back(make_study):
     study = make_study(LONG_BLOCKS)
-    with pytest.raises(RuntimeError), study.learner_cache.learner(1, "rich", ()) as learner:
+    with pytest.raises(RuntimeError), study.learners.cache.learner(1, "rich", ()) as learner:
         learner.observe(0, NO_FEATURE, query_index=0)  # changed, and then the request fails
         raise RuntimeError
-    assert len(study.learner_cache) == 0
+    assert len(study.learners.cache) == 0
     assert_same_as_replay(study, "rich", [], 1)
 
 
@@ -140,8 +142,8 @@ def test_a_second_server_on_the_same_database_is_caught_up(make_study, tmp_path)
     assert training["answered_at"].notna().all()
     _replay_matches(make_study(LONG_BLOCKS, db=db), training)
     for study in (first, second):  # each caught up on the other's answers, without replays
-        assert study.learner_cache.counts.reused > 0
-    total = first.learner_cache.counts.observed + second.learner_cache.counts.observed
+        assert study.learners.cache.counts.reused > 0
+    total = first.learners.cache.counts.observed + second.learners.cache.counts.observed
     assert total < len(training) * 2  # a replay per answer would observe ~n²/2 per block
 
 
@@ -155,14 +157,17 @@ def test_concurrent_requests_for_one_participant_agree_with_the_replay(make_stud
     diverged = [Answer(a.query_index, 1 - a.choice, a.feature) for a in sequences["rich"]]
     requests += [("rich", diverged[: int(rng.integers(0, 9))]) for _ in range(60)]
     expected = [
-        (int(study.queries[study.learner(b, a).select()]), study.map_hypothesis(b, a))
+        (
+            int(study.queries[study.learners.learner(b, a).select()]),
+            study.learners.map_hypothesis(b, a),
+        )
         for b, a in requests
     ]
 
     def ask(request):
         block, answers = request
-        query = study.next_query(block, answers, participant=1)
-        return query, study.map_hypothesis(block, answers, participant=1)
+        query = study.learners.next_query(block, answers, participant=1)
+        return query, study.learners.map_hypothesis(block, answers, participant=1)
 
     with ThreadPoolExecutor(8) as pool:
         assert list(pool.map(ask, requests)) == expected
@@ -201,7 +206,7 @@ def test_the_default_study_keeps_learners(make_study):
     study = make_study(SMALL_STUDY)
     token, _ = study.create_participant()
     answer_training(study, token)
-    assert len(study.learner_cache) == 2  # both blocks' learners, each after its last answer
+    assert len(study.learners.cache) == 2  # both blocks' learners, each after its last answer
 
 
 ONLINE_BETA = StudyConfig(queries_per_block=6, validation_items=3, beta_factors=(0.5, 1, 2))
@@ -217,7 +222,7 @@ def test_a_study_that_learns_beta_online(make_study):
     rng = np.random.default_rng(7)
     for block in BLOCKS:
         answers = walk(study, block, 0, rng, ONLINE_BETA.queries_per_block)
-        assert isinstance(study.learner(block, answers), OnlineBetaLearner)
+        assert isinstance(study.learners.learner(block, answers), OnlineBetaLearner)
         grid = BetaGrid.around(ONLINE_BETA.model(block), (0.5, 1, 2))
         by_hand = OnlineBetaLearner(
             study.domain.hypotheses, study.domain.delta_phi[study.queries], grid
@@ -226,10 +231,12 @@ def test_a_study_that_learns_beta_online(make_study):
         for answer in answers:
             feature = None if answer.feature in (None, NO_FEATURE) else answer.feature
             by_hand.observe(answer.choice, feature, query_index=position[answer.query_index])
-        assert study.next_query(block, answers, 0) == int(study.queries[by_hand.select()])
-        assert study.map_hypothesis(block, answers, 0) == int(np.argmax(by_hand.probabilities))
+        assert study.learners.next_query(block, answers, 0) == int(study.queries[by_hand.select()])
+        assert study.learners.map_hypothesis(block, answers, 0) == int(
+            np.argmax(by_hand.probabilities)
+        )
     # the block model's own scorer is shared with its grid
-    assert study.scorers["rich"] in study.grid_scorers["rich"]
+    assert study.learners.scorers["rich"] in study.learners.grid_scorers["rich"]
 
 
 def test_beta_factors_in_the_study_config():

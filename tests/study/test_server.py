@@ -18,12 +18,12 @@ pytestmark = pytest.mark.slow
 PARTICIPANTS = 20
 
 
-def _replay_matches(study_like, training) -> None:
+def _replay_matches(study, training) -> None:
     """Each shown query is what the learner picks from that participant's own earlier answers."""
     for (_, block), rows in training.groupby(["participant", "block"]):
         answers = []
         for row in rows.sort_values("position").itertuples():
-            expected = study_like.next_query(block, answers)
+            expected = study.learners.next_query(block, answers)
             assert row.query_index == expected
             feature = (
                 None

@@ -242,7 +242,7 @@ def test_validation_shows_each_blocks_map_trajectories(make_study, study_domain)
     assert {s // spe for s in situations[:num_envs]} == set(range(num_envs))
     item = state["item"]
     first = tables["validation"].iloc[0]
-    left = "rich" if first["rich_on_left"] else "comparison"
+    left = first["left_block"]
     h = first[f"{left}_hypothesis"]
     assert np.allclose(item["left_features"], study_domain.test_features[h, first["situation"]])
     assert np.allclose(item["left"], study.content.paths.test[h, first["situation"]], atol=1e-6)
@@ -312,8 +312,8 @@ def test_config_round_trips_and_validates():
     assert StudyConfig.from_json(config.to_json()) == config
     with pytest.raises(ValueError):
         StudyConfig(queries_per_block=0)
-    with pytest.raises(ValueError, match="comparison-only"):
-        StudyConfig(comparison_model=StudyConfig().rich_model)
+    with pytest.raises(ValueError, match=r"comparison block.s model must ask comparison"):
+        StudyConfig(models={"comparison": StudyConfig().model("rich")})
     with pytest.raises(ValueError, match="acquisition"):
         StudyConfig(acquisition="no_such_objective")
     # an objective the blocks' models cannot use is refused here, with the reason, not when

@@ -75,7 +75,7 @@ def test_synthesised_queries_are_stored_whole_and_shown_as_drawn(synthesis_study
     world = domain.config.world
     for row in rows:
         assert int(row.query_index) in set(study.queries.tolist())
-        payload = study.query_payload(row)
+        payload = study.content.query_payload(row)
         left, right = np.asarray(payload["left"]), np.asarray(payload["right"])
         sign = 1.0 if row.a_on_left else -1.0
         if row.synthesised is None:
@@ -127,7 +127,7 @@ def test_a_second_server_recomputes_the_same_queries_and_beliefs(synthesis_study
     first = synthesis_study
     db = first.sessions.kw["bind"].url.database
     second = make_study(SYNTHESIS, db=db)  # another process's state: nothing cached
-    second.learner_cache = LearnerCache(second._new_learner, size=0)
+    second.learners.cache = LearnerCache(second.learners.new_learner, size=0)
     rows = rows_of(first)
     hyps = first.domain.hypotheses.tolist()
     uniform = [1.0 / len(hyps)] * len(hyps)
@@ -136,9 +136,9 @@ def test_a_second_server_recomputes_the_same_queries_and_beliefs(synthesis_study
             shown = block_answers(rows, participant, block)
             answers = _answers(shown)
             for k, row in enumerate(shown):
-                _same_query(second.next_query(block, answers[:k], participant), row)
+                _same_query(second.learners.next_query(block, answers[:k], participant), row)
             # The belief is eq. 2 with each answer's own delta_phi ...
-            fresh = second.learner(block, answers)
+            fresh = second.learners.learner(block, answers)
             assert isinstance(fresh, SynthesisBelief) and fresh.num_observed == len(answers)
             own = [
                 (
@@ -163,13 +163,15 @@ def test_a_second_server_recomputes_the_same_queries_and_beliefs(synthesis_study
             masked = first.queries[fresh.asked].tolist()
             assert sorted(masked) == sorted(pool_rows)
             # ... and the first server's cached learner is the replay, bit for bit.
-            steps = first.steps(answers)
-            with first.learner_cache.learner(participant, block, steps) as cached:
+            steps = first.learners.steps(answers)
+            with first.learners.cache.learner(participant, block, steps) as cached:
                 assert np.array_equal(cached.log_belief, fresh.log_belief)
                 assert np.array_equal(cached.asked, fresh.asked)
-            assert second.map_hypothesis(block, answers) == int(np.argmax(fresh.probabilities))
-    assert first.learner_cache.counts.reused > 0
-    assert second.learner_cache.counts.reused == 0
+            assert second.learners.map_hypothesis(block, answers) == int(
+                np.argmax(fresh.probabilities)
+            )
+    assert first.learners.cache.counts.reused > 0
+    assert second.learners.cache.counts.reused == 0
 
 
 def test_the_cached_learner_matches_a_replay_at_every_step(make_study):
@@ -179,9 +181,9 @@ def test_the_cached_learner_matches_a_replay_at_every_step(make_study):
     for block in BLOCKS:
         answers = []
         for _ in range(SYNTHESIS.queries_per_block):
-            query = study.next_query(block, answers, participant=7)
-            fresh = study.learner(block, answers)
-            with study.learner_cache.learner(7, block, study.steps(answers)) as cached:
+            query = study.learners.next_query(block, answers, participant=7)
+            fresh = study.learners.learner(block, answers)
+            with study.learners.cache.learner(7, block, study.learners.steps(answers)) as cached:
                 assert np.array_equal(cached.log_belief, fresh.log_belief)
             feature = int(rng.integers(-1, len(FEATURE_NAMES))) if block == "rich" else None
             if isinstance(query, SynthesizedQuery):
@@ -189,13 +191,13 @@ def test_the_cached_learner_matches_a_replay_at_every_step(make_study):
                 answers.append(Answer(query.pool_query, int(rng.integers(2)), feature, text))
             else:
                 answers.append(Answer(query, int(rng.integers(2)), feature))
-        replayed.append(study.next_query(block, answers, participant=7))
+        replayed.append(study.learners.next_query(block, answers, participant=7))
         sequences[block] = answers
-    assert study.learner_cache.counts.reused > 0
+    assert study.learners.cache.counts.reused > 0
     again = make_study(SYNTHESIS, db=study.sessions.kw["bind"].url.database)
-    again.learner_cache = LearnerCache(again._new_learner, size=0)
+    again.learners.cache = LearnerCache(again.learners.new_learner, size=0)
     for block, expected in zip(BLOCKS, replayed, strict=True):
-        _equal(again.next_query(block, sequences[block], participant=7), expected)
+        _equal(again.learners.next_query(block, sequences[block], participant=7), expected)
 
 
 def test_the_seed_is_the_participants_block_and_position(make_study, tmp_path):
@@ -209,10 +211,10 @@ def test_the_seed_is_the_participants_block_and_position(make_study, tmp_path):
     assert len({tuple(s) for s in seeds.values()}) == len(seeds)
     assert synthesis_seed(0, 1, "rich", 0).generate_state(2).tolist() == seeds[(1, "rich", 0)]
     with pytest.raises(ValueError, match="needs the participant's number"):
-        study.next_query("rich", [])
+        study.learners.next_query("rich", [])
     with pytest.raises(ValueError, match="pool queries"):
         pool_study = make_study(SMALL_STUDY, db=tmp_path / "pool.db")
-        pool_study.synthesise("rich", [], 1)
+        pool_study.learners.synthesise("rich", [], 1)
 
 
 def test_a_pool_query_that_wins_is_stored_as_a_pool_query(make_study, monkeypatch):
@@ -220,10 +222,10 @@ def test_a_pool_query_that_wins_is_stored_as_a_pool_query(make_study, monkeypatc
     the study's own last check), the row is a plain pool query with the pool's numbers."""
     study = make_study(SYNTHESIS)
     monkeypatch.setattr(study.content, "perceptible", lambda query: False)
-    query = study.synthesise("rich", [], 1)
+    query = study.learners.synthesise("rich", [], 1)
     assert not query.synthesised and query.objective == query.pool_objective
     assert np.array_equal(query.delta_phi, study.domain.delta_phi[query.pool_query])
-    assert study.next_query("rich", [], 1) == query.pool_query
+    assert study.learners.next_query("rich", [], 1) == query.pool_query
     token, _ = study.create_participant()
     answer_training(study, token, random_choices(0))
     rows = rows_of(study)
@@ -231,7 +233,7 @@ def test_a_pool_query_that_wins_is_stored_as_a_pool_query(make_study, monkeypatc
     asked = {b: [r.query_index for r in rows if r.block == b] for b in BLOCKS}
     assert all(len(set(q)) == len(q) for q in asked.values())  # pool queries are masked
     for row in rows:
-        payload = study.query_payload(row)
+        payload = study.content.query_payload(row)
         sign = 1.0 if row.a_on_left else -1.0
         expected = np.round(sign * study.domain.delta_phi[row.query_index], 9).tolist()
         assert payload["delta_phi"] == expected
@@ -313,7 +315,7 @@ def test_a_synthesis_study_finishes_with_validation_from_its_beliefs(make_study)
     (participant,) = {r.participant_id for r in rows}
     for block in BLOCKS:
         answers = _answers(block_answers(rows, participant, block))
-        expected = int(np.argmax(study.learner(block, answers).probabilities))
+        expected = int(np.argmax(study.learners.learner(block, answers).probabilities))
         assert (tables["validation"][f"{block}_hypothesis"] == expected).all()
     while state["phase"] == "validation":
         state = study.answer_validation(token, state["position"], "left", [4] * 4, [4] * 4)
@@ -340,8 +342,8 @@ def test_a_study_is_made_with_its_synthesizers(study_domain, tmp_path):
     assert [s for s in stages if "synthesis" in s] == [
         f"compiling query synthesis for the {block} block" for block in BLOCKS
     ]
-    assert set(study.synthesizers) == set(BLOCKS)
-    for block, synthesizer in study.synthesizers.items():
+    assert set(study.learners.synthesizers) == set(BLOCKS)
+    for block, synthesizer in study.learners.synthesizers.items():
         assert np.array_equal(synthesizer.pool, study.queries)
         assert synthesizer.model == SYNTHESIS.model(block) and synthesizer.config == FAST
     engine.dispose()

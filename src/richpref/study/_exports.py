@@ -17,7 +17,7 @@ from richpref.driving.world import FEATURE_NAMES
 from richpref.learning import NO_FEATURE
 from richpref.study._errors import UnknownParticipantError
 from richpref.study.answers import SIDES, UNKNOWN
-from richpref.study.config import POST_ITEMS, VALIDATION_ITEMS
+from richpref.study.config import DEFAULT_BLOCKS, POST_ITEMS, VALIDATION_ITEMS
 from richpref.study.models import (
     Participant,
     PostAnswer,
@@ -25,9 +25,6 @@ from richpref.study.models import (
     TrainingQuery,
     ValidationItem,
 )
-
-METHODS = ("rich", "comparison")
-"""The two learning methods a validation item compares (its rating columns' prefixes)."""
 
 
 def delete_participant(sessions: sessionmaker[Session], code: str) -> None:
@@ -68,7 +65,9 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
         ``participants``, ``training`` (one row per shown query: block, position, pool
         query, ``synthesised``, which side A was on, the choice as both ``A``/``B`` and the
         side clicked, the feature's name or ``unknown``), ``validation`` (one row per
-        situation: the hypotheses, the chosen method, the ratings) and ``post`` (Table 2 and
+        situation: the block shown on each side, each block's MAP hypothesis, the chosen
+        block, each block's Table 1 ratings ``{block}_q{k}``; a block the item does not show
+        has empty cells) and ``post`` (Table 2 and
         the comment).
 
         ``synthesised`` is empty (None) for a pool query; for a query synthesised through
@@ -144,23 +143,23 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
                 "answered_at",
             ],
         )
-        rating_columns = [f"{m}_q{k}" for m in METHODS for k in range(1, len(VALIDATION_ITEMS) + 1)]
+        blocks = _stored_blocks(session)
+        questions = range(1, len(VALIDATION_ITEMS) + 1)
         validation_columns = [
             "participant",
             "position",
             "situation",
-            "rich_hypothesis",
-            "comparison_hypothesis",
-            "rich_on_left",
+            "left_block",
+            "right_block",
+            *(f"{b}_hypothesis" for b in blocks),
             "chosen",
-            *rating_columns,
+            *(f"{b}_q{k}" for b in blocks for k in questions),
             "shown_at",
             "answered_at",
         ]
         validation = pd.DataFrame(
             [
-                {"participant": codes[v.participant_id]}
-                | {c: getattr(v, c) for c in validation_columns[1:]}
+                _validation_row(codes[v.participant_id], v)
                 for v in session.scalars(
                     select(ValidationItem).order_by(
                         ValidationItem.participant_id, ValidationItem.position
@@ -180,7 +179,7 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
         )
     for table in (validation, post):
         for column in table.columns:
-            if column.endswith(tuple(f"q{k}" for k in range(1, 6))):
+            if column.endswith(("_hypothesis", *(f"q{k}" for k in range(1, 10)))):
                 table[column] = table[column].astype("Int64")
     return {
         "participants": participants,
@@ -188,6 +187,36 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
         "validation": validation,
         "post": post,
     }
+
+
+def _validation_row(code: str, item: ValidationItem) -> dict:
+    """One validation item as an export row.
+
+    It holds ``{block}_hypothesis`` and ``{block}_q{k}`` for each block the item shows (the
+    others' cells stay empty), the block on each side and the chosen block.
+    """
+    row = {
+        "participant": code,
+        "position": item.position,
+        "situation": item.situation,
+        "chosen": item.chosen,
+        "shown_at": item.shown_at,
+        "answered_at": item.answered_at,
+    }
+    for side, shown in item.sides.items():
+        row[f"{side}_block"] = shown.block
+        row[f"{shown.block}_hypothesis"] = shown.hypothesis
+    for block, ratings in item.ratings.items():
+        row |= {f"{block}_q{k + 1}": rating for k, rating in enumerate(ratings)}
+    return row
+
+
+def _stored_blocks(session: Session) -> tuple[str, ...]:
+    """The study's blocks, as its stored config names them (the paper's two before one is)."""
+    stored = session.get(Setting, "study_config")
+    if stored is None:
+        return DEFAULT_BLOCKS
+    return tuple(json.loads(stored.value).get("blocks", DEFAULT_BLOCKS))
 
 
 def _stored_feature_names(session: Session) -> tuple[str, ...]:

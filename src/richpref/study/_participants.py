@@ -12,14 +12,17 @@ Answers are idempotent: resubmitting the answer already stored returns the curre
 and changes nothing; a different answer to an answered item, or an answer to an item that
 is not the current one, is a :class:`WrongItemError`.
 
-What a participant is shown (which query the learner asks, which validation situations,
-each item's trajectories) comes from a :class:`StudyContent`, which the
-:class:`~richpref.study.service.Study` provides from its domain's content
-(:mod:`~richpref.study._content`).
+Which query a block's learner asks, and what it has learned, comes from a
+:class:`QueryChooser` (:class:`~richpref.study._selection.BlockLearners`); what a
+participant is shown of the domain (the validation situations, each item's trajectories)
+from a :class:`StudyContent` (the domain's content, :mod:`~richpref.study._content`). The
+blocks are data (:mod:`~richpref.study.blocks`): which fields an answer holds is the block's
+kind's, and a participant meets the study's blocks in rotated order.
 """
 
 from __future__ import annotations
 
+import itertools
 import re
 import secrets
 from collections.abc import Sequence
@@ -35,7 +38,8 @@ from richpref.learning import NO_FEATURE
 from richpref.study._credentials import hash_token
 from richpref.study._errors import InvalidAnswerError, UnknownParticipantError, WrongItemError
 from richpref.study._synthesis import synthesised_text
-from richpref.study.answers import BLOCKS, SIDES, UNKNOWN, Answer, Block, Side
+from richpref.study.answers import SIDES, UNKNOWN, Answer, Side
+from richpref.study.blocks import Block, block_kind, block_seed
 from richpref.study.config import (
     LIKERT_POINTS,
     MAX_COMMENT,
@@ -50,18 +54,14 @@ from richpref.study.models import (
     PostAnswer,
     TrainingQuery,
     ValidationItem,
+    ValidationRating,
+    ValidationShown,
     utcnow,
 )
 
 
-class StudyContent(Protocol):
-    """What participants are shown, as the state machine asks for it.
-
-    Attributes:
-        feature_names: the features a rich answer may name, in the learner's order.
-    """
-
-    feature_names: tuple[str, ...]
+class QueryChooser(Protocol):
+    """Each block's learner, as the state machine asks it (:mod:`~richpref.study._selection`)."""
 
     def next_query(
         self, block: Block, answers: Sequence[Answer], participant: int | None = None
@@ -70,8 +70,8 @@ class StudyContent(Protocol):
 
         A :class:`~richpref.driving.synthesis.SynthesizedQuery` is stored whole with its row
         (``query_index`` its warm start). ``answers`` are all of the block's, in order, as
-        stored (with the one being committed); ``participant`` (their id) lets the content
-        keep the learner between calls (and seeds a synthesis).
+        stored (with the one being committed); ``participant`` (their id) lets the learner be
+        kept between calls (and seeds a synthesis).
         """
 
     def map_hypothesis(
@@ -79,14 +79,26 @@ class StudyContent(Protocol):
     ) -> int:
         """The most probable hypothesis of ``block``'s learner after ``answers``."""
 
+
+class StudyContent(Protocol):
+    """What participants are shown of the domain, as the state machine asks for it.
+
+    The study's :class:`~richpref.study._content.DomainContent` is one.
+
+    Attributes:
+        feature_names: the features a rich answer may name, in the learner's order.
+    """
+
+    feature_names: tuple[str, ...]
+
     def validation_situations(self, rng: np.random.Generator) -> list[int]:
         """The test situations of the validation phase, in the order they are shown."""
 
     def query_payload(self, row: TrainingQuery) -> dict:
         """What the browser draws for a training query."""
 
-    def validation_payload(self, item: ValidationItem) -> dict:
-        """What the browser draws for a validation item."""
+    def validation_payload(self, situation: int, left: int, right: int) -> dict:
+        """What the browser draws for hypotheses ``left``'s and ``right``'s optima."""
 
 
 class Registration(NamedTuple):
@@ -116,7 +128,8 @@ class Participants:
         sessions: a session factory on a migrated database.
         config: the study's settings (block sizes, the seed).
         completion: how a finished participant is sent back to a recruitment platform.
-        content: what participants are shown.
+        content: what participants are shown of the domain.
+        learners: each block's learner (the next query, the MAP hypothesis).
     """
 
     def __init__(
@@ -125,11 +138,13 @@ class Participants:
         config: StudyConfig,
         completion: Completion,
         content: StudyContent,
+        learners: QueryChooser,
     ) -> None:
         self._sessions = sessions
         self._config = config
         self._completion = completion
         self._content = content
+        self._learners = learners
 
     # ------------------------------------------------------------------- registration
     def register(
@@ -184,7 +199,7 @@ class Participants:
                 session.add(
                     ParticipantToken(token_hash=hash_token(token), participant_id=participant.id)
                 )
-                participant.block_order = ",".join(_order(participant.id))
+                participant.block_order = ",".join(_order(participant.id, self._config.blocks))
                 seeds = np.random.SeedSequence([self._config.seed, participant.id])
                 participant.seed = int(seeds.generate_state(1)[0])
                 session.add(self._new_query(participant, participant.blocks[0], 0, []))
@@ -238,12 +253,12 @@ class Participants:
     def _new_query(
         self, participant: Participant, block: Block, position: int, answers: Sequence[Answer]
     ) -> TrainingQuery:
-        query = self._content.next_query(block, answers, participant.id)
+        query = self._learners.next_query(block, answers, participant.id)
         synthesised = None
         if isinstance(query, SynthesizedQuery):  # the pool query that won is a pool query
             synthesised = synthesised_text(query) if query.synthesised else None
             query = query.pool_query
-        side = _rng(participant, BLOCKS.index(block), position).random() < 0.5
+        side = _rng(participant, block_seed(block), position).random() < 0.5
         return TrainingQuery(
             participant_id=participant.id,
             block=block,
@@ -256,24 +271,37 @@ class Participants:
     def _validation_items(
         self, participant: Participant, answers: dict[Block, list[Answer]]
     ) -> list[ValidationItem]:
-        """The validation situations, with each block's MAP reward's optimal trajectory."""
+        """The validation situations, each showing two blocks' MAP rewards' optima.
+
+        With the paper's two blocks every item shows both; with more, the items go through
+        the pairs of blocks in turn. Which block's trajectory is on the left is random.
+        """
+        blocks = participant.blocks
         maps = {
-            block: self._content.map_hypothesis(block, answers[block], participant.id)
-            for block in BLOCKS
+            block: self._learners.map_hypothesis(block, answers[block], participant.id)
+            for block in blocks
         }
-        rng = _rng(participant, len(BLOCKS))
+        pairs = list(itertools.combinations(blocks, 2))
+        rng = _rng(participant, len(blocks))
         order = self._content.validation_situations(rng)
-        return [
-            ValidationItem(
-                participant_id=participant.id,
-                position=k,
-                situation=int(order[k]),
-                rich_hypothesis=maps["rich"],
-                comparison_hypothesis=maps["comparison"],
-                rich_on_left=bool(rng.random() < 0.5),
+        items = []
+        for k in range(self._config.validation_items):
+            first, second = sorted(pairs[k % len(pairs)], key=block_seed)
+            # Drawn as the paper's two blocks always were: the later block left half the time.
+            left, right = (second, first) if rng.random() < 0.5 else (first, second)
+            shown = [
+                ValidationShown(side=side, block=block, hypothesis=maps[block])
+                for side, block in zip(SIDES, (left, right), strict=True)
+            ]
+            items.append(
+                ValidationItem(
+                    participant_id=participant.id,
+                    position=k,
+                    situation=int(order[k]),
+                    shown=shown,
+                )
             )
-            for k in range(self._config.validation_items)
-        ]
+        return items
 
     # ------------------------------------------------------------------------- state
     def state(self, token: str) -> dict:
@@ -308,6 +336,7 @@ class Participants:
             return base | {
                 "phase": "training",
                 "block": pending.block,
+                "kind": block_kind(pending.block).to_json(),
                 "block_number": participant.blocks.index(pending.block) + 1,
                 "position": pending.position,
                 "total": self._config.queries_per_block,
@@ -324,7 +353,9 @@ class Participants:
                 "phase": "validation",
                 "position": item.position,
                 "total": self._config.validation_items,
-                "item": self._content.validation_payload(item),
+                "item": self._content.validation_payload(
+                    item.situation, *(item.sides[side].hypothesis for side in SIDES)
+                ),
             }
         if participant.completed_at is None:
             return base | {"phase": "post", "items": list(POST_ITEMS)}
@@ -365,13 +396,14 @@ class Participants:
             values = values_of(row)
             new_rows = follow_up(session, participant, row, values)
             table, row_id, participant_id = type(row), row.id, participant.id
+            columns = {k: v for k, v in values.items() if k in table.__table__.columns}
         try:
             with self._sessions.begin() as session:
                 done = session.execute(
                     update(table)
                     .where(table.id == row_id)
                     .where(table.answered_at.is_(None))
-                    .values(answered_at=utcnow(), **values)
+                    .values(answered_at=utcnow(), **columns)
                 )
                 if done.rowcount != 1:
                     raise _Concurrent
@@ -399,12 +431,12 @@ class Participants:
 
         Args:
             token: the participant's token.
-            block: ``"comparison"`` or ``"rich"``; must be the block of the current query.
+            block: the block of the current query (one of ``StudyConfig.blocks``).
             position: the current query's position in its block (0-based).
             choice: ``"left"`` or ``"right"``: the trajectory the participant prefers.
-            feature: in the rich block, the most responsible feature's name or
-                :data:`~richpref.study.answers.UNKNOWN` ("I don't know"); in the comparison
-                block, ``None``.
+            feature: in a block that asks it (a rich block), the most responsible feature's
+                name or :data:`~richpref.study.answers.UNKNOWN` ("I don't know"); in one that
+                does not (comparison-only), ``None``.
 
         Returns:
             The new state (:meth:`state`).
@@ -415,19 +447,21 @@ class Participants:
             WrongItemError: when the query is not the current item, or was answered
                 differently.
         """
-        if block not in BLOCKS:
-            raise InvalidAnswerError(f"block must be one of {BLOCKS}, got {block!r}.")
+        blocks = self._config.blocks
+        if block not in blocks:
+            raise InvalidAnswerError(f"block must be one of {blocks}, got {block!r}.")
         if choice not in SIDES:
             raise InvalidAnswerError(f"choice must be 'left' or 'right', got {choice!r}.")
-        if block == "comparison" and feature is not None:
-            raise InvalidAnswerError("the comparison block asks no feature; send feature=null.")
+        asks_feature = block_kind(block).asks_feature
+        if not asks_feature and feature is not None:
+            raise InvalidAnswerError(f"the {block} block asks no feature; send feature=null.")
         names = self._content.feature_names
-        if block == "rich" and feature not in (*names, UNKNOWN):
+        if asks_feature and feature not in (*names, UNKNOWN):
             raise InvalidAnswerError(
-                f"feature must be one of {[*names, UNKNOWN]} in the rich block, got {feature!r}."
+                f"feature must be one of {[*names, UNKNOWN]} in the {block} block, got {feature!r}."
             )
         feature_index = None
-        if block == "rich":
+        if asks_feature:
             feature_index = NO_FEATURE if feature == UNKNOWN else names.index(feature)
 
         def find(session, participant) -> TrainingQuery:
@@ -453,7 +487,7 @@ class Participants:
                 .where(TrainingQuery.answered_at.is_not(None))
                 .order_by(TrainingQuery.position)
             )
-            by_block: dict[Block, list[Answer]] = {b: [] for b in BLOCKS}
+            by_block: dict[Block, list[Answer]] = {b: [] for b in participant.blocks}
             for r in answers:
                 by_block[r.block].append(Answer(r.query_index, r.choice, r.feature, r.synthesised))
             by_block[block].append(
@@ -461,9 +495,10 @@ class Participants:
             )
             if position + 1 < self._config.queries_per_block:
                 return [self._new_query(participant, block, position + 1, by_block[block])]
-            if block == participant.blocks[0]:
-                second = participant.blocks[1]
-                return [self._new_query(participant, second, 0, by_block[second])]
+            following = participant.blocks.index(block) + 1
+            if following < len(participant.blocks):
+                after = participant.blocks[following]
+                return [self._new_query(participant, after, 0, by_block[after])]
             return self._validation_items(participant, by_block)
 
         return self._commit_answer(
@@ -512,19 +547,19 @@ class Participants:
             return item
 
         def values_of(item: ValidationItem) -> dict:
-            rich, comparison = (left, right) if item.rich_on_left else (right, left)
-            chosen = "rich" if (choice == "left") == item.rich_on_left else "comparison"
-            values = {"chosen": chosen}
-            for k in range(len(VALIDATION_ITEMS)):
-                values[f"rich_q{k + 1}"] = rich[k]
-                values[f"comparison_q{k + 1}"] = comparison[k]
-            return values
+            sides = item.sides
+            ratings = {sides["left"].block: left, sides["right"].block: right}
+            return {"chosen": sides[choice].block, "ratings": ratings}
 
         def follow_up(session, participant, item, values) -> list:
             state = self._state(session, participant)  # items are answered in order
             if state["phase"] != "validation" or state["position"] != position:
                 raise WrongItemError(f"your current item is {_describe(state)}.")
-            return []
+            return [
+                ValidationRating(item_id=item.id, block=block, question=k + 1, rating=rating)
+                for block, ratings in values["ratings"].items()
+                for k, rating in enumerate(ratings)
+            ]
 
         return self._commit_answer(token, find, values_of, follow_up, f"validation item {position}")
 
@@ -578,9 +613,13 @@ class _Concurrent(Exception):
     """Another request answered the same item between our read and our write."""
 
 
-def _order(number: int) -> tuple[Block, ...]:
-    """Counterbalancing: odd participant numbers start with comparisons, even with rich."""
-    return BLOCKS if number % 2 == 1 else BLOCKS[::-1]
+def _order(number: int, blocks: tuple[Block, ...]) -> tuple[Block, ...]:
+    """Counterbalancing: participant ``number`` (from 1) meets ``blocks`` rotated by ``number - 1``.
+
+    With the paper's two blocks, odd numbers start with comparisons and even with rich.
+    """
+    shift = (number - 1) % len(blocks)
+    return blocks[shift:] + blocks[:shift]
 
 
 def _rng(participant: Participant, *keys: int) -> np.random.Generator:

@@ -1,4 +1,6 @@
-"""The study's vocabulary as plain values: blocks, phases, sides and a training answer.
+"""The study's vocabulary as plain values: phases, sides and a training answer.
+
+The blocks (:data:`BLOCKS`, :data:`Block`) are declared in :mod:`~richpref.study.blocks`.
 
 Nothing here touches the database or the learner, so the analysis (and anything else that
 reads exported tables) can import it cheaply. The literal values are the ones stored in the
@@ -10,11 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal, get_args
 
-Block = Literal["comparison", "rich"]
-"""A training block: comparison-only queries, or rich queries (a comparison and a feature)."""
+from richpref.study.blocks import BLOCKS, Block
 
-BLOCKS: tuple[Block, ...] = get_args(Block)
-"""The two training blocks, in the order odd-numbered participants meet them."""
+__all__ = ["BLOCKS", "PHASES", "SIDES", "UNKNOWN", "Answer", "Block", "Phase", "Side"]
 
 Phase = Literal["training", "validation", "post", "done"]
 """Where a participant is: a training query, a validation item, the questionnaire, finished."""

@@ -451,7 +451,7 @@ def analyze(
     opens with how many were analysed and excluded.
     """
     from richpref.errors import ArtifactError
-    from richpref.study import analysis
+    from richpref.study import analysis, report
     from richpref.study.config import StudyConfig
     from richpref.study.models import Setting
     from richpref.study.service import StudyMismatchError, export_tables, stored_domain
@@ -465,13 +465,16 @@ def analyze(
         _fail(error)
     with sessions() as session:
         config = StudyConfig.from_json(session.get(Setting, "study_config").value)
-    result = analysis.analyze_tables(
-        export_tables(sessions), domain, config, include_simulated=include_simulated
-    )
     try:
-        written = analysis.write(result, out)
+        result = analysis.analyze_tables(
+            export_tables(sessions), domain, config, include_simulated=include_simulated
+        )
+    except ValueError as error:
+        _fail(error)
+    try:
+        written = report.write(result, out)
     except OSError as error:
         _fail(f"cannot write to {out}: {error}")
     for path in written:
         console.print(str(path))
-    console.print(analysis.to_markdown(result))
+    console.print(report.to_markdown(result))

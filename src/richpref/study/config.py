@@ -10,9 +10,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
-from richpref import paper
 from richpref.driving.perceptibility import PerceptibilityCriterion
 from richpref.driving.synthesis import SynthesisConfig
 from richpref.driving.world import CAR_LENGTH
@@ -23,7 +23,7 @@ from richpref.learning import (
     LearnerSpec,
     ObservationModel,
 )
-from richpref.study.answers import BLOCKS, Block
+from richpref.study.blocks import COMPARISON, RICH, Block, block_kind
 
 FEATURE_LABELS = {
     "lanes": ("Lanes", "staying near the middle of a lane rather than between lanes"),
@@ -54,6 +54,9 @@ POST_ITEMS = (
 )
 """Table 2 of the paper: the post-study questionnaire (1-7)."""
 
+DEFAULT_BLOCKS: tuple[Block, ...] = (COMPARISON.name, RICH.name)
+"""The paper's blocks: comparison-only queries, and rich queries."""
+
 LIKERT_POINTS = 7
 MAX_COMMENT = 4000
 """Longest free-text comment accepted, in characters."""
@@ -67,10 +70,14 @@ class StudyConfig:
         queries_per_block: answered queries in each training block (the paper: 20).
         validation_items: test situations in the validation phase (the paper: 10), at most
             the domain's number of test situations; one per test environment first.
-        comparison_model: the learner's model of the participant in the comparison block
-            (the paper's pilot: beta_c = 1.6).
-        rich_model: the model in the rich block (pilot: beta_c = 5.65, beta_f = 2.5). An
-            "I don't know" updates with the comparison only.
+        blocks: the training blocks, by name (:mod:`~richpref.study.blocks`), at least two,
+            each once: the paper's comparison-only and rich blocks by default. Participants
+            meet them in rotated order (counterbalanced).
+        models: the learner's model of the participant in each block, by block name; a block
+            left out gets its kind's (:attr:`~richpref.study.blocks.BlockKind.model`: the
+            paper's pilot, beta_c = 1.6 for comparisons, beta_c = 5.65 and beta_f = 2.5 for
+            rich queries). An "I don't know" updates with the comparison only. After
+            construction it holds every block's model.
         acquisition: how the next query is chosen in both blocks: ``"volume_removal"``
             (eq. 7, the paper's) or ``"information_gain"`` (which stays informative whatever
             the normalisation of the feature differences; see the README).
@@ -97,14 +104,8 @@ class StudyConfig:
 
     queries_per_block: int = 20
     validation_items: int = 10
-    comparison_model: ObservationModel = field(
-        default_factory=lambda: ObservationModel("comparison", beta_c=paper.PILOT_BETA_C_COMPARISON)
-    )
-    rich_model: ObservationModel = field(
-        default_factory=lambda: ObservationModel(
-            "rich", beta_c=paper.PILOT_BETA_C_RICH, beta_f=paper.NOISY_BETA_F
-        )
-    )
+    blocks: tuple[Block, ...] = DEFAULT_BLOCKS
+    models: Mapping[Block, ObservationModel] | None = field(default=None, hash=False)
     acquisition: AcquisitionName = "volume_removal"
     min_separation: float = CAR_LENGTH
     min_travel: float = 0.0
@@ -118,10 +119,7 @@ class StudyConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}.")
-        if self.comparison_model.query != "comparison":
-            raise ValueError("comparison_model must ask comparison-only queries.")
-        if self.rich_model.query != "rich":
-            raise ValueError("rich_model must ask rich queries.")
+        self._check_blocks()
         self.criterion()  # validates min_separation and min_travel
         if not (isinstance(self.min_distance, (int, float)) and 0 <= self.min_distance < math.inf):
             raise ValueError(
@@ -131,7 +129,7 @@ class StudyConfig:
             raise ValueError(
                 f"acquisition must be one of {sorted(ACQUISITIONS)}, got {self.acquisition!r}."
             )
-        for block, model in (("comparison", self.comparison_model), ("rich", self.rich_model)):
+        for block, model in self.models.items():
             try:
                 ACQUISITIONS[self.acquisition]().check(model)
             except ValueError as error:
@@ -139,10 +137,34 @@ class StudyConfig:
                 raise ValueError(f"{where}: {error}") from None
         if self.beta_factors is not None:
             object.__setattr__(self, "beta_factors", tuple(float(f) for f in self.beta_factors))
-            for block in BLOCKS:
-                self.beta_grid(block)  # validates the factors against both models
+            for block in self.blocks:
+                self.beta_grid(block)  # validates the factors against every block's model
         if self.synthesis is not None:
             self._check_synthesis()
+
+    def _check_blocks(self) -> None:
+        """Checks ``blocks`` and fills ``models`` with each block's (its kind's by default)."""
+        blocks = self.blocks
+        if isinstance(blocks, str) or not isinstance(blocks, Sequence):
+            raise ValueError(f"blocks must be a list of block names, got {blocks!r}.")
+        object.__setattr__(self, "blocks", tuple(blocks))
+        for name in self.blocks:
+            block_kind(name)
+        if len(self.blocks) < 2 or len(set(self.blocks)) != len(self.blocks):
+            raise ValueError(
+                f"blocks must name at least two different blocks (the validation phase "
+                f"compares their learners), got {list(self.blocks)}."
+            )
+        given = dict(self.models or {})
+        unknown = sorted(set(given) - set(self.blocks))
+        if unknown:
+            raise ValueError(f"models names blocks the study does not run: {unknown}.")
+        models = {name: given.get(name, block_kind(name).model) for name in self.blocks}
+        for name, model in models.items():
+            wanted = block_kind(name).model.query
+            if not isinstance(model, ObservationModel) or model.query != wanted:
+                raise ValueError(f"the {name} block's model must ask {wanted} queries.")
+        object.__setattr__(self, "models", models)
 
     def _check_synthesis(self) -> None:
         """Refuses synthesis settings the study cannot run."""
@@ -187,12 +209,11 @@ class StudyConfig:
         """The learner's model in ``block``.
 
         Raises:
-            ValueError: for a block that is not one of :data:`BLOCKS`.
+            ValueError: for a block the study does not run.
         """
-        models = {"comparison": self.comparison_model, "rich": self.rich_model}
-        if block not in models:
-            raise ValueError(f"block must be one of {BLOCKS}, got {block!r}.")
-        return models[block]
+        if block not in self.models:
+            raise ValueError(f"block must be one of {self.blocks}, got {block!r}.")
+        return self.models[block]
 
     def to_json(self) -> str:
         """Canonical JSON (infinite betas written as strings)."""
@@ -202,9 +223,17 @@ class StudyConfig:
                 return repr(value)
             return value
 
-        data = dataclasses.asdict(self)
-        for key in ("comparison_model", "rich_model"):
-            data[key] = {k: clean(v) for k, v in data[key].items()}
+        data = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        if data["synthesis"] is not None:
+            data["synthesis"] = dataclasses.asdict(data["synthesis"])
+        for block, model in data.pop("models").items():
+            data[f"{block}_model"] = {k: clean(v) for k, v in dataclasses.asdict(model).items()}
+        if data["blocks"] == DEFAULT_BLOCKS:  # as before blocks were data
+            del data["blocks"]
+        else:
+            data["blocks"] = list(data["blocks"])
+        if data["beta_factors"] is not None:
+            data["beta_factors"] = list(data["beta_factors"])
         for key in ("beta_factors", "synthesis"):
             if data[key] is None:  # as before these options: older databases still match
                 del data[key]
@@ -221,9 +250,12 @@ class StudyConfig:
         """
         try:
             data = json.loads(text)
-            for key in ("comparison_model", "rich_model"):
-                model = {k: float(v) if v in ("inf", "-inf") else v for k, v in data[key].items()}
-                data[key] = ObservationModel(**model)
+            data["blocks"] = tuple(data.get("blocks", DEFAULT_BLOCKS))
+            data["models"] = {}
+            for block in data["blocks"]:
+                stored = data.pop(f"{block}_model")
+                model = {k: float(v) if v in ("inf", "-inf") else v for k, v in stored.items()}
+                data["models"][block] = ObservationModel(**model)
             if data.get("synthesis") is not None:
                 data["synthesis"] = SynthesisConfig(**data["synthesis"])
             return cls(**data)

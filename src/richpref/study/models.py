@@ -23,7 +23,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
-from richpref.study.answers import Block
+from richpref.study.blocks import Block
 
 
 def utcnow() -> datetime:
@@ -136,7 +136,13 @@ class TrainingQuery(Base):
 
 
 class ValidationItem(Base):
-    """A validation situation: the trajectories optimal for each block's MAP reward."""
+    """A validation situation: the trajectories optimal for two blocks' MAP rewards.
+
+    Which block's trajectory is on which side, and each block's MAP hypothesis, are its
+    :class:`ValidationShown` rows; ``chosen`` is the preferred trajectory's block, and the
+    Table 1 ratings of each trajectory are its :class:`ValidationRating` rows, written in the
+    same transaction as ``answered_at``.
+    """
 
     __tablename__ = "validation_items"
     __table_args__ = (UniqueConstraint("participant_id", "position"),)
@@ -147,22 +153,73 @@ class ValidationItem(Base):
     )
     position: Mapped[int] = mapped_column(Integer)
     situation: Mapped[int] = mapped_column(Integer)
-    rich_hypothesis: Mapped[int] = mapped_column(Integer)
-    comparison_hypothesis: Mapped[int] = mapped_column(Integer)
-    rich_on_left: Mapped[bool] = mapped_column(Boolean)
     shown_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     answered_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
-    chosen: Mapped[str | None] = mapped_column(String(16))
-    rich_q1: Mapped[int | None] = mapped_column(Integer)
-    rich_q2: Mapped[int | None] = mapped_column(Integer)
-    rich_q3: Mapped[int | None] = mapped_column(Integer)
-    rich_q4: Mapped[int | None] = mapped_column(Integer)
-    comparison_q1: Mapped[int | None] = mapped_column(Integer)
-    comparison_q2: Mapped[int | None] = mapped_column(Integer)
-    comparison_q3: Mapped[int | None] = mapped_column(Integer)
-    comparison_q4: Mapped[int | None] = mapped_column(Integer)
+    chosen: Mapped[str | None] = mapped_column(String(16))  # a Block
 
     participant: Mapped[Participant] = relationship(back_populates="validations")
+    shown: Mapped[list[ValidationShown]] = relationship(
+        back_populates="item",
+        cascade="all, delete-orphan",
+        passive_deletes=True,
+        order_by=lambda: ValidationShown.side,
+        lazy="selectin",
+    )
+    rating_rows: Mapped[list[ValidationRating]] = relationship(
+        back_populates="item",
+        cascade="all, delete-orphan",
+        passive_deletes=True,
+        order_by=lambda: (ValidationRating.block, ValidationRating.question),
+        lazy="selectin",
+    )
+
+    @property
+    def sides(self) -> dict[str, ValidationShown]:
+        """The trajectory shown on each side: ``{"left": ..., "right": ...}``."""
+        return {row.side: row for row in self.shown}
+
+    @property
+    def ratings(self) -> dict[Block, list[int]]:
+        """Each shown block's Table 1 ratings, in Table 1's order (empty until answered)."""
+        ratings: dict[Block, list[int]] = {}
+        for row in sorted(self.rating_rows, key=lambda r: (r.block, r.question)):
+            ratings.setdefault(row.block, []).append(row.rating)
+        return ratings
+
+
+class ValidationShown(Base):
+    """A trajectory a validation item shows: one block's MAP hypothesis's, on one side."""
+
+    __tablename__ = "validation_shown"
+    __table_args__ = (
+        UniqueConstraint("item_id", "side", name="uq_validation_shown_side"),
+        UniqueConstraint("item_id", "block", name="uq_validation_shown_block"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    item_id: Mapped[int] = mapped_column(
+        ForeignKey("validation_items.id", ondelete="CASCADE"), index=True
+    )
+    side: Mapped[str] = mapped_column(String(8))  # a Side
+    block: Mapped[str] = mapped_column(String(16))  # a Block
+    hypothesis: Mapped[int] = mapped_column(Integer)
+
+    item: Mapped[ValidationItem] = relationship(back_populates="shown")
+
+
+class ValidationRating(Base):
+    """One Table 1 rating (1-7) of one block's trajectory in a validation item."""
+
+    __tablename__ = "validation_ratings"
+
+    item_id: Mapped[int] = mapped_column(
+        ForeignKey("validation_items.id", ondelete="CASCADE"), primary_key=True
+    )
+    block: Mapped[str] = mapped_column(String(16), primary_key=True)  # a Block
+    question: Mapped[int] = mapped_column(Integer, primary_key=True)  # 1-based, Table 1's order
+    rating: Mapped[int] = mapped_column(Integer)
+
+    item: Mapped[ValidationItem] = relationship(back_populates="rating_rows")
 
 
 class PostAnswer(Base):

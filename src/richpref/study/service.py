@@ -15,6 +15,8 @@ same. Each concern has its own private module, re-exported here:
   frames, the queries far enough apart, its features' labels);
 * :mod:`~richpref.study._participants`: the participant state machine (registration and
   resume, the current state, answers, validation items);
+* :mod:`~richpref.study._selection`: each block's learner (the shared selection tables, the
+  next query, the MAP hypothesis, synthesis);
 * :mod:`~richpref.study._credentials`: token and password hashing, the admin password, the
   secrets shared by server processes;
 * :mod:`~richpref.study._exports`: the answers as tidy tables, the participants' overview,
@@ -23,24 +25,12 @@ same. Each concern has its own private module, re-exported here:
   bounded cache the database can always rebuild;
 * :mod:`~richpref.study._errors`: the requests the study refuses (the web app maps them to
   HTTP statuses);
-* :mod:`~richpref.study.answers`: blocks, phases, sides and a training answer, as plain
-  values.
+* :mod:`~richpref.study.blocks`: the kinds of training block, declared once as data;
+* :mod:`~richpref.study.answers`: phases, sides and a training answer, as plain values.
 
-Choosing the next query brings the participant's learner of the block up to date with the
-block's stored answers (the cached learner observes only the answers since the last request;
-on a miss, a fresh :class:`~richpref.learning.Learner` replays them all) and runs one
-selection step on the pool scorer the study shares across participants (the expensive
-moment table is built once at start-up). Either way the belief is the one a replay of the
-stored answers gives, bit for bit.
-
-A study with ``StudyConfig.synthesis`` asks synthesised queries instead
-(:mod:`~richpref.study._synthesis`): each block's
-:class:`~richpref.driving.synthesis.QuerySynthesizer` (compiled at start-up) ascends from the
-block's belief after the stored answers, its random restarts seeded by the study's seed, the
-participant's number, the block and the position alone, so any server process synthesises the
-same query from the same database. A synthesised query is stored whole with the row that
-shows it (:class:`~richpref.study.models.TrainingQuery`); its answer updates the belief with
-its own ``delta_phi``.
+Control goes one way: a request enters the :class:`Study`, which passes it to the
+:class:`Participants` state machine, which asks the :class:`BlockLearners` which query to
+show and the content what it looks like; none of them calls back into the study.
 """
 
 from __future__ import annotations
@@ -48,14 +38,11 @@ from __future__ import annotations
 import json
 from collections.abc import Callable, Sequence
 
-import numpy as np
 import pandas as pd
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from richpref.domains.domain import Domain
-from richpref.driving.synthesis import QuerySynthesizer, SynthesizedQuery
-from richpref.learning import NO_FEATURE, ActiveLearner, PoolScorer, make_learner
 from richpref.study._content import CONTENTS, DomainContent, content_of, stored_domain
 from richpref.study._credentials import (
     check_admin_password,
@@ -82,15 +69,17 @@ from richpref.study._errors import (
     UnknownParticipantError,
     WrongItemError,
 )
-from richpref.study._exports import METHODS, delete_participant, export_tables, participants_table
+from richpref.study._exports import delete_participant, export_tables, participants_table
 from richpref.study._learners import DEFAULT_CACHED_LEARNERS, CacheCounts, LearnerCache, Step
 from richpref.study._participants import (
     EXTERNAL_ID,
     Participants,
+    QueryChooser,
     Registration,
     StudyContent,
     check_external_id,
 )
+from richpref.study._selection import BlockLearners
 from richpref.study._synthesis import (
     SYNTHESIS_STREAM,
     SynthesisBelief,
@@ -98,7 +87,8 @@ from richpref.study._synthesis import (
     synthesis_seed,
     synthesised_text,
 )
-from richpref.study.answers import BLOCKS, SIDES, UNKNOWN, Answer, Block, Phase, Side
+from richpref.study.answers import SIDES, UNKNOWN, Answer, Phase, Side
+from richpref.study.blocks import BLOCK_KINDS, BLOCKS, Block, BlockKind, block_kind
 from richpref.study.config import (
     LIKERT_POINTS,
     POST_ITEMS,
@@ -106,21 +96,23 @@ from richpref.study.config import (
     Completion,
     StudyConfig,
 )
-from richpref.study.models import Setting, TrainingQuery, ValidationItem
+from richpref.study.models import Setting
 
 __all__ = [
     "BLOCKS",
+    "BLOCK_KINDS",
     "CACHED_TRAJECTORIES",
     "CONTENTS",
     "DEFAULT_CACHED_LEARNERS",
     "EXTERNAL_ID",
     "MAX_WIDTH",
-    "METHODS",
     "SIDES",
     "SYNTHESIS_STREAM",
     "UNKNOWN",
     "Answer",
     "Block",
+    "BlockKind",
+    "BlockLearners",
     "CacheCounts",
     "DomainContent",
     "DrivingContent",
@@ -129,6 +121,7 @@ __all__ = [
     "LearnerCache",
     "Participants",
     "Phase",
+    "QueryChooser",
     "Registration",
     "Side",
     "Step",
@@ -139,6 +132,7 @@ __all__ = [
     "SynthesisBelief",
     "UnknownParticipantError",
     "WrongItemError",
+    "block_kind",
     "check_admin_password",
     "check_external_id",
     "content_of",
@@ -162,12 +156,11 @@ __all__ = [
 
 
 class Study:
-    """The study: a built domain, a config, shared pool scorers and a database.
+    """The study: a built domain, a config, each block's learners and a database.
 
     The participant API (:meth:`register`, :meth:`state`, the ``answer_*`` methods) is the
-    :class:`Participants` state machine's; the study is the :class:`StudyContent` it asks
-    what to show (:meth:`next_query`, :meth:`map_hypothesis`, :meth:`validation_situations`,
-    :meth:`query_payload`, :meth:`validation_payload`).
+    :class:`Participants` state machine's; it asks the study's :attr:`learners` which query to
+    show next and its :attr:`content` what it looks like.
 
     Args:
         domain: the built domain (its pool, hypotheses and test situations), of any kind.
@@ -220,50 +213,16 @@ class Study:
         }
         # self.queries: the pool queries the study shows, ``(Q,)``: the perceptible ones
         # (:mod:`~richpref.driving.perceptibility`), or those far enough apart.
-        self._position = {int(q): k for k, q in enumerate(self.queries)}
         _check_settings(sessions, self.config, settings)
-        self.scorers: dict[Block, PoolScorer] = {}
-        for block in BLOCKS:
-            report(f"building the selection tables of the {block} block")
-            self.scorers[block] = PoolScorer(
-                domain.hypotheses,
-                domain.delta_phi[self.queries],
-                self.config.model(block),
-                self.config.acquisition,
-            )
-        self.grid_scorers: dict[Block, list[PoolScorer]] = {}
-        """Per block with online beta (``config.beta_factors``): one scorer per model of the
-        grid, the block model's own among them."""
-        for block in BLOCKS:
-            grid = self.config.beta_grid(block)
-            if grid is not None:
-                report(f"building the selection tables of the {block} block's beta grid")
-                own = self.scorers[block]
-                self.grid_scorers[block] = [
-                    own
-                    if model == own.model
-                    else PoolScorer(own.hypotheses, own.delta_phi, model, self.config.acquisition)
-                    for model in grid.models
-                ]
-        self.synthesizers: dict[Block, QuerySynthesizer] = {}
-        """Per block of a study with ``config.synthesis``: the synthesis of its queries."""
-        if self.config.synthesis is not None:
-            for block in BLOCKS:
-                report(f"compiling query synthesis for the {block} block")
-                self.synthesizers[block] = QuerySynthesizer(
-                    domain,
-                    self.config.model(block),
-                    self.config.acquisition,
-                    config=self.config.synthesis,
-                    scorer=self.scorers[block],
-                    criterion=self.config.criterion(),
-                    pool=self.queries,
-                )
-                self._warm_up(self.synthesizers[block])
-        self.learner_cache = LearnerCache(self._new_learner, cached_learners)
-        """The learners kept between requests (not part of the study's state: see
-        :mod:`~richpref.study._learners`)."""
-        self._participants = Participants(sessions, self.config, self.completion, self)
+        self.learners = BlockLearners(
+            domain, self.config, self.content, self.queries, report, cached_learners
+        )
+        """Each block's learner: the shared selection tables, the learners kept between
+        requests (:attr:`BlockLearners.cache`), the synthesis
+        (:mod:`~richpref.study._selection`)."""
+        self._participants = Participants(
+            sessions, self.config, self.completion, self.content, self.learners
+        )
 
     # ------------------------------------------------------------------- participants
     def create_participant(self, *, simulated: bool = False) -> tuple[str, str]:
@@ -318,165 +277,7 @@ class Study:
         """Stores the post-study questionnaire (:meth:`Participants.answer_post`)."""
         return self._participants.answer_post(token, ratings, comment)
 
-    # ---------------------------------------------------------------------- learners
-    def learner(self, block: Block, answers: Sequence) -> ActiveLearner:
-        """A new learner of ``block`` that has observed ``answers`` (in order): a replay.
-
-        The learner's pool is the study's query set (:attr:`queries`): its query ``k`` is
-        pool query ``queries[k]``. A study with synthesis has a
-        :class:`~richpref.study._synthesis.SynthesisBelief` (it selects nothing itself).
-
-        Args:
-            block: ``"comparison"`` or ``"rich"``.
-            answers: objects with ``query_index`` (a pool index), ``choice`` (0 = A),
-                ``feature`` (an index, or ``None`` / -1 for none) and optionally
-                ``synthesised`` (a synthesised query's stored JSON, or None), such as
-                :class:`~richpref.study.answers.Answer` or
-                :class:`~richpref.study.models.TrainingQuery` rows.
-        """
-        return self.learner_cache.replay(block, self.steps(answers))
-
-    def steps(self, answers: Sequence) -> tuple[Step, ...]:
-        """``answers`` (as :meth:`learner` takes them) as the learner observes them.
-
-        A pool query is its position in :attr:`queries`; a synthesised one its stored
-        ``delta_phi``, a tuple of floats.
-        """
-        return tuple(
-            (
-                self._query_step(row),
-                row.choice,
-                None if row.feature in (None, NO_FEATURE) else row.feature,
-            )
-            for row in answers
-        )
-
-    def _query_step(self, row) -> int | tuple[float, ...]:
-        text = getattr(row, "synthesised", None)
-        if text is not None:
-            return stored_delta_phi(text)
-        return self._position[int(row.query_index)]
-
-    def _new_learner(self, block: Block) -> ActiveLearner:
-        """A learner of ``block`` on the study's query set that has observed nothing."""
-        if block in self.synthesizers:
-            return SynthesisBelief(
-                self.domain.hypotheses,
-                self.domain.delta_phi[self.queries],
-                self.config.model(block),
-            )
-        own = self.scorers[block]
-        scorers = self.grid_scorers.get(block, [own])
-        return make_learner(self.config.spec(block), own.hypotheses, own.delta_phi, scorers=scorers)
-
-    def next_query(
-        self, block: Block, answers: Sequence, participant: int | None = None
-    ) -> int | SynthesizedQuery:
-        """The query ``block``'s learner asks after ``answers``: its pool index, or the query.
-
-        With ``config.synthesis`` the query is synthesised from the block's belief after
-        ``answers`` (:meth:`synthesise`) and is returned as a
-        :class:`~richpref.driving.synthesis.SynthesizedQuery` when it beats the pool; a pool
-        query that wins is returned as its index.
-
-        Args:
-            block: ``"comparison"`` or ``"rich"``.
-            answers: every answer of the block so far, in order (as :meth:`learner` takes
-                them).
-            participant: whose answers they are; their learner is then kept between calls
-                (:attr:`learner_cache`). The result is the same either way. A study with
-                synthesis needs it (its number seeds the random restarts).
-
-        Raises:
-            ValueError: for a study with synthesis and no ``participant``.
-        """
-        if block in self.synthesizers:
-            query = self.synthesise(block, answers, participant)
-            return query if query.synthesised else int(query.pool_query)
-        # A random selection draws from the learner's stream, which a replay starts afresh.
-        keep = self.scorers[block].acquisition.uses_scores
-        steps = self.steps(answers)
-        with self.learner_cache.learner(participant, block, steps, keep=keep) as learner:
-            return int(self.queries[learner.select()])
-
-    def synthesise(
-        self, block: Block, answers: Sequence, participant: int | None
-    ) -> SynthesizedQuery:
-        """The synthesis of ``block``'s next query after ``answers`` (a study with synthesis).
-
-        The belief is eq. 2 over the domain's hypotheses with each answered query's own
-        ``delta_phi``; the pool queries asked are not offered again (a synthesised query
-        masks none). The random restarts' seed is
-        :func:`~richpref.study._synthesis.synthesis_seed` of the study's seed,
-        ``participant``, ``block`` and the position. A synthesised query whose drives, as the
-        browser draws them, fail the study's perceptibility criterion is replaced by the
-        synthesis's pool query.
-
-        Args:
-            block: ``"comparison"`` or ``"rich"``.
-            answers: every answer of the block so far, in order (as :meth:`learner` takes
-                them).
-            participant: whose answers they are (their number).
-
-        Returns:
-            The query; ``synthesised`` is False when it is the pool query ``pool_query``.
-
-        Raises:
-            ValueError: for a study without synthesis, or no ``participant``.
-        """
-        if block not in self.synthesizers:
-            raise ValueError("this study asks pool queries (its config has no synthesis).")
-        if participant is None:
-            raise ValueError(
-                "a synthesised query needs the participant's number: it seeds the random "
-                "restarts, so that every server synthesises the same query."
-            )
-        steps = self.steps(answers)
-        with self.learner_cache.learner(participant, block, steps) as learner:
-            probs, asked = learner.probabilities, learner.asked.copy()
-        seed = synthesis_seed(self.config.seed, participant, block, len(steps))
-        query = self.synthesizers[block].synthesize(probs, asked, np.random.default_rng(seed))
-        if query.synthesised and not self.content.perceptible(query):
-            # Not seen in practice (the synthesis checks the same drives): show the pool's.
-            return self.content.pool_query(query)
-        return query
-
-    def _warm_up(self, synthesizer: QuerySynthesizer) -> None:
-        """Compiles ``synthesizer`` for every belief size it meets, and the drives' rollout."""
-        synthesizer.warm_up()
-        uniform = np.full(self.domain.hypotheses.shape[0], 1.0 / self.domain.hypotheses.shape[0])
-        synthesizer.synthesize(uniform, None, np.random.default_rng(0)).states(
-            self.domain.config.world
-        )
-
-    def map_hypothesis(
-        self, block: Block, answers: Sequence, participant: int | None = None
-    ) -> int:
-        """The most probable hypothesis of ``block``'s learner after ``answers``.
-
-        Args:
-            block: ``"comparison"`` or ``"rich"``.
-            answers: every answer of the block, in order (as :meth:`learner` takes them).
-            participant: whose answers they are (see :meth:`next_query`).
-        """
-        with self.learner_cache.learner(participant, block, self.steps(answers)) as learner:
-            return int(np.argmax(learner.probabilities))
-
-    def validation_situations(self, rng: np.random.Generator) -> list[int]:
-        """The test situations in the order the validation phase shows them (the content's)."""
-        return self.content.validation_situations(rng)
-
     # --------------------------------------------------------------- what is shown
-    def query_payload(self, row: TrainingQuery) -> dict:
-        """A training query's two trajectories as the browser shows them, left and right."""
-        return self.content.query_payload(row)
-
-    def validation_payload(self, item: ValidationItem) -> dict:
-        """A validation item's two trajectories (each block's MAP reward's optimum)."""
-        hyps = {"rich": item.rich_hypothesis, "comparison": item.comparison_hypothesis}
-        left, right = ("rich", "comparison") if item.rich_on_left else ("comparison", "rich")
-        return self.content.validation_payload(item.situation, hyps[left], hyps[right])
-
     def meta(self) -> dict:
         """What the front end needs once: the features in plain words, the items, the road.
 
@@ -488,6 +289,7 @@ class Study:
             "post_items": list(POST_ITEMS),
             "likert_points": LIKERT_POINTS,
             "queries_per_block": self.config.queries_per_block,
+            "blocks": [block_kind(block).to_json() for block in self.config.blocks],
             "validation_total": self.config.validation_items,
             **self.content.meta(),
         }

@@ -21,27 +21,19 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from richpref import paper
 from richpref.domains.domain import Domain
 from richpref.experiments.users import SimulatedUser
 from richpref.learning import CHOICE_A, NO_FEATURE, ObservationModel, sample_answer
-from richpref.study.answers import Block, Phase
+from richpref.study.answers import Phase
+from richpref.study.blocks import BLOCK_KINDS, COMPARISON, Block, block_kind
 from richpref.study.config import POST_ITEMS, VALIDATION_ITEMS
 
 if TYPE_CHECKING:
     from richpref.study.service import Study
 
-PILOT_USERS: dict[Block, ObservationModel] = {
-    "comparison": ObservationModel("comparison", beta_c=paper.PILOT_BETA_C_COMPARISON),
-    "rich": ObservationModel(
-        "rich",
-        beta_c=paper.PILOT_BETA_C_RICH,
-        beta_f=paper.NOISY_BETA_F,
-        epsilon=paper.PILOT_EPSILON,
-    ),
-}
-"""How simulated participants answer in each block: the paper's pilot estimates, with the
-skip threshold of its skip experiment (eq. 8)."""
+PILOT_USERS: dict[Block, ObservationModel] = {name: kind.user for name, kind in BLOCK_KINDS.items()}
+"""How simulated participants answer in each block (its kind's ``user``): the paper's pilot
+estimates, with the skip threshold of its skip experiment (eq. 8) in the rich block."""
 
 
 @dataclass
@@ -51,7 +43,8 @@ class SimulatedParticipant:
     Attributes:
         theta: the ground truth, shape ``(num_features,)``.
         rng: this participant's random stream (answers and ratings).
-        users: the simulated user of each block (default :data:`PILOT_USERS`).
+        users: the simulated user of each block; a block left out answers as its kind's
+            ``user`` (:data:`PILOT_USERS` for the paper's).
         feature_names: the feature names, in the domain's order.
     """
 
@@ -61,7 +54,8 @@ class SimulatedParticipant:
     users: dict[Block, ObservationModel] | None = None
 
     def _user(self, block: Block) -> SimulatedUser:
-        return SimulatedUser((self.users or PILOT_USERS)[block], self.theta, self.rng)
+        model = (self.users or {}).get(block) or block_kind(block).user
+        return SimulatedUser(model, self.theta, self.rng)
 
     def respond(self, state: dict) -> tuple[str, dict] | None:
         """The request answering ``state``: ``(path, body)``, or ``None`` when done."""
@@ -74,7 +68,7 @@ class SimulatedParticipant:
                 "position": state["position"],
                 "choice": "left" if choice == CHOICE_A else "right",
             }
-            if state["block"] == "rich":
+            if "feature" in state["kind"]["fields"]:
                 body["feature"] = (
                     "unknown" if feature == NO_FEATURE else self.feature_names[feature]
                 )
@@ -83,7 +77,7 @@ class SimulatedParticipant:
             item = state["item"]
             left = float(self.theta @ np.asarray(item["left_features"]))
             right = float(self.theta @ np.asarray(item["right_features"]))
-            model = PILOT_USERS["comparison"]
+            model = COMPARISON.user  # a validation choice is a comparison
             choice, _ = sample_answer(
                 model,
                 self.theta,

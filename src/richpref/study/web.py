@@ -37,7 +37,7 @@ from fastapi.security import HTTPBasic, HTTPBasicCredentials
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field
 
-from richpref.study.answers import Block, Side
+from richpref.study.answers import Side
 from richpref.study.security import (
     DEFAULT_ALLOWED_HOSTS,
     CsrfGuard,
@@ -61,6 +61,8 @@ STATIC = Path(__file__).parent / "static"
 TABLES = ("participants", "training", "validation", "post")
 Rating = Annotated[int, Field(ge=1, le=7, strict=True)]
 Position = Annotated[int, Field(ge=0, le=10**6, strict=True)]
+BlockName = Annotated[str, Field(min_length=1, max_length=32, pattern=r"^[a-z_]+$")]
+"""A block's name (:mod:`~richpref.study.blocks`); the study checks it is one of its own."""
 
 ERROR_STATUS: dict[type[StudyError], int] = {
     UnknownParticipantError: 404,
@@ -102,7 +104,7 @@ class ResumeBody(_Body):
 class AnswerBody(_Body):
     """A training answer."""
 
-    block: Block
+    block: BlockName
     position: Position
     choice: Side
     feature: str | None = None
@@ -385,7 +387,7 @@ def _admin_html(study: Study, csrf_token: str) -> str:
             "code",
             *(["external id"] if external else []),
             "order",
-            f"training answers (of {2 * per_block})",
+            f"training answers (of {len(study.config.blocks) * per_block})",
             f"validation answers (of {study.config.validation_items})",
             "started",
             "last answer",

@@ -372,10 +372,15 @@ function ratingsOf(prefix, count) {
   return values.every((v) => v !== null) ? values.map(Number) : null;
 }
 
+// Whether a training state's block asks `field` (its kind declares its answer fields).
+function asks(state, field) {
+  return Boolean(state.kind) && state.kind.fields.includes(field);
+}
+
 function queryComplete() {
   if (!current) return false;
   if (!picked("choice")) return false;
-  if (current.phase === "training" && current.block === "rich") return picked("feature") !== null;
+  if (current.phase === "training" && asks(current, "feature")) return picked("feature") !== null;
   if (current.phase === "validation") {
     const n = meta.validation_items.length;
     return ratingsOf("left", n) !== null && ratingsOf("right", n) !== null;
@@ -428,13 +433,16 @@ function render(state) {
     for (const input of document.querySelectorAll("#query input[type=radio]")) input.checked = false;
     const training = state.phase === "training";
     const noun = sceneOf(state).frames ? "trajectory" : "drive";
-    $("feature-set").hidden = !(training && state.block === "rich");
+    $("feature-set").hidden = !(training && asks(state, "feature"));
     $("ratings").hidden = training;
     if (training) {
-      const kind = state.block === "rich" ? "Rich questions" : "Comparison questions";
-      $("query-title").textContent = `Block ${state.block_number} of 2 (${kind}): question ${state.position + 1} of ${state.total}`;
-      $("progress").textContent = `block ${state.block_number} of 2`;
-      $("choice-set").querySelector("legend").textContent = `Which ${noun} do you prefer?`;
+      const kind = state.kind;
+      const blocks = state.blocks.length;
+      $("query-title").textContent = `Block ${state.block_number} of ${blocks} (${kind.title}): question ${state.position + 1} of ${state.total}`;
+      $("progress").textContent = `block ${state.block_number} of ${blocks}`;
+      const question = (field) => kind.questions[field].replaceAll("{noun}", noun);
+      $("choice-set").querySelector("legend").textContent = question("choice");
+      if (asks(state, "feature")) $("feature-set").querySelector("legend").textContent = question("feature");
     } else {
       const learner = meta.world ? "the car" : "the computer";
       $("query-title").textContent = `What ${learner} learned: situation ${state.position + 1} of ${state.total}`;
@@ -500,7 +508,7 @@ function submitQuery() {
   const button = $("submit-query");
   if (current.phase === "training") {
     const body = { block: current.block, position: current.position, choice: picked("choice") };
-    if (current.block === "rich") body.feature = picked("feature");
+    if (asks(current, "feature")) body.feature = picked("feature");
     submit("/api/answer", body, button, "query-error");
   } else {
     const n = meta.validation_items.length;
@@ -584,6 +592,9 @@ async function init() {
     for (const el of document.querySelectorAll(".learner-word")) el.textContent = "the computer";
   }
   for (const el of document.querySelectorAll(".n-queries")) el.textContent = meta.queries_per_block;
+  const counts = ["No", "One", "Two", "Three", "Four", "Five"];
+  const blocks = meta.blocks.length;
+  for (const el of document.querySelectorAll(".n-blocks")) el.textContent = counts[blocks] || String(blocks);
   for (const el of document.querySelectorAll(".n-validation")) el.textContent = meta.validation_total;
   $("consent-box").addEventListener("change", (e) => ($("start").disabled = !e.target.checked));
   $("start").addEventListener("click", start);

@@ -311,3 +311,52 @@ def test_nothing_above_domains_branches_on_the_kind_of_domain(path):
 def test_the_seam_checker_reports_each_branch(source):
     assert seam_violations(source, "richpref.study.service")
     assert not seam_violations("x = domain.feature_names", "richpref.study.service")
+
+
+BLOCK_DECLARATIONS = {"richpref.study.blocks"}
+"""Where the study's kinds of block are declared: the one module that may name them."""
+STATIC = PACKAGE / "study" / "static"
+
+
+def block_names_written(source: str) -> list[int]:
+    """The lines where ``source`` writes a block kind's name as a string (docstrings aside)."""
+    from richpref.study.blocks import BLOCKS
+
+    tree = ast.parse(source)
+    docstrings = {
+        id(node.body[0].value)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef)
+        and node.body
+        and isinstance(node.body[0], ast.Expr)
+        and isinstance(node.body[0].value, ast.Constant)
+    }
+    return [
+        node.lineno
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Constant) and node.value in BLOCKS and id(node) not in docstrings
+    ]
+
+
+STUDY_MODULES = [
+    p for p in MODULES if _layer(p) == "study" and "migrations" not in p.relative_to(PACKAGE).parts
+]
+
+
+@pytest.mark.parametrize("path", STUDY_MODULES, ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_only_the_block_declarations_name_a_block(path):
+    """Blocks are data: the study reads a block's kind, and never writes its name."""
+    if module_name(path)[0] in BLOCK_DECLARATIONS:
+        return
+    assert block_names_written(path.read_text()) == []
+
+
+def test_the_browser_names_no_block():
+    for path in STATIC.glob("*.js"):
+        text = path.read_text()
+        assert '"rich"' not in text and '"comparison"' not in text, path
+
+
+def test_the_block_checker_reports_a_written_name():
+    assert block_names_written('if block == "rich":\n    pass') == [1]
+    assert block_names_written('def f():\n    "rich"\n') == []  # a docstring

@@ -43,6 +43,9 @@ Every verdict but **yes** carries a cause: the record's (what was found at paper
 ``insufficient evidence`` for a right direction below significance, ``not testable`` for
 arms that cannot differ, and ``undetermined`` otherwise. Each row also says whether it holds
 at .05, beside its own alpha.
+
+One piece above 500 lines: the rules above are the cases of one function (:func:`judge`) and
+read together; the records are apart (:mod:`~richpref.experiments.claim_records`).
 """
 
 from __future__ import annotations

@@ -14,6 +14,10 @@ Hypotheses whose probability is at most ``prune_tol`` times the run's largest, i
 are left out of the product (with the default ``prune_tol = 0`` only exact zeros are, which
 changes nothing; with ``prune_tol = 1e-12`` the scores change by at most ~1e-12 per hypothesis
 left out).
+
+One piece above 500 lines: the cached table, the streamed kernels and the exact float64
+re-scoring of near-ties are forms of one computation that must pick the same query, and the
+choice between them (memory, kernel, pruning) is made in one class.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 A participant goes through the phases training (each block's queries, in the participant's
 block order), validation, post (the questionnaire) and done. Their whole state lives in the
 database; nothing is kept in memory but what can be rebuilt from it (the learners a
-:class:`StudyContent` may cache, checked against the stored answers on every use), so a
+:class:`QueryChooser` may cache, checked against the stored answers on every use), so a
 restart loses nothing and any number of server threads or processes can serve anyone. The
 item a participant sees next is always a row written in the same transaction as the answer
 before it: every answer is committed before the next item is shown.
@@ -18,6 +18,10 @@ participant is shown of the domain (the validation situations, each item's traje
 from a :class:`StudyContent` (the domain's content, :mod:`~richpref.study._content`). The
 blocks are data (:mod:`~richpref.study.blocks`): which fields an answer holds is the block's
 kind's, and a participant meets the study's blocks in rotated order.
+
+One piece above 500 lines: every transition (registration, each kind of answer) writes the
+next item in the transaction of the answer before it through one helper
+(:meth:`Participants._commit_answer`), and the invariant is only visible with all of them.
 """
 
 from __future__ import annotations

@@ -4,7 +4,8 @@ The analysis compares two of the study's blocks, a :class:`Contrast`: the paper'
 comparison-only block (the baseline) and its rich block (the treatment). Every column is
 named by the blocks' names (``mean_rich``, ``share_rich``, ``beta_c_comparison``), so a
 study of other blocks is analysed the same way. The tables are here; the report and the
-figure are :mod:`~richpref.study.report`'s.
+figure are :mod:`~richpref.study.report`'s. (One piece a little above 500 lines: each of
+Section 6's tables is one function of the same :class:`Contrast`.)
 
 * **Who is analysed**: finished participants (``completed_at`` set) only, as in the paper;
   simulated participants (``participants.simulated``) are excluded unless asked for, so

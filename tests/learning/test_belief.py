@@ -262,3 +262,61 @@ def test_replay_raises_for_impossible_and_malformed_answers():
         belief.replay(oracle, hypotheses, pool, [0, 0], [0], [NO_FEATURE, NO_FEATURE])
     with pytest.raises(ValueError, match="queries must be"):
         belief.replay(oracle, hypotheses, pool, 0, 0, NO_FEATURE)
+
+
+# ------------------------------------------------------------ the state, as data
+
+
+def test_a_state_observes_what_replay_gives_and_leaves_its_argument_alone(problem, any_model):
+    runs = 3
+    state = belief.init_state(len(problem.hypotheses), len(problem.delta_phi), runs)
+    assert state.log_belief.shape == (runs, len(problem.hypotheses))
+    assert not state.asked.any() and state.num_observed == 0
+    per_run = [_answers(any_model, problem, truth=r, n=6, seed=10 + r) for r in range(runs)]
+    for step in range(6):
+        q, c, f = (np.array([per_run[r][step][k] for r in range(runs)]) for k in range(3))
+        before = (state.log_belief.copy(), state.asked.copy())
+        after = belief.observe(state, any_model, problem.hypotheses, problem.delta_phi, q, c, f)
+        np.testing.assert_array_equal(state.log_belief, before[0])  # pure: no mutation
+        np.testing.assert_array_equal(state.asked, before[1])
+        assert after.num_observed == step + 1
+        assert after.asked[np.arange(runs), q].all()
+        state = after
+    for r in range(runs):
+        q, c, f = (np.array([a[k] for a in per_run[r]]) for k in range(3))
+        expected = belief.replay(any_model, problem.hypotheses, problem.delta_phi, q, c, f)
+        np.testing.assert_array_equal(state.log_belief[r], expected)
+        assert state.asked[r].sum() == len(set(q.tolist()))
+    np.testing.assert_allclose(state.probabilities.sum(axis=1), 1.0, atol=1e-12)
+
+
+def test_a_query_outside_the_pool_marks_nothing(problem):
+    model = ObservationModel("comparison", beta_c=2.0)
+    state = belief.init_state(len(problem.hypotheses), len(problem.delta_phi), 2)
+    outside = np.stack([problem.delta_phi[0] * 0.5, problem.delta_phi[1] * 2.0])
+    after = belief.observe(
+        state,
+        model,
+        problem.hypotheses,
+        outside,
+        np.arange(2),
+        [0, 1],
+        [NO_FEATURE] * 2,
+        asked=np.array([-1, len(problem.delta_phi) - 1]),
+    )
+    assert after.asked.sum() == 1 and after.asked[1, -1]
+    np.testing.assert_array_equal(
+        after.log_belief[0],
+        belief.replay(model, problem.hypotheses, outside, [0], [0], [NO_FEATURE]),
+    )
+
+
+def test_an_impossible_answer_leaves_the_state_as_it_was():
+    hypotheses = np.array([[1.0, 0.0], [0.6, 0.8]])
+    pool = np.array([[1.0, 0.1]])  # every hypothesis prefers A
+    model = ObservationModel("comparison", beta_c=math.inf)
+    state = belief.init_state(2, 1)
+    with pytest.raises(ImpossibleObservationError):
+        belief.observe(state, model, hypotheses, pool, np.array([0]), [1], [NO_FEATURE])
+    assert state.num_observed == 0 and not state.asked.any()
+    np.testing.assert_array_equal(state.log_belief, belief.uniform(2, 1))

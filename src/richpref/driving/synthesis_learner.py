@@ -81,10 +81,22 @@ class SynthesisLearner(RunCounts):
         self._batched = num_runs is not None
         runs = 1 if num_runs is None else int(num_runs)
         self._rngs = [np.random.default_rng(s) for s in run_seeds(seed, runs)]
-        self.log_belief = belief_lib.initial(self.hypotheses.shape[0], runs, prior)
-        self.asked = np.zeros((runs, domain.delta_phi.shape[0]), dtype=bool)
+        self.state = belief_lib.init_state(
+            self.hypotheses.shape[0], domain.delta_phi.shape[0], runs, prior
+        )
+        """The belief and the pool queries asked (a synthesised query masks none)."""
         self.history: list[SynthesisStep] = []
         self._pending: tuple[SynthesizedQuery, ...] | None = None
+
+    @property
+    def log_belief(self) -> np.ndarray:
+        """The normalised log belief of each run, ``(num_runs, H)``."""
+        return self.state.log_belief
+
+    @property
+    def asked(self) -> np.ndarray:
+        """Which pool queries each run has asked, ``(num_runs, Q)``."""
+        return self.state.asked
 
     @property
     def probabilities(self) -> np.ndarray:
@@ -130,17 +142,16 @@ class SynthesisLearner(RunCounts):
             self.model, np.reshape(choice, -1), feature, self.hypotheses.shape[1], (runs,)
         )
         delta = np.stack([q.delta_phi for q in self._pending])
-        self.log_belief = belief_lib.replay(
+        pool = [-1 if q.synthesised else int(q.pool_query) for q in self._pending]
+        self.state = belief_lib.observe(
+            self.state,
             self.model,
             self.hypotheses,
             delta,
-            np.arange(runs)[:, None],
-            choices[:, None],
-            features[:, None],
-            log_prior=self.log_belief,
+            np.arange(runs),
+            choices,
+            features,
+            asked=np.array(pool),
         )
-        for run, query in enumerate(self._pending):
-            if not query.synthesised:
-                self.asked[run, query.pool_query] = True
         self.history.append(SynthesisStep(self._pending, choices, features))
         self._pending = None

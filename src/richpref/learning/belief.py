@@ -6,9 +6,15 @@ A belief is a float64 array of normalised log probabilities of shape
 ``-inf``. Normalising after every update keeps the numbers in range however many answers come
 in, with any beta. :func:`replay` rebuilds a belief from stored answers, the one code path
 for a learner's updates and for analyses of recorded runs.
+
+A learner's whole state over a finite hypothesis set is a :class:`BeliefState` (its belief
+and the pool queries it asked), made by :func:`init_state` and advanced by :func:`observe`:
+pure functions of data, as optax keeps an optimiser's state.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
@@ -194,3 +200,104 @@ def entropy(log_belief: np.ndarray) -> np.ndarray:
 def effective_sample_size(log_belief: np.ndarray) -> np.ndarray:
     """Effective number of hypotheses ``1 / sum_theta b(theta)^2``, shape ``(...)``."""
     return 1.0 / np.sum(probabilities(log_belief) ** 2, axis=-1)
+
+
+# ----------------------------------------------------------- a learner's state, as data
+
+
+class BeliefState(NamedTuple):
+    """What an exact learner knows after its answers: its belief and the pool queries asked.
+
+    The state of every learner over a finite hypothesis set (the pool learner, a synthesising
+    one, the study's synthesis belief), kept as data in optax's shape: :func:`init_state`
+    makes it and :func:`observe` returns the next one, without mutating its argument; the
+    learner classes are thin shells that hold one and add selection.
+
+    Attributes:
+        log_belief: normalised log probabilities, ``(num_runs, num_hypotheses)``.
+        asked: which pool queries each run has asked, ``(num_runs, num_queries)`` booleans.
+        num_observed: answers observed in each run.
+    """
+
+    log_belief: np.ndarray
+    asked: np.ndarray
+    num_observed: int = 0
+
+    @property
+    def num_runs(self) -> int:
+        """``R``."""
+        return self.log_belief.shape[0]
+
+    @property
+    def probabilities(self) -> np.ndarray:
+        """The belief as probabilities, ``(num_runs, num_hypotheses)``."""
+        return probabilities(self.log_belief)
+
+
+def init_state(
+    num_hypotheses: int, num_queries: int, num_runs: int = 1, prior: np.ndarray | None = None
+) -> BeliefState:
+    """The state before any answer: the prior (:func:`initial`) and no query asked.
+
+    Args:
+        num_hypotheses: ``H``.
+        num_queries: ``Q``, the size of the pool whose asked queries are tracked.
+        num_runs: ``R``.
+        prior: probabilities, shape ``(H,)`` or ``(R, H)``; None for uniform.
+
+    Returns:
+        A state with ``log_belief`` ``(R, H)`` and ``asked`` ``(R, Q)`` all False.
+    """
+    return BeliefState(
+        initial(num_hypotheses, num_runs, prior), np.zeros((num_runs, num_queries), dtype=bool)
+    )
+
+
+def observe(
+    state: BeliefState,
+    model: ObservationModel,
+    hypotheses: np.ndarray,
+    delta_phi: np.ndarray,
+    queries: np.ndarray,
+    choices: np.ndarray,
+    features: np.ndarray,
+    *,
+    asked: np.ndarray | None = None,
+) -> BeliefState:
+    """The state after one answer in each run (eq. 2, by :func:`replay`).
+
+    Args:
+        state: the state before.
+        model: the learner's observation model.
+        hypotheses: ``(H, d)``.
+        delta_phi: the answered queries' differences are ``delta_phi[queries]``, ``(n, d)``
+            (the pool, or the stacked differences of queries outside it).
+        queries: each run's answered query, an index into ``delta_phi``, ``(R,)``.
+        choices: each run's choice, ``(R,)``.
+        features: each run's feature index or ``NO_FEATURE``, ``(R,)``.
+        asked: each run's pool query to mark as asked, ``(R,)``, -1 for none (a query from
+            outside the pool); by default ``queries``.
+
+    Returns:
+        The new state; ``state`` is unchanged.
+
+    Raises:
+        ValueError: for answers of the wrong shape or range.
+        ImpossibleObservationError: if an answer has zero likelihood under every hypothesis
+            still in the belief; nothing is returned, so the caller's state stands.
+    """
+    queries = np.asarray(queries)
+    log_belief = replay(
+        model,
+        hypotheses,
+        delta_phi,
+        queries[:, None],
+        np.asarray(choices)[:, None],
+        np.asarray(features)[:, None],
+        log_prior=state.log_belief,
+    )
+    marks = queries if asked is None else np.asarray(asked)
+    runs = np.flatnonzero(marks >= 0)
+    was_asked = state.asked.copy()
+    was_asked[runs, marks[runs]] = True
+    return BeliefState(log_belief, was_asked, state.num_observed + 1)

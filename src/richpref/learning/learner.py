@@ -183,11 +183,13 @@ class Learner(BatchedRuns):
     NEAR_TIE`, 1e-6) of the maximum are re-scored in float64 in a fixed order and the lowest
     index among exact ties (:data:`EXACT_TIE`) wins.
 
-    Updates are :func:`~richpref.learning.belief.replay` of each step's answers and follow the
-    paper: an answered rich query multiplies the belief by
-    P(c | theta, q) P(f | theta, q), and a skip ("I don't know") by P(c | theta, q) only, whether
-    or not the model has an ``epsilon``; ``epsilon`` changes only what the skip-aware
-    objective (eq. 10) and information gain expect.
+    The learner's state is data, a :class:`~richpref.learning.belief.BeliefState`
+    (:attr:`state`), advanced by the pure :func:`~richpref.learning.belief.observe`; the class
+    adds the pool, the scorer and the selection around it. Updates are
+    :func:`~richpref.learning.belief.replay` of each step's answers and follow the paper: an
+    answered rich query multiplies the belief by P(c | theta, q) P(f | theta, q), and a skip
+    ("I don't know") by P(c | theta, q) only, whether or not the model has an ``epsilon``;
+    ``epsilon`` changes only what the skip-aware objective (eq. 10) and information gain expect.
     """
 
     def __init__(
@@ -237,10 +239,23 @@ class Learner(BatchedRuns):
         )
         self.acquisition: Acquisition = self._scorer.acquisition
         self._rngs = [np.random.default_rng(s) for s in run_seeds(seed, runs)]
-        self.log_belief = belief_lib.initial(self.hypotheses.shape[0], runs, prior)
-        self.asked = np.zeros((runs, self.delta_phi.shape[0]), dtype=bool)
+        self.state = belief_lib.init_state(
+            self.hypotheses.shape[0], self.delta_phi.shape[0], runs, prior
+        )
+        """The belief and the queries asked (:class:`~richpref.learning.belief.BeliefState`),
+        advanced by :func:`~richpref.learning.belief.observe`."""
         self.history: list[Observation] = []
         self._pending: np.ndarray | None = None
+
+    @property
+    def log_belief(self) -> np.ndarray:
+        """The normalised log belief of each run, ``(num_runs, num_hypotheses)``."""
+        return self.state.log_belief
+
+    @property
+    def asked(self) -> np.ndarray:
+        """Which pool queries each run has asked, ``(num_runs, num_queries)``."""
+        return self.state.asked
 
     @staticmethod
     def _check_scorer(scorer: PoolScorer, model: ObservationModel, acquisition) -> None:
@@ -304,16 +319,9 @@ class Learner(BatchedRuns):
         queries, choices, features = checked_answers(
             self.model, self.delta_phi.shape, self._pending, choice, feature, query_index, runs
         )
-        self.log_belief = belief_lib.replay(
-            self.model,
-            self.hypotheses,
-            self.delta_phi,
-            queries[:, None],
-            choices[:, None],
-            features[:, None],
-            log_prior=self.log_belief,
+        self.state = belief_lib.observe(
+            self.state, self.model, self.hypotheses, self.delta_phi, queries, choices, features
         )
-        self.asked[np.arange(runs), queries] = True
         self.history.append(Observation(queries.copy(), choices, features))
         self._pending = None
 

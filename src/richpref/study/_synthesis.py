@@ -24,9 +24,10 @@ import json
 import numpy as np
 
 from richpref.driving.synthesis import SynthesizedQuery
+from richpref.learning import NO_FEATURE
 from richpref.learning import belief as belief_lib
 from richpref.learning.observation import ObservationModel
-from richpref.study.answers import BLOCKS, Block
+from richpref.study.blocks import Block, block_seed
 
 SYNTHESIS_STREAM = 0x73796E
 """Tags the synthesis streams' entropy ("syn"), apart from a participant's other streams."""
@@ -71,7 +72,7 @@ def synthesis_seed(
     Returns:
         A :class:`numpy.random.SeedSequence` of these alone.
     """
-    keys = [SYNTHESIS_STREAM, study_seed, participant, BLOCKS.index(block), position]
+    keys = [SYNTHESIS_STREAM, study_seed, participant, block_seed(block), position]
     return np.random.SeedSequence([int(k) for k in keys])
 
 
@@ -95,11 +96,24 @@ class SynthesisBelief:
         self.hypotheses = hypotheses
         self.delta_phi = pool_delta_phi
         self.model = model
-        self.log_belief = belief_lib.uniform(hypotheses.shape[0])
+        self.state = belief_lib.init_state(hypotheses.shape[0], pool_delta_phi.shape[0])
+        """The belief and the pool queries asked, of one run (a synthesised query masks
+        none)."""
+
+    @property
+    def log_belief(self) -> np.ndarray:
         """The normalised log belief, ``(H,)``."""
-        self.asked = np.zeros(pool_delta_phi.shape[0], dtype=bool)
-        """Which pool queries were asked, ``(Q,)`` (a synthesised query masks none)."""
-        self.num_observed = 0
+        return self.state.log_belief[0]
+
+    @property
+    def asked(self) -> np.ndarray:
+        """Which pool queries were asked, ``(Q,)``."""
+        return self.state.asked[0]
+
+    @property
+    def num_observed(self) -> int:
+        """Answers observed."""
+        return self.state.num_observed
 
     @property
     def probabilities(self) -> np.ndarray:
@@ -151,15 +165,13 @@ class SynthesisBelief:
                 "query_index must be a pool position or a synthesised query's delta_phi "
                 f"tuple, got {query_index!r}."
             )
-        self.log_belief = belief_lib.replay(
+        self.state = belief_lib.observe(
+            self.state,
             self.model,
             self.hypotheses,
             delta[None],
-            [0],
+            np.array([0]),
             [choice],
-            [feature],
-            log_prior=self.log_belief,
+            [NO_FEATURE if feature is None else feature],
+            asked=np.array([-1 if position is None else position]),
         )
-        if position is not None:
-            self.asked[position] = True
-        self.num_observed += 1

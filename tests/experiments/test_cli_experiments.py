@@ -26,11 +26,28 @@ def test_reproduce_quick_on_a_tiny_domain(tmp_path, monkeypatch):
 
     from richpref.experiments.presets import PRESETS
 
+    from richpref.experiments.arms import Scale
+
     # The synthesis presets' compilations cost a minute here; test_report runs them, and
-    # test_reproduce_runs_the_presets_of_its_scale checks that reproduce would.
+    # test_reproduce_runs_the_presets_of_its_scale checks that reproduce would. The others
+    # run at a few runs each: this test is about the command (every preset of the scale, the
+    # shared domain draws, the report, resuming), test_report about what the analysis says.
+    draws = 0
     for name, preset in list(PRESETS.items()):
         if any(arm.synthesis is not None for arm in preset.arms):
             monkeypatch.setitem(PRESETS, name, dataclasses.replace(preset, reproduce=()))
+            continue
+        quick = preset.scales["quick"]
+        small = Scale(
+            num_truths=min(quick.num_truths, 3),
+            seeds_per_truth=min(quick.seeds_per_truth, 2),
+            num_queries=min(quick.num_queries, 6),
+            domains=min(quick.domains, 2),
+        )
+        draws = max(draws, small.domains)
+        scales = {**preset.scales, "quick": small}
+        monkeypatch.setitem(PRESETS, name, dataclasses.replace(preset, scales=scales))
+    assert draws == 2  # the *_domains presets still draw domains
     domain = tmp_path / "tiny.json"
     domain.write_text(json.dumps(TINY_JSON))
     out = tmp_path / "runs"
@@ -42,8 +59,8 @@ def test_reproduce_quick_on_a_tiny_domain(tmp_path, monkeypatch):
     assert "reproduce (quick) finished" in result.output
     for name in ("report.md", "stats.csv", "stats.md", "claims.csv", "claims.md", "manifest.json"):
         assert (out / name).exists(), name
-    # the tiny domain and its draws 1-4 for the *_domains presets (Scale.domains = 5)
-    assert len(list(arts.glob("driving-*"))) == 5 and not (out / "artifacts").exists()
+    # the tiny domain and its draw 1 for the *_domains presets (here Scale.domains = 2)
+    assert len(list(arts.glob("driving-*"))) == draws and not (out / "artifacts").exists()
     claims = pd.read_csv(out / "claims.csv")
     # every claim is judged but those on presets `reproduce` leaves to the paper scale
     from richpref.experiments.claims import CLAIMS

@@ -25,16 +25,34 @@ PACKAGE = pathlib.Path(__file__).resolve().parents[1] / "src" / "richpref"
 LAYERS = {
     "__init__": set(),  # richpref/__init__.py runs before every module: it imports none
     "paper": set(),  # the paper's constants, for every layer
-    "paths": {"errors"},  # checks of output paths: I/O, so not for the learning core
+    "paths": {"errors", "extras"},  # checks of output paths: I/O, so not for the learning core
     "authors": set(),  # the authors' code's constants, for their reading
     "resources": set(),  # the memory the machine has to spare, for every layer
     "errors": set(),  # the one error root and every error under it, for every layer
-    "learning": {"paper", "resources", "errors"},
-    "toy": {"errors", "paper", "resources", "learning"},
-    "domains": {"errors", "paper", "resources", "paths", "learning"},  # protocol, generic build
-    "driving": {"errors", "paper", "resources", "authors", "paths", "learning", "domains"},
+    "extras": {"errors"},  # what each layer needs beyond the core, checked on import
+    "learning": {"paper", "resources", "errors", "extras"},
+    "toy": {"errors", "extras", "paper", "resources", "learning"},
+    "domains": {
+        "errors",
+        "extras",
+        "paper",
+        "resources",
+        "paths",
+        "learning",
+    },  # protocol, generic build
+    "driving": {
+        "errors",
+        "extras",
+        "paper",
+        "resources",
+        "authors",
+        "paths",
+        "learning",
+        "domains",
+    },
     "experiments": {
         "errors",
+        "extras",
         "paper",
         "resources",
         "authors",
@@ -46,6 +64,7 @@ LAYERS = {
     },
     "study": {
         "errors",
+        "extras",
         "paper",
         "resources",
         "authors",
@@ -58,6 +77,7 @@ LAYERS = {
     },
     "cli": {
         "errors",
+        "extras",
         "paper",
         "resources",
         "authors",

@@ -10,6 +10,7 @@ ImpossibleObservationError`` is this module's class).
 ::
 
     RichprefError
+    ├── MissingExtraError (ImportError)         a layer imported without its extra
     ├── OutputPathError (ValueError)            an output path that cannot be written
     ├── ArtifactError (ValueError)              a missing, corrupt or mismatched artifact
     │   └── DomainArtifactError                 ... of a domain of ``richpref.domains``
@@ -28,6 +29,10 @@ from __future__ import annotations
 
 class RichprefError(Exception):
     """The root of every error richpref raises on purpose."""
+
+
+class MissingExtraError(RichprefError, ImportError):
+    """A layer imported without the extra that installs what it needs (:mod:`richpref.extras`)."""
 
 
 class OutputPathError(RichprefError, ValueError):

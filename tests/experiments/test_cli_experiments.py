@@ -24,9 +24,8 @@ TINY_JSON = {
 def test_reproduce_quick_on_a_tiny_domain(tmp_path, monkeypatch):
     import dataclasses
 
-    from richpref.experiments.presets import PRESETS
-
     from richpref.experiments.arms import Scale
+    from richpref.experiments.presets import PRESETS
 
     # The synthesis presets' compilations cost a minute here; test_report runs them, and
     # test_reproduce_runs_the_presets_of_its_scale checks that reproduce would. The others

@@ -54,3 +54,25 @@ def _check_choice(value: str, choices, name: str) -> str:
     if value not in choices:
         raise typer.BadParameter(f"choose one of {', '.join(choices)}.", param_hint=name)
     return value
+
+
+def add_missing_extra_command(app: typer.Typer, name: str, extra: str, what: str) -> None:
+    """Registers ``name`` on ``app`` as a command that says which extra ``what`` needs.
+
+    Stands in for a command group whose extra is not installed, so that ``richpref --help``
+    still lists it and ``richpref study serve ...`` says on one line what to install.
+    """
+    from richpref.errors import MissingExtraError
+    from richpref.extras import require
+
+    @app.command(
+        name,
+        help=f"(needs the {extra} extra: pip install 'richpref[{extra}]')",
+        context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+        add_help_option=False,
+    )
+    def _needs_extra(context: typer.Context) -> None:
+        try:
+            require(extra, what)
+        except MissingExtraError as error:
+            _fail(error)

@@ -30,6 +30,7 @@ LAYERS = {
     "resources": set(),  # the memory the machine has to spare, for every layer
     "errors": set(),  # the one error root and every error under it, for every layer
     "extras": {"errors"},  # what each layer needs beyond the core, checked on import
+    "compilation": set(),  # JAX's persistent compilation cache, for the layers that compile
     "learning": {"paper", "resources", "errors", "extras"},
     "toy": {"errors", "extras", "paper", "resources", "learning"},
     "domains": {
@@ -43,6 +44,7 @@ LAYERS = {
     "driving": {
         "errors",
         "extras",
+        "compilation",
         "paper",
         "resources",
         "authors",
@@ -53,6 +55,7 @@ LAYERS = {
     "experiments": {
         "errors",
         "extras",
+        "compilation",
         "paper",
         "resources",
         "authors",
@@ -65,6 +68,7 @@ LAYERS = {
     "study": {
         "errors",
         "extras",
+        "compilation",
         "paper",
         "resources",
         "authors",
@@ -78,6 +82,7 @@ LAYERS = {
     "cli": {
         "errors",
         "extras",
+        "compilation",
         "paper",
         "resources",
         "authors",

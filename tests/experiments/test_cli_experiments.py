@@ -1,10 +1,10 @@
-import json
-
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
 from richpref.cli import app
+
+from .conftest import small_quick_presets
 
 runner = CliRunner()
 TINY_JSON = {
@@ -21,53 +21,26 @@ TINY_JSON = {
 
 
 @pytest.mark.slow
-def test_reproduce_quick_on_a_tiny_domain(tmp_path, monkeypatch):
-    import dataclasses
-
-    from richpref.experiments.arms import Scale
-    from richpref.experiments.presets import PRESETS
-
-    # The synthesis presets' compilations cost a minute here; test_report runs them, and
-    # test_reproduce_runs_the_presets_of_its_scale checks that reproduce would. The others
-    # run at a few runs each: this test is about the command (every preset of the scale, the
-    # shared domain draws, the report, resuming), test_report about what the analysis says.
-    draws = 0
-    for name, preset in list(PRESETS.items()):
-        if any(arm.synthesis is not None for arm in preset.arms):
-            monkeypatch.setitem(PRESETS, name, dataclasses.replace(preset, reproduce=()))
-            continue
-        quick = preset.scales["quick"]
-        small = Scale(
-            num_truths=min(quick.num_truths, 3),
-            seeds_per_truth=min(quick.seeds_per_truth, 2),
-            num_queries=min(quick.num_queries, 6),
-            domains=min(quick.domains, 2),
-        )
-        draws = max(draws, small.domains)
-        scales = {**preset.scales, "quick": small}
-        monkeypatch.setitem(PRESETS, name, dataclasses.replace(preset, scales=scales))
-    assert draws == 2  # the *_domains presets still draw domains
-    domain = tmp_path / "tiny.json"
-    domain.write_text(json.dumps(TINY_JSON))
-    out = tmp_path / "runs"
-    arts = tmp_path / "shared-artifacts"
-    args = ["--executor", "inline", "--domain", str(domain), "--out", str(out)]
-    args += ["--artifacts", str(arts)]
-    result = runner.invoke(app, ["reproduce", "--scale", "quick", *args])
-    assert result.exit_code == 0, result.output
-    assert "reproduce (quick) finished" in result.output
+def test_reproduce_quick_writes_everything_and_resumes(quick_run, monkeypatch):
+    assert quick_run.exit_code == 0, quick_run.output
+    assert "reproduce (quick) finished" in quick_run.output
+    out, arts = quick_run.out, quick_run.artifacts
     for name in ("report.md", "stats.csv", "stats.md", "claims.csv", "claims.md", "manifest.json"):
         assert (out / name).exists(), name
-    # the tiny domain and its draw 1 for the *_domains presets (here Scale.domains = 2)
-    assert len(list(arts.glob("driving-*"))) == draws and not (out / "artifacts").exists()
+    # the domain and its draw 1 for the *_domains presets (Scale.domains = 2 here)
+    assert quick_run.draws == 2
+    assert len(list(arts.glob("driving-*"))) == quick_run.draws
+    assert not (out / "artifacts").exists()
     claims = pd.read_csv(out / "claims.csv")
     # every claim is judged but those on presets `reproduce` leaves to the paper scale
     from richpref.experiments.claims import CLAIMS
+    from richpref.experiments.presets import PRESETS
 
     later = {c.statement for c in CLAIMS if "quick" not in PRESETS[c.preset].reproduce}
     assert later  # skip_factorial_704's claims
     assert set(claims.claim[claims.reproduces == "not run"]) == later
-    again = runner.invoke(app, ["simulate", "noisy", "--scale", "quick", *args])
+    small_quick_presets(monkeypatch)  # the same tasks as the run's
+    again = runner.invoke(app, ["simulate", "noisy", "--scale", "quick", *quick_run.args])
     assert again.exit_code == 0 and "0 tasks computed" in again.output  # resumed: nothing to do
 
 

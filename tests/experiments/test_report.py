@@ -2,26 +2,19 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from richpref.experiments import statistics
-from richpref.experiments.executors import run_tasks
+from richpref.experiments import diagnostics, statistics
 from richpref.experiments.presets import PRESETS
-from richpref.experiments.report import analyze
-from richpref.experiments.runner import make_tasks
+from richpref.experiments.report import Analysis
 from richpref.experiments.storage import ResultStore
-
-from .conftest import TINY_SCALE, fast_synthesis
 
 
 @pytest.fixture(scope="module")
-def analyzed(tmp_path_factory, small_artifact):
-    domain, directory = small_artifact
-    out = tmp_path_factory.mktemp("runs")
-    store = ResultStore(out)
-    for preset in PRESETS.values():
-        preset = fast_synthesis(preset)  # the synthesis presets' report, at a test's cost
-        tasks = make_tasks(preset, TINY_SCALE, domain, directory, runs_per_task=8)
-        run_tasks(tasks, store, executor="inline")
-    return out, analyze(out)
+def analyzed(quick_run):
+    """What the suite's ``reproduce --scale quick`` wrote (:func:`conftest.quick_run`)."""
+    assert quick_run.exit_code == 0, quick_run.output
+    out = quick_run.out
+    figures = sorted((out / "figures").glob("*.png"))
+    return out, Analysis(out / "report.md", out / "stats.csv", out / "claims.csv", figures)
 
 
 @pytest.mark.slow
@@ -36,17 +29,19 @@ def test_analysis_writes_everything(analyzed):
     names = {f.stem for f in analysis.figures}
     assert {"oracle_measures", "noisy_scatter", "beta_sweep_sweep", "skip_measures"} <= names
     stats = pd.read_csv(analysis.stats_csv)
-    assert set(stats.measure) == set(statistics.MEASURES)
+    # the four measures, and the asked queries' shape (the manifest names the artifact)
+    assert set(stats.measure) == set(statistics.MEASURES) | set(diagnostics.QUERY_MEASURES)
     assert {("comparison", "rich"), ("no-skip", "skip-allowed")} <= set(
         zip(stats.arm_a, stats.arm_b, strict=True)
     )
     claims = pd.read_csv(analysis.claims_csv)
     assert len(claims) >= 12
     assert set(claims.reproduces) <= {"yes", "no", "partly", "not run", "not testable"}
-    # every claim runs but the pilot's query claims, whose statistics read the artifact the
-    # manifest names (run_tasks here writes no manifest)
-    not_run = set(claims.loc[claims.reproduces == "not run", "id"])
-    assert not_run == {"pilot-queries-low-norm", "pilot-queries-few-features"}
+    # every claim runs but those on presets `reproduce` leaves to the paper scale
+    from richpref.experiments.claims import CLAIMS
+
+    later = {c.id for c in CLAIMS if "quick" not in PRESETS[c.preset].reproduce}
+    assert set(claims.loc[claims.reproduces == "not run", "id"]) == later
     # every verdict but yes has a cause; alpha and the .05 reading are columns
     judged = ~claims.reproduces.isin(["yes", "not run"])
     assert (claims.loc[judged, "cause"].fillna("") != "").all()

@@ -14,7 +14,8 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
 )
-console = Console()
+console = Console(soft_wrap=True)
+"""Standard output; long lines are not wrapped (a log file or a pipe keeps them whole)."""
 
 
 def _fail(error: object) -> None:
@@ -36,8 +37,40 @@ def main(
     version: bool = typer.Option(
         False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
     ),
+    log_level: str | None = typer.Option(
+        None,
+        "--log-level",
+        help="DEBUG, INFO, WARNING or ERROR (default: INFO when the output is not a terminal "
+        "or goes to --log-file, else WARNING).",
+    ),
+    log_file: Path | None = typer.Option(
+        None, "--log-file", help="Append the log (stages, progress lines) to this file."
+    ),
 ) -> None:
     """Learn what a person wants a robot to do from rich queries (HRI 2018)."""
+    from richpref.cli._progress import configure_logging
+
+    if log_file is not None:
+        _check_out(log_file, "--log-file")
+    try:
+        configure_logging(log_level, log_file, console.is_terminal)
+    except ValueError as error:
+        raise typer.BadParameter(str(error), param_hint="--log-level") from None
+
+
+def progress(*columns):
+    """Rich progress bars in a terminal; elsewhere (a file, a pipe) progress as log lines.
+
+    Either way the same calls: ``with progress(...) as p: task = p.add_task(...);
+    p.update(task, completed=..., total=...)`` (:class:`~richpref.cli._progress.LogProgress`).
+    """
+    from rich.progress import Progress
+
+    from richpref.cli._progress import LogProgress
+
+    if console.is_terminal:
+        return Progress(*columns, console=console)
+    return LogProgress()
 
 
 def _check_out(path: Path, option: str = "--out", *, folder: bool = False) -> None:

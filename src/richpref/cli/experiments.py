@@ -10,6 +10,8 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from richpref.cli._common import _check_choice, _check_out, _fail, app, console
+from richpref.cli._common import progress as make_progress
+from richpref.cli._progress import LOGGER
 from richpref.cli.pool import _load_config
 
 MEASURE_TITLES = {
@@ -123,18 +125,18 @@ def _simulate_one(
 ):
     from richpref.experiments.simulate import simulate
 
-    with Progress(*_progress_columns(), console=console) as progress:
+    with make_progress(*_progress_columns()) as bars:
         domain_tasks: dict[str, int] = {}
 
         def domain_report(stage: str, done: int, total: int) -> None:
             if stage not in domain_tasks:
-                domain_tasks[stage] = progress.add_task(f"artifact: {stage}", total=total, rate="")
-            progress.update(domain_tasks[stage], completed=done, total=total)
+                domain_tasks[stage] = bars.add_task(f"artifact: {stage}", total=total, rate="")
+            bars.update(domain_tasks[stage], completed=done, total=total)
 
-        task = progress.add_task(f"{preset} ({scale})", total=None, rate="")
+        task = bars.add_task(f"{preset} ({scale})", total=None, rate="")
 
         def report(done: int, total: int, rate: float) -> None:
-            progress.update(task, completed=done, total=total, rate=f"{rate:.1f} runs/s")
+            bars.update(task, completed=done, total=total, rate=f"{rate:.1f} runs/s")
 
         try:
             results, summary = simulate(
@@ -152,7 +154,7 @@ def _simulate_one(
                 domain_progress=domain_report,
             )
         except (ValueError, RuntimeError) as error:
-            progress.stop()
+            bars.stop()
             _fail(error)
     console.print(
         f"{preset}: {summary.computed} tasks computed, {summary.skipped} already done, "
@@ -271,20 +273,12 @@ def reproduce(
         simulator = any(arm.synthesis is not None for arm in preset.arms)
         return scale in preset.reproduce and not (other_domain and simulator)
 
-    for name, preset in PRESETS.items():
-        if runs(preset):
-            _simulate_one(
-                name,
-                scale,
-                out,
-                executor,
-                workers,
-                scheduler,
-                100,
-                config,
-                artifacts,
-                artifact_path,
-            )
+    chosen = [name for name, preset in PRESETS.items() if runs(preset)]
+    for number, name in enumerate(chosen, start=1):
+        LOGGER.info("reproduce (%s): preset %s, %d of %d", scale, name, number, len(chosen))
+        _simulate_one(
+            name, scale, out, executor, workers, scheduler, 100, config, artifacts, artifact_path
+        )
     later = [name for name, preset in PRESETS.items() if scale not in preset.reproduce]
     if later:
         console.print(
@@ -296,5 +290,6 @@ def reproduce(
         console.print(
             f"not run on {artifact_path} (they need the driving simulator): " + ", ".join(driving)
         )
+    LOGGER.info("reproduce (%s): analysing the results under %s", scale, out)
     analyze(out)
     console.print(f"reproduce ({scale}) finished in {time.perf_counter() - start:.1f} s")

@@ -7,11 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import typer
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from richpref import __version__
 from richpref.cli._common import _check_out, _fail, app, console
+from richpref.cli._common import progress as make_progress
 
 pool_app = typer.Typer(help="Build and inspect the driving domain's query pool artifact.")
 app.add_typer(pool_app, name="pool")
@@ -64,12 +65,11 @@ def _gymnasium_build(domain: str, features: str | None, horizon: int | None, con
 
 
 def _build_progress():
-    return Progress(
+    return make_progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         TextColumn("{task.completed}/{task.total}"),
         TimeElapsedColumn(),
-        console=console,
     )
 
 
@@ -135,19 +135,13 @@ def pool_build(
     if target.exists():
         console.print(f"up to date: {target}")
         return
-    with Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total}"),
-        TimeElapsedColumn(),
-        console=console,
-    ) as progress:
+    with _build_progress() as bars:
         tasks: dict[str, int] = {}
 
         def report(stage: str, done: int, total: int) -> None:
             if stage not in tasks:
-                tasks[stage] = progress.add_task(stage, total=total)
-            progress.update(tasks[stage], completed=done, total=total)
+                tasks[stage] = bars.add_task(stage, total=total)
+            bars.update(tasks[stage], completed=done, total=total)
 
         start = time.perf_counter()
         _, directory, _ = load_or_build(domain_config, out, report)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -15,6 +16,8 @@ from richpref.experiments import diagnostics, statistics
 from richpref.experiments.figures import preset_figures
 from richpref.experiments.presets import PRESETS
 from richpref.experiments.storage import BELIEFS, ResultStore
+
+LOGGER = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -39,20 +42,24 @@ def analyze(out: str | Path) -> Analysis:
     if results.empty:
         raise ValueError(f"no results under {out}; run `richpref simulate` first.")
     beliefs = store.read(kind=BELIEFS)
+    LOGGER.info("statistics of %d rows, %d presets", len(results), results["preset"].nunique())
     stats = statistics.analyze(results)
     stats = pd.concat([stats, _query_shape_stats(results, store.read_manifest())])
     stats_csv = out / "stats.csv"
     stats.to_csv(stats_csv, index=False)
     (out / "stats.md").write_text(statistics.to_markdown(stats))
+    LOGGER.info("judging the claims")
     verdicts = claims_lib.evaluate(stats, results)
     claims_csv = out / "claims.csv"
     verdicts.to_csv(claims_csv, index=False)
     (out / "claims.md").write_text(claims_lib.to_markdown(verdicts))
     figures = []
+    LOGGER.info("figures of %d presets", results["preset"].nunique())
     for preset, table in results.groupby("preset", sort=True):
         preset_beliefs = beliefs[beliefs.preset == preset] if not beliefs.empty else beliefs
         figures += preset_figures(str(preset), table, preset_beliefs, out / "figures")
     report = out / "report.md"
+    LOGGER.info("writing %s", report)
     report.write_text(_report(store, results, stats, verdicts, figures, out))
     return Analysis(report, stats_csv, claims_csv, figures)
 

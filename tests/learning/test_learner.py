@@ -434,6 +434,11 @@ def test_constructor_rejects_bad_input():
         ({"beta_f": -0.5}, r"beta_f must be in \[0, inf\]"),
         ({"beta_c": math.nan}, r"beta_c must be in \[0, inf\]"),
         ({"beta_f": "high"}, "beta_f must be a number"),
+        ({"beta_c": "5"}, "beta_c must be a number in .0, inf., got '5'"),
+        ({"beta_c": True}, "beta_c must be a number in .0, inf., got True"),
+        ({"beta_c": None}, "beta_c must be a number in .0, inf., got None"),
+        ({"query": "rich", "epsilon": "0.1"}, "epsilon must be a number in .0, 1. or None"),
+        ({"skip_lapse": "0"}, "skip_lapse must be a number"),
         ({"query": "feature"}, "query must be one of 'comparison', 'rich'; got 'feature'"),
         ({"query": None}, "query must be one of 'comparison', 'rich'; got None"),
         (

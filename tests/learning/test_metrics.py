@@ -122,3 +122,22 @@ def test_close_mass_threshold_is_strict():
     # theta . theta_GT = 0.9 is not "> 0.9"
     assert got == pytest.approx(0.8, abs=1e-15)
     assert close_mass(belief, hypotheses, hypotheses[0], threshold=0.5) == pytest.approx(1.0)
+
+
+def test_the_measures_refuse_what_is_not_a_belief():
+    hypotheses = unit_rows(np.random.default_rng(0), 6, 3)
+    uniform = np.full(6, 1 / 6)
+    with pytest.raises(ValueError, match="sum to 1 over the hypotheses, got a sum of 10"):
+        all_measures(uniform * 10, hypotheses, 0)  # unnormalised weights
+    with pytest.raises(ValueError, match="probabilities, not a log belief"):
+        all_measures(np.log(uniform), hypotheses, 0)
+    with pytest.raises(ValueError, match=r"shape \(\.\.\., 6\)"):
+        all_measures(np.full(5, 0.2), hypotheses, 0)
+    with pytest.raises(ValueError, match=r"truth_index must lie in \[0, 6\)"):
+        all_measures(uniform, hypotheses, 6)
+    with pytest.raises(ValueError, match="unit norm"):
+        all_measures(uniform, hypotheses * 2, 0)
+    with pytest.raises(ValueError, match="test_features must have shape"):
+        all_measures(uniform, hypotheses, 0, np.zeros((6, 2, 4)))
+    close = all_measures(uniform, hypotheses, 0)["close_mass"]
+    assert 0 <= close <= 1

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 
 import numpy as np
 
@@ -72,12 +73,20 @@ def check_delta_phi(delta_phi: object, num_features: int, name: str = "delta_phi
     return delta_phi
 
 
+def check_number(name: str, value: object, what: str = "a number") -> float:
+    """A real number given as one (not a string, a boolean or None), as a float.
+
+    Raises:
+        ValueError: for anything else, naming it.
+    """
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be {what}, got {value!r}.")
+    return float(value)
+
+
 def check_beta(name: str, beta: float) -> float:
     """Validates a rationality coefficient: a number in [0, inf]."""
-    try:
-        beta = float(beta)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number in [0, inf], got {beta!r}.") from None
+    beta = check_number(name, beta, "a number in [0, inf]")
     if math.isnan(beta) or beta < 0:
         raise ValueError(f"{name} must be in [0, inf] (use math.inf for an oracle), got {beta}.")
     return beta
@@ -93,6 +102,41 @@ def check_literal(name: str, value: object, options: tuple[str, ...]) -> str:
         valid = ", ".join(repr(option) for option in options)
         raise ValueError(f"{name} must be one of {valid}; got {value!r}.")
     return value
+
+
+PROBABILITY_TOLERANCE = 1e-6
+"""How far from 1 a belief's probabilities may sum (float32 tables round to about 1e-7)."""
+
+
+def check_probabilities(name: str, value: object, num_hypotheses: int) -> np.ndarray:
+    """A belief as probabilities: finite, >= 0, summing to 1 over the last axis.
+
+    Args:
+        name: the argument's name, for the message.
+        value: shape ``(..., num_hypotheses)``.
+        num_hypotheses: ``H``.
+
+    Raises:
+        ValueError: for another last axis, a negative or non-finite entry, or rows that do
+            not sum to 1 (within :data:`PROBABILITY_TOLERANCE`): pass probabilities, e.g.
+            ``learner.probabilities``, not a log belief or unnormalised weights.
+    """
+    probs = np.asarray(value, dtype=np.float64)
+    if probs.ndim < 1 or probs.shape[-1] != num_hypotheses:
+        raise ValueError(
+            f"{name} must have shape (..., {num_hypotheses}), one entry per hypothesis; "
+            f"got {probs.shape}."
+        )
+    if not np.all(np.isfinite(probs)) or np.any(probs < 0):
+        raise ValueError(f"{name} must be finite and >= 0 (probabilities, not a log belief).")
+    sums = probs.sum(axis=-1)
+    if np.any(np.abs(sums - 1.0) > PROBABILITY_TOLERANCE):
+        worst = float(sums.flat[np.argmax(np.abs(sums - 1.0))])
+        raise ValueError(
+            f"{name} must sum to 1 over the hypotheses, got a sum of {worst:.6g}: normalise "
+            "the weights first (or pass learner.probabilities)."
+        )
+    return probs
 
 
 def check_indices(name: str, value: object, size: int, shape: tuple[int, ...]) -> np.ndarray:

@@ -8,6 +8,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from richpref.learning._validation import (
+    as_float_array,
+    check_hypotheses,
+    check_indices,
+    check_probabilities,
+)
+
 CLOSE_THRESHOLD = 0.9
 
 
@@ -156,8 +163,34 @@ def truth_measures(
 
     Returns:
         ``{"p_truth", "close_mass", "map_alignment", "regret"}``, each of shape ``(...)``.
+
+    Raises:
+        ValueError: for beliefs that are not probabilities over ``hypotheses`` (negative,
+            not finite, or not summing to 1), or truths, indices or features of the wrong
+            shape.
     """
-    shape = np.shape(belief_probs)[:-1]
+    hypotheses = check_hypotheses(hypotheses)
+    belief_probs = check_probabilities("belief_probs", belief_probs, hypotheses.shape[0])
+    shape = belief_probs.shape[:-1]
+    truth = as_float_array("truth", truth, max(np.ndim(truth), 1))
+    if truth.shape[-1] != hypotheses.shape[1]:
+        raise ValueError(
+            f"truth must have {hypotheses.shape[1]} features (as the hypotheses), "
+            f"got shape {truth.shape}."
+        )
+    if truth_index is not None:
+        truth_index = check_indices(
+            "truth_index", truth_index, hypotheses.shape[0], np.shape(truth_index)
+        )
+    if test_features is not None:
+        test_features = as_float_array("test_features", test_features, 3)
+        if test_features.shape[0] != hypotheses.shape[0] or (
+            test_features.shape[2] != hypotheses.shape[1]
+        ):
+            raise ValueError(
+                "test_features must have shape (num_hypotheses, num_test_envs, num_features) "
+                f"= ({hypotheses.shape[0]}, E, {hypotheses.shape[1]}), got {test_features.shape}."
+            )
     return {
         "p_truth": (
             np.full(shape, np.nan)
@@ -192,9 +225,14 @@ def all_measures(
     Returns:
         ``{"p_truth", "close_mass", "map_alignment"[, "regret"]}``, each of shape ``(...)``:
         arrays for a batch of beliefs, plain floats for one.
+
+    Raises:
+        ValueError: as :func:`truth_measures`, and for a truth index outside the hypotheses.
     """
-    truth_index = np.asarray(truth_index)
-    truth_features = None if test_features is None else test_features[truth_index]
+    truth_index = check_indices(
+        "truth_index", truth_index, np.shape(hypotheses)[0], np.shape(truth_index)
+    )
+    truth_features = None if test_features is None else np.asarray(test_features)[truth_index]
     out = truth_measures(
         belief_probs,
         hypotheses,

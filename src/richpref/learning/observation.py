@@ -21,7 +21,7 @@ from typing import Literal, NamedTuple, get_args
 import numpy as np
 
 from richpref.learning._math import as_float, errstate, log_expit, logsumexp
-from richpref.learning._validation import check_beta, check_literal
+from richpref.learning._validation import check_beta, check_literal, check_number
 
 CHOICE_A = 0
 CHOICE_B = 1
@@ -90,7 +90,7 @@ class ObservationModel:
         object.__setattr__(self, "beta_f", check_beta("beta_f", self.beta_f))
         check_literal("feature_score", self.feature_score, FEATURE_SCORES)
         if self.epsilon is not None:
-            epsilon = float(self.epsilon)
+            epsilon = check_number("epsilon", self.epsilon, "a number in [0, 1] or None")
             if not 0.0 <= epsilon <= 1.0:
                 raise ValueError(f"epsilon must be in [0, 1] or None, got {self.epsilon}.")
             if self.query == "comparison":
@@ -102,7 +102,7 @@ class ObservationModel:
         if not isinstance(self.skip_likelihood, bool | np.bool_):
             raise TypeError(f"skip_likelihood must be True or False, got {self.skip_likelihood!r}.")
         object.__setattr__(self, "skip_likelihood", bool(self.skip_likelihood))
-        lapse = float(self.skip_lapse)
+        lapse = check_number("skip_lapse", self.skip_lapse, "a number in [0, 0.5)")
         if not 0.0 <= lapse < 0.5:
             raise ValueError(f"skip_lapse must be in [0, 0.5), got {self.skip_lapse!r}.")
         if lapse and not self.skip_likelihood:

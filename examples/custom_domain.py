@@ -13,6 +13,7 @@ from richpref.domains import FeatureDomainConfig, Trajectory, build_feature_doma
 from richpref.experiments.demo import run_demo, summary
 
 
+# --8<-- [start:source]
 class PointMass:
     """A point on a line, pushed by an action in [-1, 1] at each of 5 steps."""
 
@@ -51,6 +52,13 @@ class PointMass:
         return float(np.abs(a.observations - b.observations).max())
 
 
+# --8<-- [end:source]
+
+
+# --8<-- [start:domain]
 domain = build_feature_domain(PointMass(), TINY if tiny() else FeatureDomainConfig())
 print(f"{domain.delta_phi.shape[0]} queries, {len(domain.hypotheses)} hypotheses")
+# --8<-- [end:domain]
+# --8<-- [start:queries]
 print(summary(run_demo(num_queries=10, num_runs=20, domain=domain)))
+# --8<-- [end:queries]

@@ -4,6 +4,7 @@ Needs the extra: ``pip install 'richpref[gymnasium]'``. Run: ``python examples/p
 (about two minutes; ``--tiny``: seconds).
 """
 
+# --8<-- [start:example]
 from _tiny import TINY, tiny
 
 from richpref.domains import FeatureDomainConfig, GymnasiumSource, build_feature_domain
@@ -21,3 +22,4 @@ results = run_demo(
     num_queries=20 if not tiny() else 6, num_runs=20 if not tiny() else 4, domain=domain
 )
 print(summary(results))
+# --8<-- [end:example]

@@ -11,6 +11,7 @@ from rich.table import Table
 
 from richpref.cli._common import _check_choice, _check_out, _fail, app, console
 from richpref.cli._common import progress as make_progress
+from richpref.cli._interrupt import stoppable
 from richpref.cli._progress import LOGGER
 from richpref.cli.pool import _load_config
 
@@ -198,18 +199,19 @@ def simulate(
     executor = "dask" if scheduler else _check_choice(executor, EXECUTORS, "--executor")
     config, artifact_path = _domain_option(domain)
     _check_out(out, folder=True)
-    _simulate_one(
-        preset,
-        scale,
-        out,
-        executor,
-        workers,
-        scheduler,
-        runs_per_task,
-        config,
-        artifacts,
-        artifact_path,
-    )
+    with stoppable():
+        _simulate_one(
+            preset,
+            scale,
+            out,
+            executor,
+            workers,
+            scheduler,
+            runs_per_task,
+            config,
+            artifacts,
+            artifact_path,
+        )
 
 
 @app.command()
@@ -220,7 +222,8 @@ def analyze(
     from richpref.experiments.report import analyze as run_analysis
 
     try:
-        analysis = run_analysis(out)
+        with stoppable():
+            analysis = run_analysis(out)
     except ValueError as error:
         _fail(error)
     console.print(
@@ -274,11 +277,21 @@ def reproduce(
         return scale in preset.reproduce and not (other_domain and simulator)
 
     chosen = [name for name, preset in PRESETS.items() if runs(preset)]
-    for number, name in enumerate(chosen, start=1):
-        LOGGER.info("reproduce (%s): preset %s, %d of %d", scale, name, number, len(chosen))
-        _simulate_one(
-            name, scale, out, executor, workers, scheduler, 100, config, artifacts, artifact_path
-        )
+    with stoppable():
+        for number, name in enumerate(chosen, start=1):
+            LOGGER.info("reproduce (%s): preset %s, %d of %d", scale, name, number, len(chosen))
+            _simulate_one(
+                name,
+                scale,
+                out,
+                executor,
+                workers,
+                scheduler,
+                100,
+                config,
+                artifacts,
+                artifact_path,
+            )
     later = [name for name, preset in PRESETS.items() if scale not in preset.reproduce]
     if later:
         console.print(

@@ -13,6 +13,7 @@ from rich.table import Table
 from richpref import __version__
 from richpref.cli._common import _check_out, _fail, app, console
 from richpref.cli._common import progress as make_progress
+from richpref.cli._interrupt import stoppable
 
 pool_app = typer.Typer(help="Build and inspect the driving domain's query pool artifact.")
 app.add_typer(pool_app, name="pool")
@@ -115,7 +116,7 @@ def pool_build(
         if target.exists():
             console.print(f"up to date: {target}")
             return
-        with _build_progress() as progress:
+        with stoppable(), _build_progress() as progress:
             start = time.perf_counter()
             _, directory, _ = build_any(source, built, out, _reporter(progress))
         console.print(f"built {directory} in {time.perf_counter() - start:.1f} s")
@@ -135,7 +136,7 @@ def pool_build(
     if target.exists():
         console.print(f"up to date: {target}")
         return
-    with _build_progress() as bars:
+    with stoppable(), _build_progress() as bars:
         tasks: dict[str, int] = {}
 
         def report(stage: str, done: int, total: int) -> None:

@@ -2,7 +2,9 @@
 
 Whatever the executor, results come back to the calling process, which writes each task's
 shard as soon as it arrives (:class:`~richpref.experiments.storage.ResultStore`): a crash or an
-interruption loses at most the tasks in flight, and a rerun computes only what is missing.
+interruption loses at most the tasks in flight, and a rerun computes only what is missing. On
+Ctrl-C the process pool's workers (which ignore SIGINT themselves) are ended at once and the
+tasks not started are cancelled, rather than waited for.
 
 * ``inline``: one task after another in this process (debugging, tests).
 * ``process``: a local pool of ``workers`` processes (default: all cores), one BLAS thread
@@ -18,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import signal
 import time
 import uuid
 from collections.abc import Callable, Iterator, Sequence
@@ -113,14 +116,34 @@ def run_tasks(
             stored(task, fn(task))
     elif executor == "process":
         context = multiprocessing.get_context("spawn")  # JAX and fork do not mix
-        with _single_threaded_children(), ProcessPoolExecutor(workers, mp_context=context) as pool:
+        with _single_threaded_children():
+            pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_ignore_sigint)
+        try:
             futures = {pool.submit(fn, task): task for task in pending}
             _collect(as_completed(futures), futures, stored)
+        except BaseException:  # Ctrl-C (or a failure): stop now, do not wait for the tasks
+            _stop_pool(pool)
+            raise
+        pool.shutdown(wait=True)
     else:
         _run_dask(fn, pending, stored, workers, scheduler, retries)
     return RunSummary(
         len(tasks), len(tasks) - len(pending), len(pending), time.perf_counter() - start
     )
+
+
+def _ignore_sigint() -> None:
+    """A worker process ignores Ctrl-C: the parent stops it (a terminal signals them all)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancels the tasks not started and ends the workers, without waiting for them."""
+    processes = dict(getattr(pool, "_processes", None) or {})  # before shutdown forgets them
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes.values():
+        with contextlib.suppress(Exception):
+            process.terminate()
 
 
 # TaskFailedError: defined in richpref.errors (the one error root), re-exported here.

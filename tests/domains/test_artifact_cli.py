@@ -178,3 +178,68 @@ def test_gymnasium_records_the_actions_it_applied():
     trajectory = source.rollout(0, np.full((4, 1), 10.0))
     np.testing.assert_array_equal(trajectory.actions, np.full((4, 1), 2.0))
     assert source.features(trajectory)[2] == pytest.approx(1.0)  # effort: |torque| / 2
+
+
+POINT_MASS = '''
+import numpy as np
+
+from richpref.domains import Trajectory
+
+
+class PointMass:
+    """A point on a line, pushed for 5 steps (examples/custom_domain.py's, without describe)."""
+
+    name = "point-mass"
+    feature_names = ("position", "effort", "wiggle")
+    feature_descriptions = {"position": "far right", "effort": "pushing", "wiggle": "turning"}
+    horizon = 5
+    action_low, action_high = np.array([-1.0]), np.array([1.0])
+
+    def situations(self, num, seed):
+        return np.random.default_rng(seed).integers(0, 100, num)
+
+    def rollout(self, situation, actions):
+        positions = situation / 100 + np.concatenate([[0.0], np.cumsum(actions[:, 0])])
+        return Trajectory(positions[:, None], actions, np.zeros(self.horizon))
+
+    def features(self, trajectory):
+        push, x = trajectory.actions[:, 0], trajectory.observations[:, 0]
+        return np.array([x[-1], np.mean(push**2), np.mean(np.abs(np.diff(push)))])
+
+    def frames(self, situation, actions):
+        return None
+
+    def distance(self, a, b):
+        return float(np.abs(a.observations - b.observations).max())
+'''
+
+
+def test_your_own_source_builds_and_simulates_from_the_command(tmp_path, monkeypatch):
+    import sys
+
+    monkeypatch.setattr(sys, "path", list(sys.path))  # the command adds the current folder
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "my_domains.py").write_text(POINT_MASS)
+    (tmp_path / "tiny.json").write_text(json.dumps(TINY))
+    build = ["pool", "build", "--domain", "my_domains:PointMass", "--config", "tiny.json"]
+    result = runner.invoke(app, [*build, "--out", "arts"])
+    assert result.exit_code == 0, result.output
+    (directory,) = [p for p in (tmp_path / "arts").iterdir() if p.is_dir()]
+    domain = domain_artifact.load(directory)
+    assert domain.feature_names == ("position", "effort", "wiggle")
+    again = runner.invoke(app, [*build, "--out", "arts"])
+    assert again.exit_code == 0 and "up to date" in again.output
+    simulated = runner.invoke(
+        app, ["simulate", "oracle", "--domain", str(directory), "--executor", "inline"]
+    )
+    assert simulated.exit_code == 0, simulated.output
+    assert "6 tasks computed" in simulated.output
+    sys.modules.pop("my_domains", None)
+
+
+def test_a_factory_that_is_not_there_is_one_line(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = runner.invoke(app, ["pool", "build", "--domain", "no_such_module:Thing"])
+    one_line_error(result, "no_such_module:Thing", "cannot import it")
+    result = runner.invoke(app, ["pool", "build", "--domain", "nocolon"])
+    assert result.exit_code == 2 and "module:callable" in result.output

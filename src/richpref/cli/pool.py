@@ -65,6 +65,53 @@ def _gymnasium_build(domain: str, features: str | None, horizon: int | None, con
     return source, built, artifact_dir(source, built, out)
 
 
+def _factory_build(domain: str, config, out):
+    """The source, config and artifact directory of ``pool build --domain module:factory``.
+
+    The factory is imported (the current directory first on the path, as ``python -m`` does)
+    and called with no arguments; a source without ``describe()`` is described as made by
+    it, so the artifact can make it again.
+    """
+    import importlib
+    import json
+    import os
+    import sys
+
+    from richpref.domains.artifact import DomainArtifactError, artifact_dir, config_from_dict
+    from richpref.domains.build import FeatureDomainConfig
+    from richpref.domains.protocol import check_source
+
+    module_name, _, attribute = domain.partition(":")
+    if not module_name or not attribute:
+        raise typer.BadParameter(
+            "name a factory as module:callable (e.g. my_domains:PointMass).", param_hint="--domain"
+        )
+    if os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())
+    try:
+        factory = getattr(importlib.import_module(module_name), attribute)
+    except (ImportError, AttributeError) as error:
+        _fail(
+            f"--domain {domain}: cannot import it ({error}); run from its folder or add it "
+            "to PYTHONPATH."
+        )
+    try:
+        source = check_source(factory())
+    except (TypeError, ValueError) as error:
+        _fail(f"--domain {domain}: {error}")
+    if not callable(getattr(source, "describe", None)):
+        source.describe = lambda: {"factory": domain, "kwargs": {}}
+    try:
+        built = FeatureDomainConfig()
+        if config is not None:
+            built = config_from_dict(json.loads(config.read_text()))
+        return source, built, artifact_dir(source, built, out)
+    except OSError as error:
+        _fail(f"--config: cannot read {config}: {error.strerror or error}")
+    except (ValueError, DomainArtifactError) as error:
+        _fail(error)
+
+
 def _build_progress():
     return make_progress(
         TextColumn("[bold]{task.description}"),
@@ -95,7 +142,11 @@ def pool_build(
     ),
     out: Path = typer.Option(Path("artifacts"), "--out", help="Directory of artifacts."),
     domain: str = typer.Option(
-        "driving", "--domain", help="driving, or gymnasium:ENV_ID (e.g. gymnasium:Pendulum-v1)."
+        "driving",
+        "--domain",
+        help="driving, gymnasium:ENV_ID (e.g. gymnasium:Pendulum-v1), or your own source as "
+        "module:factory (called with no arguments; the module imported from the current "
+        "directory or PYTHONPATH).",
     ),
     features: str | None = typer.Option(
         None,
@@ -108,11 +159,18 @@ def pool_build(
     ),
 ) -> None:
     """Builds (or finds) a domain's artifact: pool, hypotheses, truths, scales, regret tables."""
-    if domain.startswith("gymnasium:"):
+    if domain != "driving":
         from richpref.domains.artifact import load_or_build as build_any
 
         _check_out(out, folder=True)
-        source, built, target = _gymnasium_build(domain, features, horizon, config, out)
+        if domain.startswith("gymnasium:"):
+            source, built, target = _gymnasium_build(domain, features, horizon, config, out)
+        else:
+            if features is not None or horizon is not None:
+                raise typer.BadParameter(
+                    "--features and --horizon are for Gymnasium domains.", param_hint="--features"
+                )
+            source, built, target = _factory_build(domain, config, out)
         if target.exists():
             console.print(f"up to date: {target}")
             return
@@ -122,8 +180,6 @@ def pool_build(
         console.print(f"built {directory} in {time.perf_counter() - start:.1f} s")
         _print_info(directory)
         return
-    if domain != "driving":
-        raise typer.BadParameter("choose driving or gymnasium:ENV_ID.", param_hint="--domain")
     if features is not None or horizon is not None:
         raise typer.BadParameter(
             "--features and --horizon are for Gymnasium domains.", param_hint="--features"

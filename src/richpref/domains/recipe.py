@@ -158,7 +158,11 @@ def source_from_description(description: dict):
         if kind == "factory":
             module_name, _, attribute = description["factory"].partition(":")
             factory = getattr(importlib.import_module(module_name), attribute)
-            return factory(**description["kwargs"])
+            source = factory(**description["kwargs"])
+            if not callable(getattr(source, "describe", None)):  # made by name: say so
+                made = {"factory": description["factory"], "kwargs": description["kwargs"]}
+                source.describe = lambda: made
+            return source
     except (KeyError, ValueError, ImportError, AttributeError, TypeError) as error:
         raise DomainArtifactError(f"cannot rebuild the domain's source: {error}") from None
     raise DomainArtifactError(f"unknown domain source {description!r}.")

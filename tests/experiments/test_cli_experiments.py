@@ -1,3 +1,5 @@
+import json
+
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
@@ -72,3 +74,25 @@ def test_reproduce_runs_the_presets_of_its_scale(tmp_path, monkeypatch):
         assert ran == expected
     assert {"synthesis_oracle", "synthesis_noisy"} <= set(PRESETS) - set(ran)
     assert "synthesis_oracle" in " ".join(result.output.split())
+
+
+def test_a_scale_too_big_for_the_domain_is_refused_before_any_work(quick_run, tmp_path):
+    from tests.conftest import one_line_error
+
+    config = quick_run.args[quick_run.args.index("--domain") + 1]  # the small domain: 5 truths
+    empty = tmp_path / "no-artifacts"
+    args = ["simulate", "noisy", "--domain", config, "--out", str(tmp_path / "runs")]
+    refused = runner.invoke(app, [*args, "--artifacts", str(empty)])
+    one_line_error(refused, "asks for 6 ground truths", "config has 5", "--truths 5")
+    assert not empty.exists()  # refused before building anything
+    smaller = ["--truths", "2", "--seeds", "1", "--queries", "4", "--executor", "inline"]
+    result = runner.invoke(app, [*args, "--artifacts", str(quick_run.artifacts), *smaller])
+    assert result.exit_code == 0, result.output
+    manifest = json.loads((tmp_path / "runs" / "manifest.json").read_text())["preset:noisy"]
+    assert (manifest["num_truths"], manifest["seeds_per_truth"], manifest["num_queries"]) == (
+        2,
+        1,
+        4,
+    )
+    rows = pd.read_parquet(next((tmp_path / "runs" / "results" / "noisy").glob("*.parquet")))
+    assert rows["step"].max() == 4

@@ -93,6 +93,12 @@ def _progress_columns():
     )
 
 
+def _sizes(truths: int | None, seeds: int | None, queries: int | None) -> dict | None:
+    """``--truths``, ``--seeds``, ``--queries`` as the scale fields they replace (or None)."""
+    given = {"num_truths": truths, "seeds_per_truth": seeds, "num_queries": queries}
+    return {name: value for name, value in given.items() if value is not None} or None
+
+
 def _domain_option(path: Path | None, option: str = "--domain"):
     """``--domain``: ``(a DomainConfig or None, an artifact directory or None)``.
 
@@ -123,6 +129,7 @@ def _simulate_one(
     domain,
     artifacts=None,
     artifact_path=None,
+    sizes=None,
 ):
     from richpref.experiments.simulate import simulate
 
@@ -153,6 +160,7 @@ def _simulate_one(
                 artifact_path=artifact_path,
                 progress=report,
                 domain_progress=domain_report,
+                sizes_override=sizes,
             )
         except (ValueError, RuntimeError) as error:
             bars.stop()
@@ -189,6 +197,15 @@ def simulate(
     artifacts: Path | None = typer.Option(
         None, "--artifacts", help="Where driving artifacts live (default OUT/artifacts)."
     ),
+    truths: int | None = typer.Option(
+        None, "--truths", min=1, help="Ground truths per preset (default: the scale's)."
+    ),
+    seeds: int | None = typer.Option(
+        None, "--seeds", min=1, help="Seeds per ground truth (default: the scale's)."
+    ),
+    queries: int | None = typer.Option(
+        None, "--queries", min=1, help="Answers per run (default: the scale's)."
+    ),
 ) -> None:
     """Runs (or resumes) one preset's simulations; results go to OUT/results."""
     from richpref.experiments.executors import EXECUTORS
@@ -211,6 +228,7 @@ def simulate(
             config,
             artifacts,
             artifact_path,
+            _sizes(truths, seeds, queries),
         )
 
 
@@ -258,6 +276,15 @@ def reproduce(
     artifacts: Path | None = typer.Option(
         None, "--artifacts", help="Where driving artifacts live (default OUT/artifacts)."
     ),
+    truths: int | None = typer.Option(
+        None, "--truths", min=1, help="Ground truths per preset (default: the scale's)."
+    ),
+    seeds: int | None = typer.Option(
+        None, "--seeds", min=1, help="Seeds per ground truth (default: the scale's)."
+    ),
+    queries: int | None = typer.Option(
+        None, "--queries", min=1, help="Answers per run (default: the scale's)."
+    ),
 ) -> None:
     """Builds or loads the artifact, runs every preset, then writes stats, figures and report."""
     from richpref.experiments.executors import EXECUTORS
@@ -291,6 +318,7 @@ def reproduce(
                 config,
                 artifacts,
                 artifact_path,
+                _sizes(truths, seeds, queries),
             )
     later = [name for name, preset in PRESETS.items() if scale not in preset.reproduce]
     if later:

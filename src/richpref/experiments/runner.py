@@ -21,7 +21,7 @@ import pandas as pd
 from richpref.domains import artifact as domain_artifact
 from richpref.domains.domain import Domain
 from richpref.driving.synthesis_learner import SynthesisLearner
-from richpref.experiments.presets import Arm, stable_hash
+from richpref.experiments.presets import Arm, Preset, Scale, stable_hash
 from richpref.experiments.users import SimulatedUser, answer_batch
 from richpref.learning import NO_FEATURE, PoolScorer, make_learner
 from richpref.learning.metrics import close_mass, truth_measures
@@ -437,6 +437,30 @@ def _final_beliefs(task: Task, probs, hypotheses, vectors, runs=None) -> pd.Data
     )
 
 
+def truths_needed(preset: Preset, scale: Scale) -> int:
+    """How many of the domain's ground truths ``preset`` at ``scale`` runs on.
+
+    0 when it needs none: its truths are drawn on the sphere or given by their weights.
+    """
+    if preset.truths != "hypotheses" or preset.truth_weights:
+        return 0
+    return scale.num_truths
+
+
+def check_truths(preset: Preset, scale: Scale, available: int, where: str = "the domain") -> None:
+    """Refuses a scale that asks for more ground truths than ``where`` has.
+
+    Raises:
+        ValueError: naming both numbers and the two ways out (``--truths``, a bigger domain).
+    """
+    needed = truths_needed(preset, scale)
+    if needed > available:
+        raise ValueError(
+            f"the scale asks for {needed} ground truths; {where} has {available}: pass "
+            f"--truths {available} (or fewer), or a domain with num_truths >= {needed}."
+        )
+
+
 def make_tasks(
     preset,
     scale,
@@ -463,11 +487,7 @@ def make_tasks(
     """
     sphere = preset.truths != "hypotheses"
     given = bool(preset.truth_weights)
-    if not sphere and not given and scale.num_truths > domain.truths.size:
-        raise ValueError(
-            f"the scale asks for {scale.num_truths} ground truths; the domain has "
-            f"{domain.truths.size}."
-        )
+    check_truths(preset, scale, domain.truths.size)
     if scale.num_queries > domain.delta_phi.shape[0]:
         raise ValueError(
             f"the scale asks for {scale.num_queries} queries per run; the pool has only "

@@ -15,7 +15,7 @@ from richpref.driving import artifact
 from richpref.driving.pool import DomainConfig
 from richpref.experiments.executors import Progress, RunSummary, run_tasks
 from richpref.experiments.presets import domain_config, get_preset
-from richpref.experiments.runner import domain_hash, load_artifact, make_tasks
+from richpref.experiments.runner import check_truths, domain_hash, load_artifact, make_tasks
 from richpref.experiments.storage import ResultStore
 
 
@@ -46,6 +46,7 @@ def simulate(
     runs_per_task: int = 100,
     progress: Progress | None = None,
     domain_progress=None,
+    sizes_override: dict | None = None,
 ) -> tuple[pd.DataFrame, RunSummary]:
     """Runs (or resumes) one preset at one scale and returns its tidy results.
 
@@ -65,12 +66,21 @@ def simulate(
         runs_per_task: runs batched into one learner.
         progress: task progress callback.
         domain_progress: artifact build progress callback.
+        sizes_override: fields of the scale's :class:`~richpref.experiments.arms.Scale` to
+            replace (``num_truths``, ``seeds_per_truth``, ``num_queries``): a smaller run on
+            a small domain. The tasks then differ from the scale's own (their keys hold the
+            sizes), so they are stored beside them, never mixed up.
 
     Returns:
         The preset's results (one row per run and query count) and what was executed.
     """
     spec = get_preset(preset)
     sizes = spec.scale(scale)
+    if sizes_override:
+        try:
+            sizes = dataclasses.replace(sizes, **sizes_override)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"the scale's sizes: {error}") from None
     out = Path(out)
     if artifact_path is not None:
         if sizes.domains > 1:
@@ -83,6 +93,8 @@ def simulate(
         domains = [load_artifact(directories[0])]
     else:
         config = domain or domain_config(scale, spec.reading)
+        # before any build: a domain with too few truths would be refused after it
+        check_truths(spec, sizes, config.num_truths, "the domain's config")
         domains, directories = [], []
         for draw in range(sizes.domains):  # draw 0 is the scale's own domain
             drawn = dataclasses.replace(config, seed=config.seed + draw)

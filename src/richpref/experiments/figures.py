@@ -6,10 +6,17 @@
   truth (the noisy and skip scatter figures).
 * :func:`sweep_figure`: the four measures, averaged over the learning curve, across the
   simulated beta_f.
+
+Every arm keeps one colour and line style in every figure (:func:`arm_style`): the paper's
+arms have fixed ones, any other arm gets one from a hash of its name, always from the
+Okabe-Ito palette, which stays distinguishable with the common colour-vision deficiencies.
+More than :data:`MAX_ARMS_PER_PANEL` arms are drawn as small multiples: one row of panels per
+group of arms, each row with the comparison-only baseline repeated for reference.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 from pathlib import Path
 
@@ -25,6 +32,62 @@ TITLES = {
     "map_alignment": r"$\theta_{GT}\cdot\hat\theta$",
     "regret": "regret",
 }
+
+
+OKABE_ITO = {
+    "blue": "#0072B2",
+    "vermillion": "#D55E00",
+    "bluish green": "#009E73",
+    "reddish purple": "#CC79A7",
+    "orange": "#E69F00",
+    "sky blue": "#56B4E9",
+    "black": "#000000",
+}
+"""The Okabe-Ito palette (its yellow left out: too pale on white)."""
+
+FIXED_STYLES = {
+    "comparison": ("blue", "-"),
+    "rich": ("vermillion", "-"),
+    "rich-oracle": ("black", ":"),
+    "no-skip": ("blue", "-"),
+    "skip-allowed": ("vermillion", "-"),
+}
+"""The paper's arms' colours and line styles, the same in every figure."""
+
+LINE_STYLES = ("-", "--", "-.", ":")
+MAX_ARMS_PER_PANEL = 5
+"""More arms than this in one figure are drawn as small multiples."""
+
+
+def arm_style(arm: str) -> dict:
+    """The colour and line style of ``arm`` in every figure: ``{"color": ..., "ls": ...}``.
+
+    A paper arm's fixed style (:data:`FIXED_STYLES`); any other's from a hash of its name, so
+    the same arm looks the same in every figure and every run.
+    """
+    if arm in FIXED_STYLES:
+        name, style = FIXED_STYLES[arm]
+        return {"color": OKABE_ITO[name], "ls": style}
+    colours = list(OKABE_ITO.values())
+    digest = int(hashlib.sha256(arm.encode()).hexdigest()[:8], 16)
+    return {
+        "color": colours[digest % len(colours)],
+        "ls": LINE_STYLES[(digest // len(colours)) % len(LINE_STYLES)],
+    }
+
+
+def arm_groups(arms: list[str], baseline: str = "comparison") -> list[list[str]]:
+    """``arms`` in rows of at most :data:`MAX_ARMS_PER_PANEL`, each with ``baseline`` first.
+
+    One row when they fit in one panel; else groups of ``MAX_ARMS_PER_PANEL - 1`` arms, the
+    baseline (when it is one of them) repeated at the head of every row for reference.
+    """
+    if len(arms) <= MAX_ARMS_PER_PANEL:
+        return [list(arms)]
+    head = [baseline] if baseline in arms else []
+    rest = [a for a in arms if a != baseline]
+    size = MAX_ARMS_PER_PANEL - len(head)
+    return [head + rest[k : k + size] for k in range(0, len(rest), size)]
 
 
 def save(fig: Figure, path: str | Path) -> list[Path]:
@@ -51,44 +114,60 @@ def _per_truth(table: pd.DataFrame, measure: str) -> pd.DataFrame:
 
 
 def measures_figure(table: pd.DataFrame, arms: list[str] | None = None, title: str = "") -> Figure:
-    """Four panels, one per measure: mean over ground truths ± one standard error."""
+    """Four panels, one per measure: mean over ground truths ± one standard error.
+
+    With more than :data:`MAX_ARMS_PER_PANEL` arms, one row of four panels per group of arms
+    (:func:`arm_groups`), the rows sharing each measure's axis.
+    """
     arms = arms or sorted(table["arm"].unique())
-    fig = Figure(figsize=(14, 3.4))
-    axes = fig.subplots(1, 4)
-    for ax, measure in zip(axes, MEASURES, strict=True):
-        stats = _per_truth(table[table["arm"].isin(arms)], measure)
-        for arm in arms:
-            rows = stats[stats["arm"] == arm]
-            ax.plot(rows["step"], rows["mean"], label=arm, lw=1.6)
-            ax.fill_between(
-                rows["step"], rows["mean"] - rows["se"], rows["mean"] + rows["se"], alpha=0.2
-            )
-        # Truths off the grid have no P(theta_GT); particle beliefs no regret.
-        missing = [a for a in arms if table.loc[table["arm"] == a, measure].isna().all()]
-        if missing:
-            text = "not measured: " + ", ".join(missing)
-            if len(missing) == len(arms):
-                text = "not measured (truths off the grid)" if measure == "p_truth" else text
-            every = len(missing) == len(arms)  # centred; else along the top, above the data
-            ax.text(
-                0.5,
-                0.5 if every else 0.97,
-                text,
-                transform=ax.transAxes,
-                ha="center",
-                va="center" if every else "top",
-                fontsize=7,
-                color="grey",
-            )
-        ax.set_title(TITLES[measure])
-        ax.set_xlabel("number of queries")
-        ax.grid(alpha=0.3)
-    measured = [i for i, m in enumerate(MEASURES) if table[m].notna().any()]
-    axes[measured[0] if measured else 0].legend(fontsize=8)
+    groups = arm_groups(arms)
+    fig = Figure(figsize=(14, 3.4 * len(groups)))
+    grid = np.atleast_2d(fig.subplots(len(groups), 4, sharey="col" if len(groups) > 1 else False))
+    stats_of = {m: _per_truth(table[table["arm"].isin(arms)], m) for m in MEASURES}
+    for row, group in zip(grid, groups, strict=True):
+        for ax, measure in zip(row, MEASURES, strict=True):
+            _measure_panel(ax, table, stats_of[measure], group, measure)
+        measured = [i for i, m in enumerate(MEASURES) if table[m].notna().any()]
+        row[measured[0] if measured else 0].legend(fontsize=8)
     if title:
         fig.suptitle(title)
     fig.tight_layout()
     return fig
+
+
+def _measure_panel(ax, table: pd.DataFrame, stats: pd.DataFrame, arms: list[str], measure) -> None:
+    """One measure's learning curves of ``arms`` on ``ax``."""
+    for arm in arms:
+        rows = stats[stats["arm"] == arm]
+        style = arm_style(arm)
+        ax.plot(rows["step"], rows["mean"], label=arm, lw=1.6, **style)
+        ax.fill_between(
+            rows["step"],
+            rows["mean"] - rows["se"],
+            rows["mean"] + rows["se"],
+            alpha=0.15,
+            color=style["color"],
+        )
+    # Truths off the grid have no P(theta_GT); particle beliefs no regret.
+    missing = [a for a in arms if table.loc[table["arm"] == a, measure].isna().all()]
+    if missing:
+        text = "not measured: " + ", ".join(missing)
+        if len(missing) == len(arms):
+            text = "not measured (truths off the grid)" if measure == "p_truth" else text
+        every = len(missing) == len(arms)  # centred; else along the top, above the data
+        ax.text(
+            0.5,
+            0.5 if every else 0.97,
+            text,
+            transform=ax.transAxes,
+            ha="center",
+            va="center" if every else "top",
+            fontsize=7,
+            color="grey",
+        )
+    ax.set_title(TITLES[measure])
+    ax.set_xlabel("number of queries")
+    ax.grid(alpha=0.3)
 
 
 def scatter_figure(beliefs: pd.DataFrame, arms: list[str], truth: int | None = None) -> Figure:
@@ -98,7 +177,9 @@ def scatter_figure(beliefs: pd.DataFrame, arms: list[str], truth: int | None = N
     axes = np.atleast_1d(fig.subplots(1, len(arms), sharey=True))
     for ax, arm in zip(axes, arms, strict=True):
         rows = beliefs[(beliefs["arm"] == arm) & (beliefs["truth"] == truth)]
-        ax.scatter(rows["dot_truth"], rows["probability"], s=6, alpha=0.6)
+        ax.scatter(
+            rows["dot_truth"], rows["probability"], s=6, alpha=0.6, color=arm_style(arm)["color"]
+        )
         ax.set_title(f"{arm} (truth {truth})")
         ax.set_xlabel(r"$\theta\cdot\theta_{GT}$")
         ax.set_yscale("symlog", linthresh=1e-4)
@@ -134,7 +215,14 @@ def sweep_figure(table: pd.DataFrame) -> Figure:
         stats["se"] = stats["std"].fillna(0.0) / np.sqrt(stats["count"])
         means = [stats.loc[a, "mean"] for a in sweep_arms]
         ses = [stats.loc[a, "se"] for a in sweep_arms]
-        ax.errorbar(xs, means, yerr=ses, marker="o", label=rf"rich, $\beta^f_m={NOISY_BETA_F:g}$")
+        ax.errorbar(
+            xs,
+            means,
+            yerr=ses,
+            marker="o",
+            color=arm_style("rich")["color"],
+            label=rf"rich, $\beta^f_m={NOISY_BETA_F:g}$",
+        )
         for ref, style in (("comparison", "--"), ("rich-oracle", ":")):
             if ref in stats.index:
                 ax.axhline(stats.loc[ref, "mean"], ls=style, color="grey", label=ref)
@@ -169,7 +257,7 @@ def synthesis_figure(table: pd.DataFrame) -> Figure:
     for ax, (column, title) in zip(axes, panels, strict=True):
         for arm, group in rows.groupby("arm", sort=True):
             mean = group.groupby("step")[column].mean()
-            ax.plot(mean.index, mean.to_numpy(), label=str(arm), lw=1.6)
+            ax.plot(mean.index, mean.to_numpy(), label=str(arm), lw=1.6, **arm_style(str(arm)))
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("number of queries")
         ax.grid(alpha=0.3)

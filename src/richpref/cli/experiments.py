@@ -93,6 +93,14 @@ def _progress_columns():
     )
 
 
+TRUTHS = typer.Option(
+    None, "--truths", min=1, help="Ground truths per preset (default: the scale's)."
+)
+SEEDS = typer.Option(None, "--seeds", min=1, help="Seeds per ground truth (default: the scale's).")
+QUERIES = typer.Option(None, "--queries", min=1, help="Answers per run (default: the scale's).")
+"""The sizes ``simulate`` and ``reproduce`` may replace (:func:`_sizes`)."""
+
+
 def _sizes(truths: int | None, seeds: int | None, queries: int | None) -> dict | None:
     """``--truths``, ``--seeds``, ``--queries`` as the scale fields they replace (or None)."""
     given = {"num_truths": truths, "seeds_per_truth": seeds, "num_queries": queries}
@@ -197,15 +205,9 @@ def simulate(
     artifacts: Path | None = typer.Option(
         None, "--artifacts", help="Where driving artifacts live (default OUT/artifacts)."
     ),
-    truths: int | None = typer.Option(
-        None, "--truths", min=1, help="Ground truths per preset (default: the scale's)."
-    ),
-    seeds: int | None = typer.Option(
-        None, "--seeds", min=1, help="Seeds per ground truth (default: the scale's)."
-    ),
-    queries: int | None = typer.Option(
-        None, "--queries", min=1, help="Answers per run (default: the scale's)."
-    ),
+    truths: int | None = TRUTHS,
+    seeds: int | None = SEEDS,
+    queries: int | None = QUERIES,
 ) -> None:
     """Runs (or resumes) one preset's simulations; results go to OUT/results."""
     from richpref.experiments.executors import EXECUTORS
@@ -276,15 +278,9 @@ def reproduce(
     artifacts: Path | None = typer.Option(
         None, "--artifacts", help="Where driving artifacts live (default OUT/artifacts)."
     ),
-    truths: int | None = typer.Option(
-        None, "--truths", min=1, help="Ground truths per preset (default: the scale's)."
-    ),
-    seeds: int | None = typer.Option(
-        None, "--seeds", min=1, help="Seeds per ground truth (default: the scale's)."
-    ),
-    queries: int | None = typer.Option(
-        None, "--queries", min=1, help="Answers per run (default: the scale's)."
-    ),
+    truths: int | None = TRUTHS,
+    seeds: int | None = SEEDS,
+    queries: int | None = QUERIES,
 ) -> None:
     """Builds or loads the artifact, runs every preset, then writes stats, figures and report."""
     from richpref.experiments.executors import EXECUTORS

@@ -18,7 +18,7 @@ from richpref.driving.perceptibility import PerceptibilityCriterion
 from richpref.driving.synthesis import QuerySynthesizer, SynthesisConfig, SynthesizedQuery
 from richpref.learning import belief as belief_lib
 from richpref.learning.acquisition import Acquisition
-from richpref.learning.learner import RunCounts, run_seeds
+from richpref.learning.learner import StateShell, run_seeds
 from richpref.learning.observation import ObservationModel, check_answers
 from richpref.learning.scoring import PoolScorer
 
@@ -38,7 +38,7 @@ class SynthesisStep:
     features: np.ndarray
 
 
-class SynthesisLearner(RunCounts):
+class SynthesisLearner(StateShell):
     """An active learner that asks synthesised queries instead of pool queries.
 
     The belief is the exact one over the domain's hypotheses (eq. 2), updated with each asked
@@ -87,21 +87,6 @@ class SynthesisLearner(RunCounts):
         """The belief and the pool queries asked (a synthesised query masks none)."""
         self.history: list[SynthesisStep] = []
         self._pending: tuple[SynthesizedQuery, ...] | None = None
-
-    @property
-    def log_belief(self) -> np.ndarray:
-        """The normalised log belief of each run, ``(num_runs, H)``."""
-        return self.state.log_belief
-
-    @property
-    def asked(self) -> np.ndarray:
-        """Which pool queries each run has asked, ``(num_runs, Q)``."""
-        return self.state.asked
-
-    @property
-    def probabilities(self) -> np.ndarray:
-        """The belief, ``(H,)`` or ``(num_runs, H)``."""
-        return self._out(belief_lib.probabilities(self.log_belief))
 
     def select(self) -> SynthesizedQuery | list[SynthesizedQuery]:
         """Synthesises each run's next query; :meth:`observe` expects its answer next."""

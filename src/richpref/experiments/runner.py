@@ -7,6 +7,9 @@ into a tidy table with one row per run and query count (0 to ``num_queries``), c
 config field needed to group it. Every random choice of a run flows from its own seed
 sequence ``[seed, truth, arm hash]``, so a run's numbers do not depend on how runs are batched
 or where they execute (a domain draw beyond the first adds its number).
+
+One piece a little above 500 lines: the task (its key, its truths and seeds) and how it is
+run and checked against its scale must agree, or a resumed run would mix tasks.
 """
 
 from __future__ import annotations

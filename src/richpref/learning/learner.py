@@ -113,6 +113,31 @@ class RunCounts:
         return array if self._batched else array[0]
 
 
+class StateShell(RunCounts):
+    """Run counts of a learner whose state is a :class:`~richpref.learning.belief.BeliefState`.
+
+    A subclass keeps its state in ``state`` and ``_batched``; the belief, the queries asked
+    and the probabilities are read from it.
+    """
+
+    state: belief_lib.BeliefState
+
+    @property
+    def log_belief(self) -> np.ndarray:
+        """The normalised log belief of each run, ``(num_runs, num_hypotheses)``."""
+        return self.state.log_belief
+
+    @property
+    def asked(self) -> np.ndarray:
+        """Which pool queries each run has asked, ``(num_runs, num_queries)``."""
+        return self.state.asked
+
+    @property
+    def probabilities(self) -> np.ndarray:
+        """The belief, shape ``(num_hypotheses,)`` or ``(num_runs, num_hypotheses)``."""
+        return self._out(belief_lib.probabilities(self.log_belief))
+
+
 class BatchedRuns(RunCounts):
     """What learners advancing a batch of runs share: run counts and query selection.
 
@@ -147,7 +172,7 @@ class BatchedRuns(RunCounts):
         return int(self._pending[0]) if not self._batched else self._pending.copy()
 
 
-class Learner(BatchedRuns):
+class Learner(StateShell, BatchedRuns):
     """An active learner over a finite hypothesis set and query pool.
 
     Args:
@@ -247,16 +272,6 @@ class Learner(BatchedRuns):
         self.history: list[Observation] = []
         self._pending: np.ndarray | None = None
 
-    @property
-    def log_belief(self) -> np.ndarray:
-        """The normalised log belief of each run, ``(num_runs, num_hypotheses)``."""
-        return self.state.log_belief
-
-    @property
-    def asked(self) -> np.ndarray:
-        """Which pool queries each run has asked, ``(num_runs, num_queries)``."""
-        return self.state.asked
-
     @staticmethod
     def _check_scorer(scorer: PoolScorer, model: ObservationModel, acquisition) -> None:
         if scorer.model != model:
@@ -265,11 +280,6 @@ class Learner(BatchedRuns):
             raise ValueError(
                 f"the scorer is for {scorer.acquisition.name!r}, the learner for {acquisition!r}."
             )
-
-    @property
-    def probabilities(self) -> np.ndarray:
-        """The belief, shape ``(num_hypotheses,)`` or ``(num_runs, num_hypotheses)``."""
-        return self._out(belief_lib.probabilities(self.log_belief))
 
     def scores(self) -> np.ndarray:
         """The acquisition's score of every query under the current belief.

@@ -29,7 +29,7 @@ def test_every_error_richpref_defines_is_under_the_root_and_in_errors():
                 seen.add(value)
                 assert issubclass(value, errors.RichprefError), value
                 assert value.__module__ == "richpref.errors", value
-    assert len(seen) == 12  # the root and the eleven errors beneath it
+    assert len(seen) == 13  # the root and the twelve errors beneath it
 
 
 @pytest.mark.parametrize(
@@ -43,6 +43,7 @@ def test_every_error_richpref_defines_is_under_the_root_and_in_errors():
         ("richpref.study.db", "DatabaseError", ValueError),
         ("richpref.study._errors", "StudyMismatchError", ValueError),
         ("richpref.study._errors", "InvalidAnswerError", errors.StudyError),
+        ("richpref.errors", "MissingExtraError", ImportError),
     ],
 )
 def test_old_names_are_the_same_classes_with_their_old_bases(old_home, name, builtin):

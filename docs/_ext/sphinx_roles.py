@@ -25,5 +25,6 @@ class SphinxRoles(griffe.Extension):
     """Rewrites every docstring's Sphinx roles as inline code (module docstring)."""
 
     def on_instance(self, *, obj: griffe.Object, **kwargs) -> None:
+        """Rewrites ``obj``'s docstring, when it has one."""
         if obj.docstring is not None:
             obj.docstring.value = ROLE.sub(_markdown, obj.docstring.value)

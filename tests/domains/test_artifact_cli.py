@@ -242,4 +242,4 @@ def test_a_factory_that_is_not_there_is_one_line(tmp_path, monkeypatch):
     result = runner.invoke(app, ["pool", "build", "--domain", "no_such_module:Thing"])
     one_line_error(result, "no_such_module:Thing", "cannot import it")
     result = runner.invoke(app, ["pool", "build", "--domain", "nocolon"])
-    assert result.exit_code == 2 and "module:callable" in result.output
+    assert result.exit_code == 2 and "module:factory" in result.output

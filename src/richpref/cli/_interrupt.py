@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import _thread
 import contextlib
+import logging
 import multiprocessing
 import os
 import shlex
@@ -69,6 +70,16 @@ def _end_children() -> None:
 
 
 def _exit_now(message: str) -> None:
+    """Prints ``message``, ends the children and exits with :data:`EXIT_CODE` at once.
+
+    ``os._exit`` skips the interpreter's shutdown: with a JAX compilation still running on
+    another thread, that shutdown can crash (SIGSEGV). Nothing is lost by skipping it:
+    every file richpref writes is complete when it gets its name.
+    """
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    logging.shutdown()
     sys.stderr.write(message + "\n")
     sys.stderr.flush()
     _end_children()
@@ -82,8 +93,8 @@ def stoppable(message: str | None = None) -> Iterator[None]:
     Args:
         message: what to print when interrupted; by default :func:`resume_line`.
 
-    Raises:
-        SystemExit: with status :data:`EXIT_CODE`, after printing the message, on SIGINT.
+    On SIGINT the process prints the message and exits with status :data:`EXIT_CODE`
+    (``os._exit``: see :func:`_exit_now`).
     """
     text = message or resume_line()
     if threading.current_thread() is not threading.main_thread():
@@ -112,10 +123,7 @@ def stoppable(message: str | None = None) -> Iterator[None]:
         if interrupted.is_set():  # the interrupt was swallowed, and the work ended anyway
             raise KeyboardInterrupt
     except KeyboardInterrupt:
-        _end_children()
-        sys.stderr.write(text + "\n")
-        sys.stderr.flush()
-        raise SystemExit(EXIT_CODE) from None
+        _exit_now(text)
     finally:
         done.set()
         signal.signal(signal.SIGINT, previous)

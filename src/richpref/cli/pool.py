@@ -84,7 +84,9 @@ def _factory_build(domain: str, config, out):
     module_name, _, attribute = domain.partition(":")
     if not module_name or not attribute:
         raise typer.BadParameter(
-            "name a factory as module:callable (e.g. my_domains:PointMass).", param_hint="--domain"
+            "choose driving, gymnasium:ENV_ID, or your own source as module:factory (e.g. "
+            "my_domains:PointMass).",
+            param_hint="--domain",
         )
     if os.getcwd() not in sys.path:
         sys.path.insert(0, os.getcwd())

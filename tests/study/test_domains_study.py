@@ -277,3 +277,20 @@ def test_analyze_runs_on_a_pendulum_study(pendulum_artifact, tmp_path):
     assert set(tables["training"]["feature"].dropna()) <= names
     result = runner.invoke(app, ["study", "export", "--db", str(db), "--out", str(tmp_path / "x")])
     assert result.exit_code == 0, result.output
+
+
+@pytest.mark.slow
+def test_the_study_example_runs_a_study_end_to_end(monkeypatch, capsys):
+    """examples/study.py, the study tutorial's script, at its tiny size."""
+    import pathlib
+    import runpy
+    import sys
+
+    examples = pathlib.Path(__file__).resolve().parents[2] / "examples"
+    monkeypatch.setattr(sys, "argv", ["study.py", "--tiny"])
+    monkeypatch.syspath_prepend(str(examples))
+    runpy.run_path(str(examples / "study.py"), run_name="__main__")
+    out = capsys.readouterr().out
+    assert "4 participants finished" in out
+    assert "{'participants': 4, 'training': 24, 'validation': 8, 'post': 4}" in out
+    assert "## Validation ratings (Table 1)" in out and "## β by maximum likelihood" in out

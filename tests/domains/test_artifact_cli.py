@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -180,38 +181,14 @@ def test_gymnasium_records_the_actions_it_applied():
     assert source.features(trajectory)[2] == pytest.approx(1.0)  # effort: |torque| / 2
 
 
-POINT_MASS = '''
-import numpy as np
-
-from richpref.domains import Trajectory
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "custom_domain.py"
 
 
-class PointMass:
-    """A point on a line, pushed for 5 steps (examples/custom_domain.py's, without describe)."""
-
-    name = "point-mass"
-    feature_names = ("position", "effort", "wiggle")
-    feature_descriptions = {"position": "far right", "effort": "pushing", "wiggle": "turning"}
-    horizon = 5
-    action_low, action_high = np.array([-1.0]), np.array([1.0])
-
-    def situations(self, num, seed):
-        return np.random.default_rng(seed).integers(0, 100, num)
-
-    def rollout(self, situation, actions):
-        positions = situation / 100 + np.concatenate([[0.0], np.cumsum(actions[:, 0])])
-        return Trajectory(positions[:, None], actions, np.zeros(self.horizon))
-
-    def features(self, trajectory):
-        push, x = trajectory.actions[:, 0], trajectory.observations[:, 0]
-        return np.array([x[-1], np.mean(push**2), np.mean(np.abs(np.diff(push)))])
-
-    def frames(self, situation, actions):
-        return None
-
-    def distance(self, a, b):
-        return float(np.abs(a.observations - b.observations).max())
-'''
+def _point_mass_module() -> str:
+    """The tutorial's source, as it stands in examples/custom_domain.py, as a module."""
+    text = EXAMPLE.read_text()
+    source = text.split("# --8<-- [start:source]\n", 1)[1].split("# --8<-- [end:source]", 1)[0]
+    return "import numpy as np\n\nfrom richpref.domains import Trajectory\n\n\n" + source
 
 
 def test_your_own_source_builds_and_simulates_from_the_command(tmp_path, monkeypatch):
@@ -219,7 +196,7 @@ def test_your_own_source_builds_and_simulates_from_the_command(tmp_path, monkeyp
 
     monkeypatch.setattr(sys, "path", list(sys.path))  # the command adds the current folder
     monkeypatch.chdir(tmp_path)
-    (tmp_path / "my_domains.py").write_text(POINT_MASS)
+    (tmp_path / "my_domains.py").write_text(_point_mass_module())
     (tmp_path / "tiny.json").write_text(json.dumps(TINY))
     build = ["pool", "build", "--domain", "my_domains:PointMass", "--config", "tiny.json"]
     result = runner.invoke(app, [*build, "--out", "arts"])

@@ -7,6 +7,7 @@ import logging
 import time
 
 import pytest
+from tests.domains.test_artifact_cli import TINY
 from typer.testing import CliRunner
 
 from richpref.cli import app
@@ -64,21 +65,11 @@ def test_the_level_and_file_are_checked_and_used(tmp_path):
     configure_logging(None, None, terminal=False)
 
 
-TINY_PENDULUM = {
-    "num_train_situations": 4,
-    "num_test_situations": 2,
-    "num_hypotheses": 24,
-    "num_truths": 6,
-    "num_plausible": 7,
-    "scale_samples": 8,
-}
-
-
 def test_a_piped_command_logs_its_stages(tmp_path):
     log = tmp_path / "run.log"
     out = tmp_path / "out"
     config = tmp_path / "tiny.json"
-    config.write_text(json.dumps(TINY_PENDULUM))
+    config.write_text(json.dumps(TINY))
     build = ["pool", "build", "--domain", "gymnasium:Pendulum-v1", "--horizon", "5"]
     build += ["--features", "richpref.domains.classic_control:PENDULUM"]
     result = CliRunner().invoke(

@@ -206,12 +206,39 @@ def test_your_own_source_builds_and_simulates_from_the_command(tmp_path, monkeyp
     assert domain.feature_names == ("position", "effort", "wiggle")
     again = runner.invoke(app, [*build, "--out", "arts"])
     assert again.exit_code == 0 and "up to date" in again.output
-    simulated = runner.invoke(
-        app, ["simulate", "oracle", "--domain", str(directory), "--executor", "inline"]
-    )
+    simulate = ["simulate", "noisy", "--domain", str(directory), "--executor", "inline"]
+    simulated = runner.invoke(app, [*simulate, "--truths", "3", "--seeds", "1", "--queries", "6"])
     assert simulated.exit_code == 0, simulated.output
-    assert "6 tasks computed" in simulated.output
+    assert "9 tasks computed" in simulated.output  # an arm per task, 3 truths in each
     sys.modules.pop("my_domains", None)
+    # The report is about the point mass: its own features and the truth-level contrast of
+    # rich queries against comparisons, and no claim of the paper (they are about driving).
+    analyzed = runner.invoke(app, ["analyze", "runs"])
+    assert analyzed.exit_code == 0, analyzed.output
+    assert "no claim of the paper is judged" in analyzed.output
+    report = (tmp_path / "runs" / "report.md").read_text()
+    assert report.startswith("# richpref on point-mass: rich queries against comparisons")
+    assert "position (ending far to the right), effort (pushing hard)" in report
+    assert "## Claims" not in report and "Fig. 2" not in report.split("## noisy")[0]
+    headline = report.split("## Rich queries against comparisons", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in headline.splitlines() if line.startswith("| noisy |")]
+    assert len(rows) == 4 and all("/3 truths b > a" in row for row in rows)  # a row a measure
+    assert "### What each arm asks" in report  # the asked-query profile, on its features
+    assert "| arm | position | effort | wiggle | distinct queries |" in report
+    assert not (tmp_path / "runs" / "claims.csv").exists()
+    # A new process, from this folder, finds the module the artifact was built from ...
+    import subprocess
+
+    command = [sys.executable, "-m", "richpref.cli", "pool", "info", str(directory)]
+    info = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path)
+    assert info.returncode == 0 and "point-mass" in info.stdout, info.stdout + info.stderr
+    # ... and from elsewhere it says how to make it importable, not that it is corrupt
+    elsewhere = subprocess.run(
+        [*command[:-1], str(directory.resolve())], capture_output=True, text=True, cwd="/"
+    )
+    assert elsewhere.returncode == 1
+    assert "cannot import its source's module 'my_domains'" in elsewhere.stdout
+    assert "PYTHONPATH" in elsewhere.stdout and "corrupt" not in elsewhere.stdout
 
 
 def test_a_factory_that_is_not_there_is_one_line(tmp_path, monkeypatch):

@@ -78,3 +78,37 @@ def test_format_p():
     assert statistics.format_p(1e-6) == "< .0001"
     assert statistics.format_p(0.02) == "= .02"
     assert statistics.format_p(float("nan")) == "n/a"
+
+
+def test_reproduce_on_an_artifact_runs_what_that_domain_can():
+    """A built artifact is one domain: presets of several draws are left out on any, and on
+    another domain than driving, those of its simulator, its authors' code or its weights."""
+    runs = {
+        kind: {n for n, p in PRESETS.items() if p.not_on_artifact("quick", kind) is None}
+        for kind in ("driving", "generic")
+    }
+    drawn = {n for n in PRESETS if n.endswith("_domains")}
+    assert drawn and runs["driving"] == set(PRESETS) - drawn
+    needs_driving = {n for n in PRESETS if n.startswith(("authors_", "synthesis_"))}
+    assert runs["generic"] == set(PRESETS) - drawn - needs_driving - {"skip_factorial_704"}
+    assert {"oracle", "noisy", "skip", "beta_online", "off_grid"} <= runs["generic"]
+    reason = PRESETS["synthesis_noisy"].not_on_artifact("quick", "generic")
+    assert "driving simulator" in reason
+
+
+def test_claims_are_judged_on_the_presets_of_the_paper_domain_only(tmp_path):
+    from richpref.experiments.report import PAPER_KIND, preset_kinds
+
+    artifact = tmp_path / "gone"
+    manifest = {
+        "preset:oracle": {"domain_kind": "generic", "artifact": str(artifact)},
+        "preset:noisy": {"domain_kind": "driving"},
+        "preset:skip": {"artifact": str(artifact)},  # written before the kind was recorded
+    }
+    kinds = preset_kinds(manifest, ["oracle", "noisy", "skip", "beta_sweep"])
+    assert kinds == {
+        "oracle": "generic",
+        "noisy": PAPER_KIND,
+        "skip": PAPER_KIND,
+        "beta_sweep": PAPER_KIND,
+    }

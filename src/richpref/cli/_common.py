@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 from pathlib import Path
 
 import typer
@@ -49,6 +51,11 @@ def main(
 ) -> None:
     """Learn what a person wants a robot to do from rich queries (HRI 2018)."""
     from richpref.cli._progress import configure_logging
+
+    # Your own sources (`--domain module:factory`, and the artifacts they built) import from
+    # the current folder, as with `python -m`; spawned workers inherit the path.
+    if os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())
 
     if log_file is not None:
         _check_out(log_file, "--log-file")

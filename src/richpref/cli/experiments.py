@@ -246,6 +246,12 @@ def analyze(
             analysis = run_analysis(out)
     except ValueError as error:
         _fail(error)
+    if analysis.claims_csv is None:
+        console.print(
+            f"wrote {analysis.report}, {analysis.stats_csv} and {len(analysis.figures)} "
+            "figures; no claim of the paper is judged, as no run was on its driving domain"
+        )
+        return
     console.print(
         f"wrote {analysis.report}, {analysis.stats_csv}, {analysis.claims_csv} and "
         f"{len(analysis.figures)} figures"
@@ -272,8 +278,9 @@ def reproduce(
         None,
         "--domain",
         help="A JSON DomainConfig to use instead of the scale's driving domain, or a built "
-        "artifact directory of any domain (presets that need the driving simulator are then "
-        "skipped unless it is a driving artifact).",
+        "artifact directory of any domain (presets that need several domain draws, or the "
+        "driving domain where it is another, are then left out, each with its reason; the "
+        "report is then about that domain).",
     ),
     artifacts: Path | None = typer.Option(
         None, "--artifacts", help="Where driving artifacts live (default OUT/artifacts)."
@@ -293,13 +300,18 @@ def reproduce(
     _check_out(out, folder=True)
     from richpref.domains.artifact import artifact_kind
 
-    other_domain = artifact_path is not None and artifact_kind(artifact_path) != "driving"
-
-    def runs(preset) -> bool:
-        simulator = any(arm.synthesis is not None for arm in preset.arms)
-        return scale in preset.reproduce and not (other_domain and simulator)
-
-    chosen = [name for name, preset in PRESETS.items() if runs(preset)]
+    kind = None if artifact_path is None else artifact_kind(artifact_path)
+    left_out: dict[str, list[str]] = {}  # reason -> presets
+    chosen = []
+    for name, preset in PRESETS.items():
+        if scale not in preset.reproduce:
+            left_out.setdefault("", []).append(name)
+            continue
+        reason = None if kind is None else preset.not_on_artifact(scale, kind)
+        if reason is None:
+            chosen.append(name)
+        else:
+            left_out.setdefault(reason, []).append(name)
     with stoppable():
         for number, name in enumerate(chosen, start=1):
             LOGGER.info("reproduce (%s): preset %s, %d of %d", scale, name, number, len(chosen))
@@ -316,17 +328,14 @@ def reproduce(
                 artifact_path,
                 _sizes(truths, seeds, queries),
             )
-    later = [name for name, preset in PRESETS.items() if scale not in preset.reproduce]
-    if later:
-        console.print(
-            f"not run at scale {scale} (run each with `richpref simulate NAME --scale {scale}`): "
-            + ", ".join(later)
-        )
-    driving = [n for n, p in PRESETS.items() if not runs(p) and n not in later]
-    if driving:
-        console.print(
-            f"not run on {artifact_path} (they need the driving simulator): " + ", ".join(driving)
-        )
+    for reason, names in left_out.items():
+        if reason:
+            console.print(f"not run on {artifact_path} ({reason}): " + ", ".join(names))
+        else:
+            console.print(
+                f"not run at scale {scale} (run each with `richpref simulate NAME --scale "
+                f"{scale}`): " + ", ".join(names)
+            )
     LOGGER.info("reproduce (%s): analysing the results under %s", scale, out)
     analyze(out)
     console.print(f"reproduce ({scale}) finished in {time.perf_counter() - start:.1f} s")

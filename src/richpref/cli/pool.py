@@ -74,8 +74,6 @@ def _factory_build(domain: str, config, out):
     """
     import importlib
     import json
-    import os
-    import sys
 
     from richpref.domains.artifact import DomainArtifactError, artifact_dir, config_from_dict
     from richpref.domains.build import FeatureDomainConfig
@@ -88,8 +86,6 @@ def _factory_build(domain: str, config, out):
             "my_domains:PointMass).",
             param_hint="--domain",
         )
-    if os.getcwd() not in sys.path:
-        sys.path.insert(0, os.getcwd())
     try:
         factory = getattr(importlib.import_module(module_name), attribute)
     except (ImportError, AttributeError) as error:

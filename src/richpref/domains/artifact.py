@@ -49,6 +49,7 @@ from richpref.domains.recipe import (  # re-exported: the format's names
     GENERIC_VERSION,
     GenericRecipe,
     Recipe,
+    SourceImportError,
     config_from_dict,
     config_to_dict,
     describe_source,
@@ -332,6 +333,8 @@ def load(directory: str | os.PathLike, *, verify: bool = True) -> Domain:
         raise ArtifactError(
             f"{arrays_path} has unexpected contents ({error}); {rebuild}."
         ) from None
+    except SourceImportError as error:
+        raise ArtifactError(f"{directory}: {error}") from None
     except ArtifactError as error:
         raise ArtifactError(f"{directory}: {error} {edited}.") from None
     if description is not None and recipe.hash(config, recipe.describe(domain)) != digest:

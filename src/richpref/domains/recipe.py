@@ -139,6 +139,10 @@ def describe_source(source) -> dict:
     }
 
 
+class SourceImportError(DomainArtifactError):
+    """A source's module is not importable here (not a corrupt artifact: a path to set)."""
+
+
 def source_from_description(description: dict):
     """The source :func:`describe_source` described.
 
@@ -157,12 +161,21 @@ def source_from_description(description: dict):
             )
         if kind == "factory":
             module_name, _, attribute = description["factory"].partition(":")
-            factory = getattr(importlib.import_module(module_name), attribute)
+            try:
+                module = importlib.import_module(module_name)
+            except ImportError as error:
+                raise SourceImportError(
+                    f"cannot import its source's module {module_name!r} ({error}): run from "
+                    "the folder that holds it, or add that folder to PYTHONPATH."
+                ) from None
+            factory = getattr(module, attribute)
             source = factory(**description["kwargs"])
             if not callable(getattr(source, "describe", None)):  # made by name: say so
                 made = {"factory": description["factory"], "kwargs": description["kwargs"]}
                 source.describe = lambda: made
             return source
+    except SourceImportError:
+        raise
     except (KeyError, ValueError, ImportError, AttributeError, TypeError) as error:
         raise DomainArtifactError(f"cannot rebuild the domain's source: {error}") from None
     raise DomainArtifactError(f"unknown domain source {description!r}.")

@@ -229,6 +229,29 @@ class Preset:
             raise ValueError(f"unknown scale {scale!r}; choose one of {sorted(self.scales)}.")
         return self.scales[scale]
 
+    def not_on_artifact(self, scale: str, kind: str) -> str | None:
+        """Why ``richpref reproduce --domain DIR`` leaves this preset out, or None.
+
+        A built artifact is one domain, of kind ``kind`` (:attr:`Domain.kind
+        <richpref.domains.domain.Domain.kind>`). Presets that need more than that one domain
+        say so; on any other domain than the driving one, so do those that need its simulator
+        (query synthesis) or read the driving code of the paper's authors.
+
+        Returns:
+            A reason that completes "not run on DIR: ...", or None when the preset runs there.
+        """
+        if self.scale(scale).domains > 1:
+            return "they run on several domain draws, and an artifact is one"
+        if kind == "driving":
+            return None
+        if any(arm.synthesis is not None for arm in self.arms):
+            return "they synthesise queries with the driving simulator"
+        if self.reading == "authors":
+            return "they read the authors' driving code"
+        if self.truth_weights:
+            return "their ground truths are driving weights"
+        return None
+
 
 def stable_hash(data: object) -> str:
     """SHA-256 of the canonical JSON of ``data`` (infinities and NaN written as strings)."""

@@ -126,6 +126,8 @@ def simulate(
                 "tasks": sorted(task.key for task in tasks),
                 "artifact": str(directory),
                 "domain_hash": domain_hash(domain),
+                "domain_kind": domain.kind,
+                "domain_name": domain.source.name,
                 **(
                     {
                         "domains": sizes.domains,

@@ -88,3 +88,34 @@ def test_a_killed_worker_loses_no_results(tmp_path, tasks, reference):
         run_tasks(tasks, store, executor="dask", scheduler=cluster.scheduler_address, fn=fn)
         killer.join()
     pd.testing.assert_frame_equal(store.read(), reference)
+
+
+@pytest.mark.slow
+def test_the_reproduce_tutorial_runs_on_a_local_cluster(
+    tmp_path, small_domain, monkeypatch, capsys
+):
+    """examples/reproduce.py, the Dask walk-through, at its tiny size: its own LocalCluster."""
+    import pathlib
+    import runpy
+    import sys
+
+    from tests.conftest import SMALL
+
+    from richpref.driving import artifact
+
+    arts = tmp_path / "arts"  # the suite's small domain, where the script will look for it
+    artifact.save(small_domain, artifact.artifact_dir(SMALL, arts))
+    examples = pathlib.Path(__file__).resolve().parents[2] / "examples"
+    out = tmp_path / "runs"
+    argv = ["reproduce.py", "--tiny", "--out", str(out), "--artifacts", str(arts)]
+    monkeypatch.setattr(sys, "argv", argv)
+    runpy.run_path(str(examples / "reproduce.py"), run_name="__main__")
+    printed = capsys.readouterr().out
+    assert len(list(arts.iterdir())) == 1  # its tiny domain is the suite's: loaded, not built
+    # a task per arm (6), each 2 truths x 5 answer counts (0 to 4)
+    assert "oracle: 6 tasks run, 0 already stored, 60 rows" in printed
+    assert "the paper's claims:" in printed and "not run" in printed
+    report = (out / "report.md").read_text()
+    assert "## Claims" in report and "## oracle" in report
+    results = pd.read_parquet(next((out / "results" / "oracle").glob("*.parquet")))
+    assert results.regret.notna().all()

@@ -154,7 +154,9 @@ class Server:
         ]
         env = dict(os.environ, JAX_PLATFORMS="cpu")
         self.log = open(self.log_path, "ab")
-        self.process = subprocess.Popen(args, stdout=self.log, stderr=subprocess.STDOUT, env=env)
+        self.process = subprocess.Popen(  # in its log's folder: what it writes stays there
+            args, stdout=self.log, stderr=subprocess.STDOUT, env=env, cwd=self.log_dir
+        )
         return self
 
     @property

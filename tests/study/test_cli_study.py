@@ -42,8 +42,12 @@ def test_simulate_export_analyze_and_admin(study_artifacts, tmp_path):
     db = tmp_path / "cli.db"
     result = runner.invoke(app, _serve_args(db, study_artifacts, "--simulate", "4", "--no-serve"))
     assert result.exit_code == 0, result.output
-    assert "admin password" in result.output
-    password = result.output.split("richpref study admin`):")[1].split()[0]
+    # Not a terminal: the password goes to a file only its owner reads, never to the log.
+    secret = tmp_path / "cli.db.admin-password"
+    assert f"admin password written to {secret} (readable by its owner only" in result.output
+    password = secret.read_text().strip()
+    assert len(password) >= 16 and password not in result.output
+    assert secret.stat().st_mode & 0o777 == 0o600
     engine, sessions = open_database(str(db))
     people = export_tables(sessions)["participants"]
     assert len(people) == 4 and people["completed_at"].notna().all()

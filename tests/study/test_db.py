@@ -258,3 +258,37 @@ def test_postgresql_serves_a_study(postgres_url, study_domain):
     downgrade(engine)
     assert current_revision(engine) is None
     engine.dispose()
+
+
+@pytest.mark.parametrize("backend", ["sqlite", "postgresql"])
+def test_control_characters_in_free_text_are_refused_on_each_database(
+    backend, request, study_domain, tmp_path
+):
+    """A comment with U+0000 was a 500 on PostgreSQL (it cannot store one) and was stored raw
+    on SQLite: now a 422 that says what to remove on both, the service refuses it too, and
+    the participant then finishes with a clean comment."""
+    from fastapi.testclient import TestClient
+    from tests.study.test_security import Commenting
+
+    from richpref.study._errors import InvalidAnswerError
+    from richpref.study.web import create_app
+
+    target = request.getfixturevalue("postgres_url") if backend == "postgresql" else None
+    engine, sessions = open_database(target or str(tmp_path / "study.db"))
+    study = Study(study_domain, sessions, SMALL_STUDY)
+    client = TestClient(create_app(study, allowed_hosts=["testserver"]))
+    for comment in ("before\u0000after", "bell\u0007", "escape\u001b[31m", "del\u007f"):
+        with pytest.raises(RuntimeError, match="/api/post: 422") as refused:
+            run = Commenting(participant_for(study_domain, 0), comment)
+            from richpref.study.simulate import http_participant
+
+            http_participant(client, run)
+        assert "must not hold control characters" in str(refused.value)
+    token, _ = study.create_participant()
+    with pytest.raises(InvalidAnswerError, match="U\\+0000 at position 6"):
+        study.answer_post(token, [4] * 5, "before\u0000after")  # the service's own check
+    code = run_participant(study, Commenting(participant_for(study_domain, 1), "fine\n\tthanks"))
+    post = export_tables(sessions)["post"]
+    assert post["comment"].tolist() == ["fine\n\tthanks"]
+    assert study.participants().set_index("participant").loc[code, "completed_at"] is not None
+    engine.dispose()

@@ -611,9 +611,11 @@ def test_the_schema_declares_the_error_bodies(client):
             )
 
 
-@pytest.fixture
-def fuzz_app(study_domain, tmp_path):
-    engine, sessions = open_database(str(tmp_path / "fuzz.db"))
+@pytest.fixture(params=["sqlite", "postgresql"])
+def fuzz_app(request, study_domain, tmp_path):
+    """The app on a fresh database of each kind (PostgreSQL refuses what SQLite stores)."""
+    postgres = request.getfixturevalue("postgres_url") if request.param == "postgresql" else None
+    engine, sessions = open_database(postgres or str(tmp_path / "fuzz.db"))
     study = Study(study_domain, sessions, SMALL_STUDY)
     study.set_admin_password(PASSWORD)
     # schemathesis's in-process client sends `Host: testserver`.

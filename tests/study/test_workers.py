@@ -62,7 +62,9 @@ def test_two_server_processes_share_one_postgresql_database(
     postgres_url, study_artifacts, study_domain, tmp_path
 ):
     _, root, config_file = study_artifacts
-    servers = [Server(postgres_url, root, config_file, log_dir=tmp_path) for _ in range(2)]
+    secret = tmp_path / "admin-password"  # whichever server makes the password writes it
+    pw = ["--admin-password-file", str(secret)]
+    servers = [Server(postgres_url, root, config_file, *pw, log_dir=tmp_path) for _ in range(2)]
     for server in servers:  # both start together: migrations and settings must not race
         server.launch()
     try:
@@ -82,7 +84,9 @@ def test_two_server_processes_share_one_postgresql_database(
         _check_nothing_lost_or_duplicated(postgres_url, study_domain, 10)
         # The admin page of one server issues a CSRF token the other accepts (a shared key).
         logs = "".join(server.log_path.read_text() for server in servers)
-        password = re.search(r"^admin password \(shown once.*?\): (\S+)$", logs, re.M).group(1)
+        assert logs.count(f"admin password written to {secret}") == 1
+        password = secret.read_text().strip()
+        assert password not in logs
         auth = ("admin", password)
         page = httpx.get(f"{servers[0].url}/admin", auth=auth).text
         csrf = re.search(r'name="csrf_token" value="([^"]+)"', page).group(1)

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from richpref.domains.protocol import Trajectory
+from richpref.errors import MissingExtraError
+from richpref.extras import require
 
 EXTRA = "pip install 'richpref[gymnasium]'"
 """How to install what this module needs."""
@@ -89,10 +91,8 @@ def load_feature_set(spec: str) -> FeatureSet:
 
 
 def _gymnasium():
-    try:
-        return importlib.import_module("gymnasium")
-    except ImportError:
-        raise ImportError(f"the Gymnasium adapter needs the gymnasium extra: {EXTRA}") from None
+    require("gymnasium", "the Gymnasium adapter (richpref.domains.GymnasiumSource)")
+    return importlib.import_module("gymnasium")
 
 
 class GymnasiumSource:
@@ -105,7 +105,8 @@ class GymnasiumSource:
         make_kwargs: further arguments of ``gymnasium.make``.
 
     Raises:
-        ImportError: when Gymnasium is not installed (naming the extra).
+        MissingExtraError: when Gymnasium, or the package an environment needs (MuJoCo), is
+            not installed (naming the extra).
         ValueError: for an unknown id, an action space that is not a bounded ``Box``, or a
             horizon beyond the episode limit.
     """
@@ -124,7 +125,7 @@ class GymnasiumSource:
         try:
             self.env = gym.make(env_id, **self.make_kwargs)
         except gym.error.DependencyNotInstalled as error:
-            raise ImportError(
+            raise MissingExtraError(
                 f"{env_id} needs a package that is not installed ({error}); richpref's extras: "
                 f"{EXTRA} (classic control), pip install 'richpref[mujoco]' (MuJoCo tasks)."
             ) from None

@@ -45,6 +45,7 @@ from richpref.study._synthesis import synthesised_text
 from richpref.study.answers import SIDES, UNKNOWN, Answer, Side
 from richpref.study.blocks import Block, block_kind, block_seed
 from richpref.study.config import (
+    CONTROL_CHARACTERS,
     LIKERT_POINTS,
     MAX_COMMENT,
     POST_ITEMS,
@@ -584,6 +585,12 @@ class Participants:
             raise InvalidAnswerError("comment must be text.")
         if len(comment) > MAX_COMMENT:
             raise InvalidAnswerError(f"comment must be at most {MAX_COMMENT} characters.")
+        control = _control_character(comment)
+        if control is not None:
+            raise InvalidAnswerError(
+                f"comment holds the control character U+{ord(control):04X} at position "
+                f"{comment.index(control)}: remove it (tab and line breaks are fine)."
+            )
         fields = {f"q{k + 1}": v for k, v in enumerate(values)} | {"comment": comment}
         with self._sessions() as session:
             participant = self._participant(session, token)
@@ -651,3 +658,9 @@ def _describe(state: dict) -> str:
     return {"post": "the post-study questionnaire", "done": "nothing: the study is complete"}[
         state["phase"]
     ]
+
+
+def _control_character(text: str) -> str | None:
+    """The first of :data:`~richpref.study.config.CONTROL_CHARACTERS` in ``text``, or None."""
+    found = re.search(f"[{CONTROL_CHARACTERS}]", text)
+    return None if found is None else found.group()

@@ -223,6 +223,13 @@ def serve(
         min=1,
         help="With --synthesise: gradient steps per restart of each synthesis (default 60).",
     ),
+    password_file: Path | None = typer.Option(
+        None,
+        "--admin-password-file",
+        help="Where a new admin password is written (readable by its owner only) when the "
+        "output is not a terminal, so that it stays out of nohup and journald logs (default: "
+        "beside a SQLite database, DB.admin-password; else ./richpref-admin-password).",
+    ),
     cached_learners: int = typer.Option(
         DEFAULT_CACHED_LEARNERS,
         "--cached-learners",
@@ -306,11 +313,7 @@ def serve(
     stages(f"{len(study.queries)} of {domain.delta_phi.shape[0]} pool queries pass the {criterion}")
     password = study.make_admin_password()
     if password is not None:
-        console.print(
-            f"admin password (shown once; change it with `richpref study admin`): {password}",
-            soft_wrap=True,  # one line in a log file too
-            highlight=False,
-        )
+        _hand_over_password(password, password_file or _password_path(db))
     if simulate:
         _simulate(study, simulate, seed)
     if not run_server:
@@ -337,6 +340,42 @@ def serve(
             log_level="info",
         )
     engine.dispose()
+
+
+def _password_path(db: str) -> Path:
+    """Where a new admin password goes by default: beside a SQLite file, else here."""
+    from richpref.study.db import database_url
+
+    url = database_url(db)
+    if url.startswith("sqlite:///") and url != "sqlite:///:memory:":
+        return Path(url.removeprefix("sqlite:///") + ".admin-password")
+    return Path("richpref-admin-password")
+
+
+def _hand_over_password(password: str, path: Path) -> None:
+    """Shows a new admin password on a terminal only; elsewhere writes it to ``path`` (0600).
+
+    Output that is not a terminal ends up in nohup, journald or CI logs, which others read.
+    """
+    change = "change it with `richpref study admin`"
+    if console.is_terminal:
+        console.print(f"admin password (shown once; {change}): {password}", highlight=False)
+        return
+    try:
+        descriptor = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        os.fchmod(descriptor, 0o600)  # an existing file keeps its mode otherwise
+        with os.fdopen(descriptor, "w") as file:
+            file.write(password + "\n")
+    except OSError as error:
+        _fail(
+            f"cannot write the new admin password to {path} ({error.strerror}); choose "
+            "another file with --admin-password-file, or set one with `richpref study admin`."
+        )
+    console.print(
+        f"admin password written to {path} (readable by its owner only; {change})",
+        soft_wrap=True,  # one line in a log file too
+        highlight=False,
+    )
 
 
 def _make_study(domain, sessions, settings: dict, stages: _Stages):

@@ -60,6 +60,12 @@ DEFAULT_BLOCKS: tuple[Block, ...] = (COMPARISON.name, RICH.name)
 LIKERT_POINTS = 7
 MAX_COMMENT = 4000
 """Longest free-text comment accepted, in characters."""
+CONTROL_CHARACTERS = r"\x00-\x08\x0b\x0c\x0e-\x1f\x7f"
+"""The characters free text may not hold, as a regex class body: the C0 controls but tab,
+line feed and carriage return, and DEL. PostgreSQL cannot store U+0000 in text at all, a CSV
+reader may stop at one, and a participant types none of them."""
+FREE_TEXT = f"^[^{CONTROL_CHARACTERS}]*$"
+"""The pattern free text matches (the request schema's, and the service's check)."""
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,8 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from richpref.study.config import FREE_TEXT
+
 DEFAULT_ALLOWED_HOSTS = ("127.0.0.1", "localhost", "::1")
 """The Host names served when ``create_app`` is given none: this machine's loopback names."""
 MAX_BODY = 64 * 1024
@@ -424,6 +426,21 @@ def _short(value: object) -> str | int:
     return text if len(text) <= _MAX_TEXT else text[: _MAX_TEXT - 1] + "…"
 
 
+PATTERN_MESSAGES = {
+    FREE_TEXT: "must not hold control characters such as U+0000 (tab and line breaks are "
+    "fine): remove them and send it again."
+}
+"""What a pattern of the request schema means, for the 422 of a value that misses it."""
+
+
+def _message(issue: dict) -> str:
+    """An issue's message: pydantic's, or what a pattern means where it is one of ours."""
+    pattern = (issue.get("ctx") or {}).get("pattern")
+    if issue.get("type") == "string_pattern_mismatch" and pattern in PATTERN_MESSAGES:
+        return PATTERN_MESSAGES[pattern]
+    return str(issue.get("msg", ""))
+
+
 def validation_error_handler(_request: Request, error: Exception) -> JSONResponse:
     """A 422 with each issue's ``loc``, ``msg`` and ``type``: never the input, never huge.
 
@@ -434,7 +451,7 @@ def validation_error_handler(_request: Request, error: Exception) -> JSONRespons
     detail = [
         {
             "loc": [_short(part) for part in issue.get("loc", ())],
-            "msg": str(_short(issue.get("msg", ""))),
+            "msg": str(_short(_message(issue))),
             "type": str(_short(issue.get("type", ""))),
         }
         for issue in issues[:_MAX_ERRORS]

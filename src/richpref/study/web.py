@@ -38,6 +38,7 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field
 
 from richpref.study.answers import Side
+from richpref.study.config import FREE_TEXT, MAX_COMMENT
 from richpref.study.security import (
     DEFAULT_ALLOWED_HOSTS,
     CsrfGuard,
@@ -129,7 +130,7 @@ class PostBody(_Body):
     """The post-study questionnaire."""
 
     ratings: Annotated[list[Rating], Field(min_length=5, max_length=5)]
-    comment: Annotated[str, Field(max_length=4000)] = ""
+    comment: Annotated[str, Field(max_length=MAX_COMMENT, pattern=FREE_TEXT)] = ""
 
 
 Token = Annotated[str, Header(alias="X-Participant-Token", min_length=1)]

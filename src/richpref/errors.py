@@ -14,6 +14,7 @@ ImpossibleObservationError`` is this module's class).
     ├── OutputPathError (ValueError)            an output path that cannot be written
     ├── ArtifactError (ValueError)              a missing, corrupt or mismatched artifact
     │   └── DomainArtifactError                 ... of a domain of ``richpref.domains``
+    │       └── SourceImportError               ... whose source module is not on the path
     ├── ImpossibleObservationError (ValueError) an answer no hypothesis can give
     ├── TaskFailedError (RuntimeError)          some simulation tasks failed
     ├── DatabaseError (ValueError)              a study database that cannot be used
@@ -45,6 +46,13 @@ class ArtifactError(RichprefError, ValueError):
 
 class DomainArtifactError(ArtifactError):
     """A missing, corrupt or mismatched domain artifact, or a source that cannot be saved."""
+
+
+class SourceImportError(DomainArtifactError):
+    """An artifact's source module is not importable here: a path to set, not a corruption.
+
+    Run from the module's folder, or add that folder to ``PYTHONPATH``.
+    """
 
 
 class ImpossibleObservationError(RichprefError, ValueError):

@@ -199,3 +199,24 @@ def test_serve_min_travel_sets_the_criterion(study_artifacts, tmp_path):
         stored = StudyConfig.from_json(session.get(Setting, "study_config").value)
     assert stored.min_travel == 0.05
     engine.dispose()
+
+
+def test_a_long_stage_that_reports_nothing_still_prints_timed_lines(capsys):
+    """Start-up was silent for 116 s while an artifact built: a stage without callbacks now
+    says, with the time since start, that it is still working."""
+    import re
+    import time
+
+    from richpref.study.commands import _Stages
+
+    stages = _Stages()
+    stages.EVERY = 0.3
+    with stages.alive("building the driving artifact"):
+        time.sleep(1.6)
+        stages.build("optimising", 1, 4)  # a callback moves the line on to its stage
+        time.sleep(1.0)
+    lines = capsys.readouterr().out.splitlines()
+    alive = [line for line in lines if line.endswith("(still working)")]
+    assert len(alive) >= 3, lines
+    assert all(re.match(r"^\[\s*\d+\.\d s\] ", line) for line in lines)
+    assert "building the driving artifact: optimising 1/4 (still working)" in alive[-1]

@@ -41,6 +41,9 @@ def test_the_page_and_its_assets_are_served(client):
     page = client.get("/")
     assert page.status_code == 200 and "<canvas" in page.text
     assert client.get("/static/app.js").status_code == 200
+    icon = client.get("/favicon.ico")  # what every browser asks for: not a 404 in the log
+    assert icon.status_code == 200 and icon.headers["content-type"] == "image/svg+xml"
+    assert 'rel="icon" href="/favicon.ico"' in page.text
     meta = client.get("/api/meta").json()
     assert [f["name"] for f in meta["features"]][:2] == ["lanes", "fences"]
     assert meta["queries_per_block"] == SMALL_STUDY.queries_per_block
@@ -151,6 +154,15 @@ def test_admin_needs_the_password(client, study):
     code = study.participants()["participant"].iloc[0]
     assert code in page.text
     assert client.get("/admin/export/training.csv").status_code == 401
+    # "last answer" is the latest answer's time, and a dash before the first answer (it
+    # showed the registration time)
+    register(client)
+    people = study.participants()
+    assert people["last_answered_at"].notna().tolist() == [True, False]
+    row = re.findall(r"<tr>(.*?)</tr>", client.get("/admin", auth=("admin", "s3cret")).text)[-1]
+    cells = re.findall(r"<td[^>]*>(.*?)</td>", row)
+    started, last, completed = cells[5:8]  # after code, external id, order and the counts
+    assert started != "\N{EN DASH}" and last == "\N{EN DASH}" and completed == "\N{EN DASH}"
 
 
 def test_admin_exports_and_deletes(client, study):

@@ -49,14 +49,13 @@ from richpref.domains.recipe import (  # re-exported: the format's names
     GENERIC_VERSION,
     GenericRecipe,
     Recipe,
-    SourceImportError,
     config_from_dict,
     config_to_dict,
     describe_source,
     domain_hash,
     source_from_description,
 )
-from richpref.errors import ArtifactError, DomainArtifactError
+from richpref.errors import ArtifactError, DomainArtifactError, SourceImportError
 from richpref.paths import atomic_directory
 
 FORMAT = 3

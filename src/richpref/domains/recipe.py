@@ -26,7 +26,7 @@ from richpref.domains.build import (
 )
 from richpref.domains.domain import Domain
 from richpref.domains.gymnasium_source import GymnasiumSource, load_feature_set
-from richpref.errors import DomainArtifactError
+from richpref.errors import DomainArtifactError, SourceImportError
 
 GENERIC_VERSION = 1
 """The generic build's version (in its hash; it was the generic artifact's format version)."""
@@ -137,10 +137,6 @@ def describe_source(source) -> dict:
         "kwargs": dict(described.get("kwargs") or {}),
         "code": _code_hash(type(source)),
     }
-
-
-class SourceImportError(DomainArtifactError):
-    """A source's module is not importable here (not a corrupt artifact: a path to set)."""
 
 
 def source_from_description(description: dict):

@@ -41,11 +41,21 @@ def delete_participant(sessions: sessionmaker[Session], code: str) -> None:
 
 
 def participants_table(sessions: sessionmaker[Session]) -> pd.DataFrame:
-    """One row per participant: code, order, answers so far, timestamps."""
+    """One row per participant: code, order, answers so far, timestamps.
+
+    ``last_answered_at`` is the time of their latest answer (training, validation or the
+    questionnaire), empty before their first: ``updated_at`` moves at registration too.
+    """
     tables = export_tables(sessions)
     people = tables["participants"]
     if people.empty:
-        return people.assign(training_answered=[], validation_answered=[])
+        return people.assign(training_answered=[], validation_answered=[], last_answered_at=[])
+    answered = pd.concat(
+        [tables[t][["participant", "answered_at"]] for t in ("training", "validation", "post")]
+    ).dropna(subset=["answered_at"])
+    people["last_answered_at"] = people["participant"].map(
+        answered.groupby("participant")["answered_at"].max()
+    )
     counts = {
         name: tables[table].dropna(subset=["answered_at"]).groupby("participant").size()
         for name, table in (

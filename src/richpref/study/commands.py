@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
+import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import typer
@@ -53,22 +56,56 @@ class _Stages:
     stage begins, so the log says what the server is doing while it loads.
     """
 
+    EVERY = 15.0
+    """Seconds between the lines of a long stage that reports nothing (:meth:`alive`)."""
+
     def __init__(self, prefix: str = "") -> None:
         self.start = time.monotonic()
         self.prefix = prefix
         self._last = None
+        self._said = self.start
+        self._current = ""
+        self._lock = threading.Lock()
 
     def __call__(self, stage: str) -> None:
-        elapsed = time.monotonic() - self.start
-        console.print(f"[{elapsed:7.1f} s] {self.prefix}{stage}", highlight=False, soft_wrap=True)
-        sys.stdout.flush()
+        with self._lock:
+            now = time.monotonic()
+            self._said = now
+            console.print(
+                f"[{now - self.start:7.1f} s] {self.prefix}{stage}", highlight=False, soft_wrap=True
+            )
+            sys.stdout.flush()
 
     def build(self, stage: str, done: int, total: int) -> None:
         """An artifact build's progress callback: a line per stage and per quarter of it."""
         quarter = (stage, 4 * done // max(total, 1))
+        self._current = f"building the driving artifact: {stage} {done}/{total}"
         if quarter != self._last:
             self._last = quarter
-            self(f"building the driving artifact: {stage} {done}/{total}")
+            self(self._current)
+
+    @contextlib.contextmanager
+    def alive(self, what: str) -> Iterator[None]:
+        """While the block runs, a line at least every :data:`EVERY` s saying it still does.
+
+        A build's stage can run for minutes without a callback (compiling the optimiser, one
+        slow quarter): the log then still shows the server is working, and on what.
+        """
+        self._current = what
+        done = threading.Event()
+
+        def tick() -> None:
+            while not done.wait(min(1.0, self.EVERY / 3)):
+                if time.monotonic() - self._said >= self.EVERY:
+                    self(f"{self._current} (still working)")
+
+        timer = threading.Thread(target=tick, name="richpref-stages", daemon=True)
+        timer.start()
+        try:
+            yield
+        finally:
+            done.set()
+            timer.join()
 
 
 def _domain_config(scale: str, domain_file: Path | None):
@@ -128,7 +165,8 @@ def _load_domain(config, artifacts: Path, stages: _Stages):
 
     stages(f"loading (or building) the driving artifact under {artifacts}")
     try:
-        domain, directory, _ = artifact.load_or_build(config, artifacts, stages.build)
+        with stages.alive("loading (or building) the driving artifact"):
+            domain, directory, _ = artifact.load_or_build(config, artifacts, stages.build)
     except artifact.ArtifactError as error:
         _fail(error)
     stages(f"driving artifact {directory}: {domain.delta_phi.shape[0]} pool queries")

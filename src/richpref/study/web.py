@@ -211,6 +211,10 @@ def create_app(study: Study, *, allowed_hosts: Iterable[str] | None = None) -> F
     def index() -> FileResponse:
         return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-store"})
 
+    @app.get("/favicon.ico", include_in_schema=False)
+    def favicon() -> FileResponse:  # browsers ask for it whatever the page links
+        return FileResponse(STATIC / "favicon.svg", media_type="image/svg+xml")
+
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
 
     @app.get("/api/meta")
@@ -359,7 +363,7 @@ def _admin_html(study: Study, csrf_token: str) -> str:
                     "training_answered",
                     "validation_answered",
                     "created_at",
-                    "updated_at",
+                    "last_answered_at",
                     "completed_at",
                 )
             ),
@@ -400,6 +404,7 @@ def _admin_html(study: Study, csrf_token: str) -> str:
     return (
         '<!doctype html><html><head><meta charset="utf-8"><title>richpref study: admin</title>'
         '<link rel="stylesheet" href="/static/style.css">'
+        '<link rel="icon" href="/favicon.ico" type="image/svg+xml">'
         '<script src="/static/admin.js" defer></script></head><body class="admin">'
         f"<h1>Study participants ({len(people)}: {len(people) - simulated} real, "
         f"{simulated} simulated)</h1><p>Export: {exports}</p>"

@@ -11,7 +11,7 @@ from richpref.domains.classic_control import MOUNTAIN_CAR
 from richpref.experiments.demo import run_demo, summary
 
 # Five features (progress, height, speed, effort, backwards) over 80 steps of engine force.
-source = GymnasiumSource("MountainCarContinuous-v0", MOUNTAIN_CAR, horizon=80)
+source = GymnasiumSource("MountainCarContinuous-v0", MOUNTAIN_CAR, horizon=20 if tiny() else 80)
 domain = build_feature_domain(source, TINY if tiny() else FeatureDomainConfig())
 print(f"{domain.delta_phi.shape[0]} queries, {len(domain.hypotheses)} hypotheses")
 results = run_demo(

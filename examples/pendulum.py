@@ -13,7 +13,7 @@ from richpref.experiments.demo import run_demo, summary
 
 # The environment, and five features of its recorded trajectories (upright, spin, effort,
 # jerk, lean: see richpref.domains.classic_control), over 40 steps of actions.
-source = GymnasiumSource("Pendulum-v1", PENDULUM, horizon=40)
+source = GymnasiumSource("Pendulum-v1", PENDULUM, horizon=10 if tiny() else 40)
 domain = build_feature_domain(source, TINY if tiny() else FeatureDomainConfig())
 print(f"{domain.delta_phi.shape[0]} queries, {len(domain.hypotheses)} hypotheses")
 

@@ -11,7 +11,7 @@ from richpref.domains.mujoco import REACHER, REACHER_CONFIG, REACHER_HORIZON
 from richpref.experiments.demo import run_demo, summary
 
 # Five features (distance to the target, effort, speed, elbow bend, jerk) over 30 steps.
-source = GymnasiumSource("Reacher-v5", REACHER, horizon=REACHER_HORIZON)
+source = GymnasiumSource("Reacher-v5", REACHER, horizon=8 if tiny() else REACHER_HORIZON)
 domain = build_feature_domain(source, TINY if tiny() else REACHER_CONFIG)
 print(f"{domain.delta_phi.shape[0]} queries, {len(domain.hypotheses)} hypotheses")
 results = run_demo(

@@ -1,5 +1,7 @@
 """The study shows only queries a person can tell apart, checked from independent rollouts."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from tests.learning import reference
@@ -110,9 +112,15 @@ def test_too_strict_a_criterion_says_what_to_do(make_study):
 
 
 @pytest.mark.slow
-def test_the_quick_domain_study_set_passes_the_criterion():
-    """The quick scale's domain (1239 queries): the set, from independent rollouts."""
-    domain = build_domain(QUICK_DOMAIN)
+def test_a_quick_sized_pool_passes_the_criterion():
+    """A pool of the quick scale's size (its 12 training situations: 1078 queries), from
+    independent rollouts. Fewer hypotheses and test situations than the quick domain, which
+    the criterion does not read: the build takes a third of the time."""
+    config = dataclasses.replace(
+        QUICK_DOMAIN, num_test_envs=1, num_hypotheses=60, scale_samples=100
+    )
+    domain = build_domain(config)
+    assert domain.delta_phi.shape[0] > 1000
     chosen = set(perceptible_queries(domain).tolist())
     passing, borderline = perceptible_reference.perceptible(domain, CAR_LENGTH, margin=1e-5)
     assert passing <= chosen <= passing | borderline

@@ -91,15 +91,29 @@ def arm_groups(arms: list[str], baseline: str = "comparison") -> list[list[str]]
 
 
 def save(fig: Figure, path: str | Path) -> list[Path]:
-    """Writes ``fig`` as ``path`` with ``.png`` and ``.pdf``; returns both paths."""
+    """Writes ``fig`` as ``path`` with ``.png`` and ``.pdf``; returns both paths.
+
+    Cropped to the drawn content as ``bbox_inches="tight"`` would, with the box measured
+    once: "tight" draws the figure once more for each file to measure it, which made saving
+    two and a half times slower.
+    """
+    import matplotlib
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    fig.set_dpi(DPI)
+    box = fig.get_tightbbox(fig.canvas.get_renderer())
+    box = box.padded(matplotlib.rcParams["savefig.pad_inches"])
     out = []
     for suffix in (".png", ".pdf"):
         target = path.with_suffix(suffix)
-        fig.savefig(target, dpi=130, bbox_inches="tight")
+        fig.savefig(target, dpi=DPI, bbox_inches=box)
         out.append(target)
     return out
+
+
+DPI = 130
+"""The figures' resolution in PNG (dots per inch)."""
 
 
 def _per_truth(table: pd.DataFrame, measure: str) -> pd.DataFrame:

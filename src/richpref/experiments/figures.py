@@ -101,8 +101,11 @@ def save(fig: Figure, path: str | Path) -> list[Path]:
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
     fig.set_dpi(DPI)
-    box = fig.get_tightbbox(fig.canvas.get_renderer())
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    box = fig.get_tightbbox(canvas.get_renderer())
     box = box.padded(matplotlib.rcParams["savefig.pad_inches"])
     out = []
     for suffix in (".png", ".pdf"):

@@ -570,7 +570,8 @@ def analyze(table: pd.DataFrame) -> pd.DataFrame:
     for _, results in table.groupby("preset", sort=True):
         results = with_truth_units(results)
         for arm_a, arm_b in default_pairs(sorted(results["arm"].unique())):
-            facts = pair_facts(results, arm_a, arm_b)
+            pair = results[results["arm"].isin([arm_a, arm_b])]  # every test reads these alone
+            facts = pair_facts(pair, arm_a, arm_b)
             for measure in MEASURES:
-                rows.append(asdict(compare(results, measure, arm_a, arm_b, facts)))
+                rows.append(asdict(compare(pair, measure, arm_a, arm_b, facts)))
     return pd.DataFrame(rows)

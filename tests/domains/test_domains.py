@@ -216,17 +216,12 @@ def test_gymnasium_errors_are_clear(monkeypatch):
     source = GymnasiumSource("Pendulum-v1", PENDULUM, horizon=4)
     with pytest.raises(ValueError, match=r"actions must have shape \(4, 1\)"):
         source.rollout(0, np.zeros((3, 1)))
-    import importlib
+    from richpref import extras
+    from richpref.errors import MissingExtraError
 
-    real = importlib.import_module
-
-    def without_gymnasium(name, *args, **kwargs):
-        if name == "gymnasium":
-            raise ImportError("No module named 'gymnasium'")
-        return real(name, *args, **kwargs)
-
-    monkeypatch.setattr(importlib, "import_module", without_gymnasium)
-    with pytest.raises(ImportError, match=r"richpref\[gymnasium\]"):
+    # as without Gymnasium installed (CI checks the real thing: .ci/extras.py)
+    monkeypatch.setitem(extras.EXTRAS, "gymnasium", (("no_such_module_xyz", "gymnasium"),))
+    with pytest.raises(MissingExtraError, match=r"pip install 'richpref\[gymnasium\]'"):
         GymnasiumSource("Pendulum-v1", PENDULUM, horizon=4)
 
 

@@ -12,7 +12,7 @@ from richpref.driving.world import FEATURE_NAMES
 from richpref.learning import estimate_beta_c, estimate_beta_f
 from richpref.study import analysis
 from richpref.study import report as reports
-from richpref.study.service import export_tables
+from richpref.study.service import InvalidAnswerError, UnknownParticipantError, export_tables
 from richpref.study.simulate import participant_for, run_participant
 
 
@@ -171,6 +171,9 @@ def test_simulated_participants_are_excluded_unless_asked_for(make_study, study_
         "unfinished": 0,
         "simulated": 2,
         "include_simulated": False,
+        "pilot": 0,
+        "test": 0,
+        "include_statuses": ("real",),
     }
     assert set(default.betas["participant"]) == set(default.choices["participant"]) == set(real)
     assert default.likert["participants"].tolist() == [2] * 4
@@ -193,6 +196,51 @@ def test_simulated_participants_are_excluded_unless_asked_for(make_study, study_
     report = reports.to_markdown(pooled)
     assert "**4 participants analysed**: finished, 2 of them simulated." in report
     assert "simulated (finished): included" in report and "pooled" in report
+
+
+def test_pilot_and_test_participants_are_excluded_unless_asked_for(make_study, study_domain):
+    """30 load-test participants once entered the analysis as real: now the lab marks its
+    pilot runs and tests (``?status=`` at registration, or the admin), and they are counted
+    and left out unless asked for."""
+    from fastapi.testclient import TestClient
+
+    from richpref.study.simulate import http_participant
+    from richpref.study.web import create_app
+
+    study = make_study()
+    client = TestClient(create_app(study, allowed_hosts=["testserver"]))
+    real = _take(study, participant_for(study_domain, 0))
+    pilot = _take(study, participant_for(study_domain, 1))
+    study.set_status(pilot, "pilot")  # marked afterwards, by the admin
+    http_participant(client, participant_for(study_domain, 2), status="test")  # ?status=test
+    tables = export_tables(study.sessions)
+    status = tables["participants"].set_index("participant")["status"]
+    assert status[real] == "real" and status[pilot] == "pilot"
+    assert (status == "test").sum() == 1
+
+    default = analysis.analyze_tables(tables, study_domain, study.config)
+    assert default.counts["analysed"] == 1 and default.counts["pilot"] == 1
+    assert default.counts["test"] == 1
+    assert default.betas["participant"].tolist() == [real]
+    excluded = default.sample.set_index("participant")["excluded"]
+    assert excluded[pilot] == "pilot" and (excluded == "test").sum() == 1
+    report = reports.to_markdown(default)
+    assert "- 1 participant marked pilot (finished; the lab's pilot runs): excluded" in report
+    assert "- 1 participant marked test (finished; the lab's tests): excluded" in report
+
+    both = analysis.analyze_tables(
+        tables, study_domain, study.config, include_statuses=("real", "pilot")
+    )
+    assert set(both.betas["participant"]) == {real, pilot}
+    assert "marked pilot (finished; the lab's pilot runs): included" in reports.to_markdown(both)
+    with pytest.raises(ValueError, match="unknown statuses \\['pilots'\\]"):
+        analysis.analyze_tables(tables, study_domain, study.config, include_statuses=["pilots"])
+    with pytest.raises(InvalidAnswerError, match="status must be one of real, pilot, test"):
+        study.set_status(real, "fake")
+    with pytest.raises(UnknownParticipantError):
+        study.set_status("NOSUCHCODE", "pilot")
+    refused = client.post("/api/participants", json={"consent": True, "status": "admin"})
+    assert refused.status_code == 422
 
 
 def test_unfinished_participants_are_excluded(make_study, study_domain):

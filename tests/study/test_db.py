@@ -292,3 +292,43 @@ def test_control_characters_in_free_text_are_refused_on_each_database(
     assert post["comment"].tolist() == ["fine\n\tthanks"]
     assert study.participants().set_index("participant").loc[code, "completed_at"] is not None
     engine.dispose()
+
+
+def _check_the_status_migration(engine) -> None:
+    """0004 -> 0005: everyone there is real; a pilot cannot be downgraded into a real one."""
+    migrate(engine, "0004")
+    with engine.begin() as connection:
+        for k in (1, 2):
+            connection.execute(
+                sa.text(
+                    "INSERT INTO participants (id, code, block_order, seed, simulated, "
+                    "created_at, updated_at) VALUES (:k, :code, 'comparison,rich', 7, :no, "
+                    "'2026-12-13 10:00:00', '2026-12-13 10:00:00')"
+                ),
+                {"k": k, "code": f"CODE{k}", "no": False},
+            )
+    migrate(engine)
+    assert _schema_matches(engine) == []
+    people = export_tables(sessionmaker(engine))["participants"]
+    assert people["status"].tolist() == ["real", "real"]
+    with engine.begin() as connection:
+        connection.execute(sa.text("UPDATE participants SET status = 'pilot' WHERE id = 2"))
+    with pytest.raises(RuntimeError, match="1 participants are pilots or tests"):
+        downgrade(engine, "0004")
+    assert current_revision(engine) == head_revision()  # refused before any change
+    with engine.begin() as connection:
+        connection.execute(sa.text("UPDATE participants SET status = 'real'"))
+    downgrade(engine, "0004")
+    assert current_revision(engine) == "0004"
+
+
+def test_the_status_migration_on_sqlite(tmp_path):
+    engine = make_engine(str(tmp_path / "status.db"))
+    _check_the_status_migration(engine)
+    engine.dispose()
+
+
+def test_the_status_migration_on_postgresql(postgres_url):
+    engine = make_engine(postgres_url)
+    _check_the_status_migration(engine)
+    engine.dispose()

@@ -236,7 +236,7 @@ def test_an_admin_deletes_in_chromium_after_confirming(server):
             page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
             dialogs = []
             page.goto(f"{server.url}/admin")
-            expect(page.locator("h1")).to_contain_text("2 real, 0 simulated")
+            expect(page.locator("h1")).to_contain_text("2 real, 0 pilot, 0 test; 0 simulated")
             form = page.locator(f'form[data-code="{codes[0]}"]')
             form.locator("input[name=confirm]").fill(codes[0])
 
@@ -257,7 +257,7 @@ def test_an_admin_deletes_in_chromium_after_confirming(server):
             page.once("dialog", accept)
             with page.expect_navigation():
                 form.locator("button").click()
-            expect(page.locator("h1")).to_contain_text("1 real, 0 simulated")
+            expect(page.locator("h1")).to_contain_text("1 real, 0 pilot, 0 test; 0 simulated")
             assert len(dialogs) == 2
             assert export_tables(sessions)["participants"]["participant"].tolist() == codes[1:]
             assert not [e for e in errors if "Content Security Policy" in e], errors
@@ -465,7 +465,7 @@ def test_the_participant_page_needs_no_inline_script_or_style(client):
     page = client.get("/").text
     assert not re.search(r"<script(?![^>]*\bsrc=)", page)
     assert not re.search(r"\son[a-z]+\s*=", page) and "style=" not in page
-    assert '<script src="/static/app.js">' in page and 'href="data:,"' in page
+    assert '<script src="/static/app.js">' in page and 'href="/favicon.ico"' in page
     script = client.get("/static/app.js").text
     assert "eval(" not in script and "new Function" not in script
     assert "style=" not in script and not re.search(r"\son[a-z]+=", script)
@@ -573,7 +573,7 @@ def test_the_admin_page_shows_comments_dashes_and_simulated_participants(
     run_participant(study, participant_for(study.domain, 1))
     before = snapshot(study)
     page = client.get("/admin", auth=AUTH).text
-    assert "(3: 2 real, 1 simulated)" in page
+    assert "(3: 2 real, 0 pilot, 0 test; 1 simulated)" in page
     assert "&lt;script&gt;x&lt;/script&gt;" in page and "<script>x" not in page
     assert "(simulated participant)" in page and page.count('class="badge">simulated<') == 1
     assert not re.search(r">(NaT|None|nan|NaN)<", page)

@@ -161,7 +161,7 @@ def test_admin_needs_the_password(client, study):
     assert people["last_answered_at"].notna().tolist() == [True, False]
     row = re.findall(r"<tr>(.*?)</tr>", client.get("/admin", auth=("admin", "s3cret")).text)[-1]
     cells = re.findall(r"<td[^>]*>(.*?)</td>", row)
-    started, last, completed = cells[5:8]  # after code, external id, order and the counts
+    started, last, completed = cells[6:9]  # after code, status, external id, order, counts
     assert started != "\N{EN DASH}" and last == "\N{EN DASH}" and completed == "\N{EN DASH}"
 
 

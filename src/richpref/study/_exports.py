@@ -15,9 +15,10 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from richpref.driving.world import FEATURE_NAMES
 from richpref.learning import NO_FEATURE
-from richpref.study._errors import UnknownParticipantError
+from richpref.study._errors import InvalidAnswerError, UnknownParticipantError
 from richpref.study.answers import SIDES, UNKNOWN
-from richpref.study.config import DEFAULT_BLOCKS, POST_ITEMS, VALIDATION_ITEMS
+from richpref.study.codebook import Column, codebook
+from richpref.study.config import DEFAULT_BLOCKS, POST_ITEMS, STATUSES, VALIDATION_ITEMS
 from richpref.study.models import (
     Participant,
     PostAnswer,
@@ -40,6 +41,27 @@ def delete_participant(sessions: sessionmaker[Session], code: str) -> None:
         session.delete(participant)
 
 
+def check_status(status: object) -> None:
+    """Raises :class:`InvalidAnswerError` unless ``status`` is one of ``STATUSES``."""
+    if status not in STATUSES:
+        raise InvalidAnswerError(f"status must be one of {', '.join(STATUSES)}, got {status!r}.")
+
+
+def set_status(sessions: sessionmaker[Session], code: str, status: str) -> None:
+    """Marks the participant with ``code`` as ``real``, ``pilot`` or ``test``.
+
+    Raises:
+        UnknownParticipantError: when no participant has that code.
+        InvalidAnswerError: for a status that is not one of ``STATUSES``.
+    """
+    check_status(status)
+    with sessions.begin() as session:
+        participant = session.scalar(select(Participant).where(Participant.code == code))
+        if participant is None:
+            raise UnknownParticipantError(f"no participant has the code {code!r}.")
+        participant.status = status
+
+
 def participants_table(sessions: sessionmaker[Session]) -> pd.DataFrame:
     """One row per participant: code, order, answers so far, timestamps.
 
@@ -53,9 +75,8 @@ def participants_table(sessions: sessionmaker[Session]) -> pd.DataFrame:
     answered = pd.concat(
         [tables[t][["participant", "answered_at"]] for t in ("training", "validation", "post")]
     ).dropna(subset=["answered_at"])
-    people["last_answered_at"] = people["participant"].map(
-        answered.groupby("participant")["answered_at"].max()
-    )
+    latest = answered.groupby("participant")["answered_at"].max().rename("last_answered_at")
+    people = people.merge(latest, left_on="participant", right_index=True, how="left")
     counts = {
         name: tables[table].dropna(subset=["answered_at"]).groupby("participant").size()
         for name, table in (
@@ -101,6 +122,7 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
                     "external_session": p.external_session,
                     "block_order": p.block_order,
                     "simulated": p.simulated,
+                    "status": p.status,
                     "created_at": p.created_at,
                     "updated_at": p.updated_at,
                     "completed_at": p.completed_at,
@@ -115,6 +137,7 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
                 "external_session",
                 "block_order",
                 "simulated",
+                "status",
                 "created_at",
                 "updated_at",
                 "completed_at",
@@ -191,12 +214,43 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
         for column in table.columns:
             if column.endswith(("_hypothesis", *(f"q{k}" for k in range(1, 10)))):
                 table[column] = table[column].astype("Int64")
+    for table in (participants, training, validation, post):
+        for column in TIME_COLUMNS & set(table.columns):
+            # UTC on every database: SQLite gives back naive times (stored as UTC), and
+            # PostgreSQL aware ones
+            table[column] = pd.to_datetime(table[column], utc=True).astype(TIME_DTYPE)
     return {
         "participants": participants,
         "training": training,
         "validation": validation,
         "post": post,
     }
+
+
+TIME_COLUMNS = {"created_at", "updated_at", "completed_at", "shown_at", "answered_at"}
+"""The exports' timestamp columns: UTC, and ISO 8601 in CSV (:func:`csv_text`)."""
+TIME_DTYPE = "datetime64[us, UTC]"
+"""Their type: microseconds in UTC, whatever the database gave back."""
+
+
+def csv_text(frame: pd.DataFrame) -> str:
+    """A table as CSV, timestamps in ISO 8601 UTC and formulas defused.
+
+    Timestamps read ``2026-12-20T07:49:48.123456Z``; text cells a spreadsheet would run as
+    formulas get a leading ``'`` (:func:`~richpref.study.security.neutralise_formulas`).
+    """
+    from richpref.study.security import neutralise_formulas
+
+    out = neutralise_formulas(frame)
+    for column in TIME_COLUMNS & set(out.columns):
+        out[column] = out[column].dt.strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+    return out.to_csv(index=False)
+
+
+def export_codebook(sessions: sessionmaker[Session]) -> list[Column]:
+    """The codebook of this database's export (:func:`~richpref.study.codebook.codebook`)."""
+    with sessions() as session:
+        return codebook(_stored_blocks(session), _stored_feature_names(session))
 
 
 def _validation_row(code: str, item: ValidationItem) -> dict:

@@ -41,6 +41,7 @@ from richpref.driving.synthesis import SynthesizedQuery
 from richpref.learning import NO_FEATURE
 from richpref.study._credentials import hash_token
 from richpref.study._errors import InvalidAnswerError, UnknownParticipantError, WrongItemError
+from richpref.study._exports import check_status
 from richpref.study._synthesis import synthesised_text
 from richpref.study.answers import SIDES, UNKNOWN, Answer, Side
 from richpref.study.blocks import Block, block_kind, block_seed
@@ -156,6 +157,7 @@ class Participants:
         self,
         *,
         simulated: bool = False,
+        status: str = "real",
         external_id: str | None = None,
         external_study: str | None = None,
         external_session: str | None = None,
@@ -164,6 +166,9 @@ class Participants:
 
         Args:
             simulated: marks a simulated participant (excluded from analyses by default).
+            status: ``real``, ``pilot`` or ``test`` (:data:`~richpref.study.config.STATUSES`;
+                only real participants are analysed by default). A resumed participant keeps
+                theirs.
             external_id: a recruitment platform's participant id (e.g. ``PROLIFIC_PID``). When
                 a participant with this id exists, they are resumed (:meth:`resume`) instead.
             external_study: the platform's study id, stored as given.
@@ -184,6 +189,7 @@ class Participants:
         }
         for name, value in ids.items():
             check_external_id(name, value)
+        check_status(status)
         if external_id is not None:
             try:
                 return self.resume(external_id)
@@ -197,6 +203,7 @@ class Participants:
                     block_order="",
                     seed=0,
                     simulated=simulated,
+                    status=status,
                     **ids,
                 )
                 session.add(participant)

@@ -38,6 +38,7 @@ Section 6's tables is one function of the same :class:`Contrast`.)
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -52,7 +53,13 @@ from richpref.learning.beta import DEFAULT_GRID, BetaEstimate
 from richpref.study._synthesis import stored_delta_phi
 from richpref.study.answers import Answer
 from richpref.study.blocks import COMPARISON, RICH, Block, block_kind
-from richpref.study.config import LIKERT_POINTS, POST_ITEMS, VALIDATION_ITEMS, StudyConfig
+from richpref.study.config import (
+    LIKERT_POINTS,
+    POST_ITEMS,
+    STATUSES,
+    VALIDATION_ITEMS,
+    StudyConfig,
+)
 
 LIKERT_RANGE = (1, LIKERT_POINTS)
 """The Likert scale's range: error bars are clipped to it."""
@@ -135,10 +142,12 @@ class StudyAnalysis:
         betas: one row per participant: beta_c of each block (``beta_c_{block}``), beta_f
             (from the block that asks features), whether each is at a grid bound
             (``*_at_bound``), answers used, skips.
-        sample: one row per participant in the database: ``simulated``, ``finished``,
-            ``analysed`` and ``excluded`` (``unfinished``, ``simulated`` or empty).
+        sample: one row per participant in the database: ``simulated``, ``status``,
+            ``finished``, ``analysed`` and ``excluded`` (``unfinished``, ``simulated``,
+            ``pilot``, ``test`` or empty).
         counts: ``participants``, ``analysed``, ``unfinished``, ``simulated`` (finished
-            simulated participants) and ``include_simulated``.
+            simulated participants), ``pilot`` and ``test`` (finished ones of each),
+            ``include_simulated`` and ``include_statuses``.
         contrast: the two blocks compared.
     """
 
@@ -153,39 +162,66 @@ class StudyAnalysis:
 
 
 def select_participants(
-    participants: pd.DataFrame, *, include_simulated: bool = False
+    participants: pd.DataFrame,
+    *,
+    include_simulated: bool = False,
+    include_statuses: Iterable[str] = ("real",),
 ) -> tuple[pd.DataFrame, dict]:
-    """Who is analysed: finished participants, real ones only unless ``include_simulated``.
+    """Who is analysed: finished participants, real ones only unless asked for more.
 
     Args:
         participants: the ``participants`` export (``participant``, ``simulated``,
-            ``completed_at``).
+            ``status``, ``completed_at``; an export without ``status`` is all real).
         include_simulated: also analyse finished simulated participants.
+        include_statuses: the statuses analysed (:data:`~richpref.study.config.STATUSES`):
+            real participants only by default, not the lab's pilot runs and tests.
 
     Returns:
         ``(sample, counts)`` as in :class:`StudyAnalysis`. An unfinished participant counts
-        as unfinished whether simulated or not, so
-        ``participants = analysed + unfinished (+ simulated when excluded)``.
+        as unfinished whatever else they are, and a finished simulated one as simulated
+        whatever their status, so ``participants = analysed + unfinished + excluded
+        simulated + excluded pilots + excluded tests``.
+
+    Raises:
+        ValueError: for a status that is not one of ``STATUSES``.
     """
+    include_statuses = tuple(include_statuses)
+    unknown = sorted(set(include_statuses) - set(STATUSES))
+    if unknown:
+        raise ValueError(f"unknown statuses {unknown}: choose among {', '.join(STATUSES)}.")
     finished = participants["completed_at"].notna().to_numpy(dtype=bool)
     simulated = participants["simulated"].fillna(False).astype(bool).to_numpy()
-    analysed = finished & (include_simulated | ~simulated)
-    excluded = np.where(~finished, "unfinished", np.where(analysed, "", "simulated"))
+    status = (
+        participants["status"].fillna("real").to_numpy(dtype=str)
+        if "status" in participants
+        else np.full(len(participants), "real")
+    )
+    wanted = np.isin(status, include_statuses)
+    analysed = finished & (include_simulated | ~simulated) & (simulated | wanted)
+    excluded = np.where(
+        ~finished,
+        "unfinished",
+        np.where(analysed, "", np.where(simulated, "simulated", status)),
+    )
     sample = pd.DataFrame(
         {
             "participant": participants["participant"].to_numpy(),
             "simulated": simulated,
+            "status": status,
             "finished": finished,
             "analysed": analysed,
             "excluded": excluded,
         }
     )
+    people = finished & ~simulated
     counts = {
         "participants": len(sample),
         "analysed": int(analysed.sum()),
         "unfinished": int((~finished).sum()),
         "simulated": int((finished & simulated).sum()),
         "include_simulated": bool(include_simulated),
+        **{name: int((people & (status == name)).sum()) for name in STATUSES if name != "real"},
+        "include_statuses": include_statuses,
     }
     return sample, counts
 
@@ -488,18 +524,21 @@ def analyze_tables(
     config: StudyConfig,
     *,
     include_simulated: bool = False,
+    include_statuses: Iterable[str] = ("real",),
     contrast: Contrast | None = None,
 ) -> StudyAnalysis:
     """The whole analysis from the tables of :func:`~richpref.study.service.export_tables`.
 
     Only the participants :func:`select_participants` keeps are analysed: finished ones,
-    and simulated ones only with ``include_simulated``.
+    simulated ones only with ``include_simulated``, and pilots and tests only when
+    ``include_statuses`` names them.
 
     Args:
         tables: the export (``participants``, ``training``, ``validation``, ``post``).
         domain: the study's domain (any kind); without it the beta estimates are empty.
         config: the study's config.
         include_simulated: also analyse (finished) simulated participants.
+        include_statuses: the statuses analysed (real participants only by default).
         contrast: the two blocks to compare; by default a two-block study's blocks
             (:meth:`Contrast.of`).
 
@@ -511,7 +550,9 @@ def analyze_tables(
     """
     contrast = contrast or Contrast.of(config)
     sample, counts = select_participants(
-        tables["participants"], include_simulated=include_simulated
+        tables["participants"],
+        include_simulated=include_simulated,
+        include_statuses=include_statuses,
     )
     kept = set(sample.loc[sample["analysed"], "participant"])
     kept_tables = {

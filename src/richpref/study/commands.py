@@ -486,11 +486,14 @@ def export(
     out: Path = typer.Option(Path("study-export"), "--out", help="Output folder."),
     fmt: str = typer.Option("csv", "--format", help="csv or parquet."),
 ) -> None:
-    """Exports every table of answers (no tokens) as CSV or Parquet files.
+    """Exports every table of answers (no tokens) as CSV or Parquet files, with a codebook.
 
-    CSV cells that a spreadsheet would run as formulas get a leading ``'``; Parquet is exact.
+    The codebook (``codebook.csv`` and ``codebook.md``) says what each column means, its
+    type, unit and values. Timestamps are UTC (ISO 8601 in CSV). CSV cells that a
+    spreadsheet would run as formulas get a leading ``'``; Parquet is exact.
     """
-    from richpref.study.security import neutralise_formulas
+    from richpref.study import codebook
+    from richpref.study._exports import csv_text, export_codebook
     from richpref.study.service import export_tables
 
     if fmt not in ("csv", "parquet"):
@@ -498,15 +501,19 @@ def export(
     _check_out_folder(out)
     _, sessions = _open(db)
     tables = export_tables(sessions)
+    columns = export_codebook(sessions)
     try:
         out.mkdir(parents=True, exist_ok=True)
         for name, table in tables.items():
             path = out / f"{name}.{fmt}"
             if fmt == "csv":
-                neutralise_formulas(table).to_csv(path, index=False)
+                path.write_text(csv_text(table))
             else:
                 table.to_parquet(path, index=False)
             console.print(f"{path}: {len(table)} rows")
+        codebook.to_frame(columns).to_csv(out / "codebook.csv", index=False)
+        (out / "codebook.md").write_text(codebook.to_markdown(columns))
+        console.print(f"{out / 'codebook.csv'} and codebook.md: {len(columns)} columns described")
     except OSError as error:
         _fail(f"cannot write to {out}: {error}")
 
@@ -521,11 +528,18 @@ def analyze(
         "--include-simulated",
         help="Also analyse simulated participants (excluded by default, never pooled silently).",
     ),
+    include_status: list[str] = typer.Option(
+        [],
+        "--include-status",
+        help="Also analyse participants marked pilot or test (repeatable; real participants "
+        "only by default).",
+    ),
 ) -> None:
     """The paper's analysis: Likert ANOVAs, validation choices, post-study means, beta MLE.
 
-    Finished participants only; simulated ones only with --include-simulated. The report
-    opens with how many were analysed and excluded.
+    Finished real participants only; simulated ones only with --include-simulated, the lab's
+    pilot runs and tests only with --include-status. The report opens with how many were
+    analysed and excluded.
     """
     from richpref.errors import ArtifactError
     from richpref.study import analysis, report
@@ -544,7 +558,11 @@ def analyze(
         config = StudyConfig.from_json(session.get(Setting, "study_config").value)
     try:
         result = analysis.analyze_tables(
-            export_tables(sessions), domain, config, include_simulated=include_simulated
+            export_tables(sessions),
+            domain,
+            config,
+            include_simulated=include_simulated,
+            include_statuses=("real", *include_status),
         )
     except ValueError as error:
         _fail(error)

@@ -57,6 +57,10 @@ POST_ITEMS = (
 DEFAULT_BLOCKS: tuple[Block, ...] = (COMPARISON.name, RICH.name)
 """The paper's blocks: comparison-only queries, and rich queries."""
 
+STATUSES = ("real", "pilot", "test")
+"""What a participant is: a real participant (the default), a pilot run of the lab's, or a
+test (a load test, a demonstration). Only real ones are analysed unless asked."""
+
 LIKERT_POINTS = 7
 MAX_COMMENT = 4000
 """Longest free-text comment accepted, in characters."""

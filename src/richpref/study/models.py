@@ -49,7 +49,9 @@ class Participant(Base):
 
     ``external_id`` is a recruitment platform's pseudonymous participant id (unique: the same
     id returning resumes); ``external_study`` and ``external_session`` are the platform's
-    study and session ids, stored as given.
+    study and session ids, stored as given. ``status`` is ``real``, ``pilot`` or ``test``
+    (:data:`~richpref.study.config.STATUSES`); ``simulated`` marks a participant the program
+    answered for (``--simulate``).
     """
 
     __tablename__ = "participants"
@@ -63,6 +65,7 @@ class Participant(Base):
     block_order: Mapped[str] = mapped_column(String(32))
     seed: Mapped[int] = mapped_column(BigInteger)
     simulated: Mapped[bool] = mapped_column(Boolean, default=False)
+    status: Mapped[str] = mapped_column(String(8), default="real", server_default="real")
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     completed_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))

@@ -136,8 +136,21 @@ def sample_lines(counts: dict) -> list[str]:
             if included
             else "excluded (`--include-simulated` includes them)."
         ),
-        "",
     ]
+    statuses = counts.get("include_statuses", ("real",))
+    for status in ("pilot", "test"):
+        if status not in counts:
+            continue
+        runs = "pilot runs" if status == "pilot" else "tests"
+        lines.append(
+            f"- {_people(counts[status])} marked {status} (finished; the lab's {runs}): "
+            + (
+                f"included (`--include-status {status}`)."
+                if status in statuses
+                else f"excluded (`--include-status {status}` includes them)."
+            )
+        )
+    lines.append("")
     if included and simulated:
         lines += [
             "**Simulated and real participants are pooled below**; simulated ratings are a "

@@ -69,7 +69,17 @@ from richpref.study._errors import (
     UnknownParticipantError,
     WrongItemError,
 )
-from richpref.study._exports import delete_participant, export_tables, participants_table
+from richpref.study._exports import (
+    TIME_COLUMNS,
+    TIME_DTYPE,
+    check_status,
+    csv_text,
+    delete_participant,
+    export_codebook,
+    export_tables,
+    participants_table,
+    set_status,
+)
 from richpref.study._learners import DEFAULT_CACHED_LEARNERS, CacheCounts, LearnerCache, Step
 from richpref.study._participants import (
     EXTERNAL_ID,
@@ -89,6 +99,7 @@ from richpref.study._synthesis import (
 )
 from richpref.study.answers import SIDES, UNKNOWN, Answer, Phase, Side
 from richpref.study.blocks import BLOCK_KINDS, BLOCKS, Block, BlockKind, block_kind
+from richpref.study.codebook import Column
 from richpref.study.config import (
     LIKERT_POINTS,
     POST_ITEMS,
@@ -108,6 +119,8 @@ __all__ = [
     "MAX_WIDTH",
     "SIDES",
     "SYNTHESIS_STREAM",
+    "TIME_COLUMNS",
+    "TIME_DTYPE",
     "UNKNOWN",
     "Answer",
     "Block",
@@ -135,8 +148,11 @@ __all__ = [
     "block_kind",
     "check_admin_password",
     "check_external_id",
+    "check_status",
     "content_of",
+    "csv_text",
     "delete_participant",
+    "export_codebook",
     "export_tables",
     "feature_label",
     "has_admin_password",
@@ -146,6 +162,7 @@ __all__ = [
     "participants_table",
     "png_data_url",
     "set_admin_password",
+    "set_status",
     "shared_secret",
     "stored_delta_phi",
     "stored_domain",
@@ -234,6 +251,7 @@ class Study:
         self,
         *,
         simulated: bool = False,
+        status: str = "real",
         external_id: str | None = None,
         external_study: str | None = None,
         external_session: str | None = None,
@@ -241,6 +259,7 @@ class Study:
         """Registers a participant, shows them their first query (:meth:`Participants.register`)."""
         return self._participants.register(
             simulated=simulated,
+            status=status,
             external_id=external_id,
             external_study=external_study,
             external_session=external_session,
@@ -327,9 +346,17 @@ class Study:
         """Deletes a participant and every answer of theirs."""
         delete_participant(self.sessions, code)
 
+    def set_status(self, code: str, status: str) -> None:
+        """Marks a participant ``real``, ``pilot`` or ``test`` (:func:`set_status`)."""
+        set_status(self.sessions, code, status)
+
     def tables(self) -> dict[str, pd.DataFrame]:
         """Every answer as tidy tables (:func:`export_tables`)."""
         return export_tables(self.sessions)
+
+    def codebook(self) -> list[Column]:
+        """What each exported column means (:func:`~richpref.study.codebook.codebook`)."""
+        return export_codebook(self.sessions)
 
 
 def _check_settings(

@@ -151,8 +151,10 @@ def run_participant(
     return code
 
 
-def http_participant(client, participant: SimulatedParticipant) -> str:
+def http_participant(client, participant: SimulatedParticipant, status: str | None = None) -> str:
     """Takes the whole study through HTTP with ``client`` (an ``httpx.Client``-like object).
+
+    ``status`` registers them as ``pilot`` or ``test`` (what the page's ``?status=`` sends).
 
     Returns:
         The participant's token.
@@ -166,7 +168,8 @@ def http_participant(client, participant: SimulatedParticipant) -> str:
             raise RuntimeError(f"{response.request.url}: {response.status_code} {response.text}")
         return response.json()
 
-    token = check(client.post("/api/participants", json={"consent": True}))["token"]
+    consent = {"consent": True} | ({"status": status} if status is not None else {})
+    token = check(client.post("/api/participants", json=consent))["token"]
     headers = {"X-Participant-Token": token}
     state = check(client.get("/api/state", headers=headers))
     while (request := participant.respond(state)) is not None:

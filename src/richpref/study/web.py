@@ -37,8 +37,9 @@ from fastapi.security import HTTPBasic, HTTPBasicCredentials
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field
 
+from richpref.study import codebook
 from richpref.study.answers import Side
-from richpref.study.config import FREE_TEXT, MAX_COMMENT
+from richpref.study.config import FREE_TEXT, MAX_COMMENT, STATUSES
 from richpref.study.security import (
     DEFAULT_ALLOWED_HOSTS,
     CsrfGuard,
@@ -46,7 +47,6 @@ from richpref.study.security import (
     SecurityMiddleware,
     client_address,
     error_responses,
-    neutralise_formulas,
     same_origin,
     validation_error_handler,
 )
@@ -56,6 +56,7 @@ from richpref.study.service import (
     StudyError,
     UnknownParticipantError,
     WrongItemError,
+    csv_text,
 )
 
 STATIC = Path(__file__).parent / "static"
@@ -83,14 +84,22 @@ class _Body(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
+Status = Literal[STATUSES]  # type: ignore[valid-type]
+"""A participant's status: ``real``, ``pilot`` or ``test`` (:data:`STATUSES`)."""
+
 ExternalId = Annotated[str, Field(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9_.-]+$")]
 """A recruitment platform's id (e.g. Prolific's ``PROLIFIC_PID``, ``STUDY_ID``, ``SESSION_ID``)."""
 
 
 class ConsentBody(_Body):
-    """Consent to take part (must be ``true``), with a recruitment platform's ids if any."""
+    """Consent to take part (must be ``true``), with a recruitment platform's ids if any.
+
+    ``status`` marks the lab's own runs: ``pilot`` or ``test`` (the page's ``?status=``
+    parameter), left out of the analysis by default.
+    """
 
     consent: Literal[True]
+    status: Status = "real"
     external_id: ExternalId | None = None
     external_study: ExternalId | None = None
     external_session: ExternalId | None = None
@@ -235,6 +244,7 @@ def create_app(study: Study, *, allowed_hosts: Iterable[str] | None = None) -> F
         registering a second one.
         """
         registration = study.register(
+            status=body.status,
             external_id=body.external_id,
             external_study=body.external_study,
             external_session=body.external_session,
@@ -292,12 +302,14 @@ def create_app(study: Study, *, allowed_hosts: Iterable[str] | None = None) -> F
         },
     )
     def export(table: str, fmt: str, _: Admin) -> Response:
-        if table not in TABLES or fmt not in ("csv", "parquet"):
-            raise HTTPException(404, f"export one of {TABLES} as .csv or .parquet.")
-        frame = study.tables()[table]
+        if table not in (*TABLES, "codebook") or fmt not in ("csv", "parquet"):
+            raise HTTPException(404, f"export one of {TABLES} or the codebook as .csv or .parquet.")
+        frame = (
+            codebook.to_frame(study.codebook()) if table == "codebook" else study.tables()[table]
+        )
         if fmt == "csv":
             return Response(
-                neutralise_formulas(frame).to_csv(index=False),
+                csv_text(frame),
                 media_type="text/csv",
                 headers={"Content-Disposition": f'attachment; filename="{table}.csv"'},
             )
@@ -321,6 +333,17 @@ def create_app(study: Study, *, allowed_hosts: Iterable[str] | None = None) -> F
         if confirm != code:
             raise HTTPException(422, "type the participant's code to confirm the deletion.")
         study.delete_participant(code)
+        return RedirectResponse("/admin", status_code=303)
+
+    @app.post(
+        "/admin/participants/{code}/status",
+        response_class=RedirectResponse,
+        status_code=303,
+        responses=error_responses(401, 403, 404, 413, 422, 429, 503),
+    )
+    def set_status(code: str, _: AdminPost, status: Annotated[Status, Form()]) -> Response:
+        """Marks a participant real, pilot or test (the analysis analyses real ones only)."""
+        study.set_status(code, status)
         return RedirectResponse("/admin", status_code=303)
 
     return app
@@ -353,8 +376,16 @@ def _admin_html(study: Study, csrf_token: str) -> str:
     for _, p in people.iterrows():
         code = html.escape(str(p["participant"]))
         badge = '<span class="badge">simulated</span>' if p["simulated"] else ""
+        options = "".join(
+            f'<option value="{s}"{" selected" if s == p["status"] else ""}>{s}</option>'
+            for s in STATUSES
+        )
         cells = [
             f"<td>{code} {badge}</td>",
+            f'<td><form class="status" method="post" action="/admin/participants/{code}/status">'
+            f'<input type="hidden" name="{CsrfGuard.FIELD}" value="{html.escape(csrf_token)}">'
+            f'<select name="status" aria-label="status of {code}">{options}</select>'
+            '<button type="submit">set</button></form></td>',
             *([f"<td>{_cell(p['external_id'])}</td>"] if external else []),
             *(
                 f"<td>{_cell(p[c])}</td>"
@@ -384,12 +415,13 @@ def _admin_html(study: Study, csrf_token: str) -> str:
     exports = " · ".join(
         f'{t}: <a href="/admin/export/{t}.csv">CSV</a> <a href="/admin/export/{t}.parquet">'
         "Parquet</a>"
-        for t in TABLES
+        for t in (*TABLES, "codebook")
     )
     head = "".join(
         f"<th>{name}</th>"
         for name in (
             "code",
+            "status (real, pilot, test)",
             *(["external id"] if external else []),
             "order",
             f"training answers (of {len(study.config.blocks) * per_block})",
@@ -406,8 +438,18 @@ def _admin_html(study: Study, csrf_token: str) -> str:
         '<link rel="stylesheet" href="/static/style.css">'
         '<link rel="icon" href="/favicon.ico" type="image/svg+xml">'
         '<script src="/static/admin.js" defer></script></head><body class="admin">'
-        f"<h1>Study participants ({len(people)}: {len(people) - simulated} real, "
-        f"{simulated} simulated)</h1><p>Export: {exports}</p>"
+        f"<h1>Study participants ({len(people)}: {_status_counts(people, simulated)})</h1>"
+        "<p>Only real participants are analysed by default: mark the lab's pilot runs and "
+        "tests as such (or start them at <code>/?status=pilot</code>).</p>"
+        f"<p>Export: {exports}</p>"
         f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
         "</body></html>"
     )
+
+
+def _status_counts(people: pd.DataFrame, simulated: int) -> str:
+    """``"5 real, 2 pilot, 0 test; 3 simulated"`` (the statuses of the people, not the program)."""
+    people = people[~people["simulated"].astype(bool)] if len(people) else people
+    counts = people["status"].value_counts() if len(people) else pd.Series(dtype=int)
+    marked = ", ".join(f"{int(counts.get(s, 0))} {s}" for s in STATUSES)
+    return f"{marked}; {simulated} simulated"

@@ -531,6 +531,9 @@ async function start() {
   setMessage("start-error", "");
   const body = { consent: true };
   if (external) Object.assign(body, external);   // the server links the platform's ids
+  // `?status=pilot` (or `test`): the lab's own runs, which the analysis leaves out
+  const status = new URLSearchParams(location.search).get("status");
+  if (status === "pilot" || status === "test") body.status = status;
   try {
     const { token } = await apiRetrying("/api/participants", body, () =>
       setMessage("start-error", "Could not start yet — retrying…"));

@@ -29,7 +29,7 @@ def test_every_error_richpref_defines_is_under_the_root_and_in_errors():
                 seen.add(value)
                 assert issubclass(value, errors.RichprefError), value
                 assert value.__module__ == "richpref.errors", value
-    assert len(seen) == 14  # the root and the thirteen errors beneath it
+    assert len(seen) == 15  # the root and the fourteen errors beneath it
 
 
 @pytest.mark.parametrize(

@@ -19,6 +19,7 @@ ImpossibleObservationError`` is this module's class).
     ├── TaskFailedError (RuntimeError)          some simulation tasks failed
     ├── DatabaseError (ValueError)              a study database that cannot be used
     ├── StudyMismatchError (ValueError)         a database of another study
+    ├── ProtocolError (ValueError)              a study protocol file that cannot be used
     └── StudyError                              a request the study refuses
         ├── UnknownParticipantError
         ├── WrongItemError
@@ -69,6 +70,10 @@ class DatabaseError(RichprefError, ValueError):
 
 class StudyMismatchError(RichprefError, ValueError):
     """The database belongs to a study with another config or another driving domain."""
+
+
+class ProtocolError(RichprefError, ValueError):
+    """A study protocol file that cannot be used, and why (one line naming the field)."""
 
 
 class StudyError(RichprefError):

@@ -82,10 +82,10 @@ def make_study(study_domain, tmp_path):
     """Builds studies on fresh SQLite files: make_study(config=..., db=...)."""
     engines = []
 
-    def make(config=SMALL_STUDY, db=None):
+    def make(config=SMALL_STUDY, db=None, **options):
         engine, sessions = open_database(str(db or tmp_path / "study.db"))
         engines.append(engine)
-        return Study(study_domain, sessions, config)
+        return Study(study_domain, sessions, config, **options)
 
     yield make
     for engine in engines:

@@ -168,6 +168,7 @@ def test_simulated_participants_are_excluded_unless_asked_for(make_study, study_
     assert default.counts == {
         "participants": 4,
         "analysed": 2,
+        "withdrawn": 0,
         "unfinished": 0,
         "simulated": 2,
         "include_simulated": False,

@@ -315,7 +315,7 @@ def _check_the_status_migration(engine) -> None:
         connection.execute(sa.text("UPDATE participants SET status = 'pilot' WHERE id = 2"))
     with pytest.raises(RuntimeError, match="1 participants are pilots or tests"):
         downgrade(engine, "0004")
-    assert current_revision(engine) == head_revision()  # refused before any change
+    assert current_revision(engine) == "0005"  # whole, at the revision that refused
     with engine.begin() as connection:
         connection.execute(sa.text("UPDATE participants SET status = 'real'"))
     downgrade(engine, "0004")

@@ -292,5 +292,5 @@ def test_the_study_example_runs_a_study_end_to_end(monkeypatch, capsys):
     runpy.run_path(str(examples / "study.py"), run_name="__main__")
     out = capsys.readouterr().out
     assert "4 participants finished" in out
-    assert "{'participants': 4, 'training': 24, 'validation': 8, 'post': 4}" in out
+    assert "{'participants': 4, 'training': 24, 'validation': 8, 'post': 4, 'protocols': 1}" in out
     assert "## Validation ratings (Table 1)" in out and "## β by maximum likelihood" in out

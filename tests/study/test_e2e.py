@@ -150,7 +150,11 @@ def tables_of(server, *codes) -> dict:
     engine, sessions = open_database(str(server.db))
     tables = export_tables(sessions)
     engine.dispose()
-    return {name: t[t["participant"].isin(codes)] for name, t in tables.items()}
+    return {
+        name: t[t["participant"].isin(codes)]
+        for name, t in tables.items()
+        if "participant" in t  # not the study-wide protocols table
+    }
 
 
 def state_of(page) -> dict:
@@ -678,3 +682,39 @@ def test_a_participant_answers_a_pendulum_query_shown_as_animated_frames(pendulu
     expect(page.locator("#query-title")).not_to_have_text(before)
     assert state_of(page)["position"] == 1
     assert problems == []
+
+
+def test_the_consent_page_is_the_protocol_and_withdrawing_works_from_any_page(server, page):
+    """The protocol's texts on the consent page (the demonstration one, flagged as such), and
+    a participant who withdraws midway: confirmed, then their answers are gone."""
+    page.goto(server.url)
+    expect(page.locator("#consent")).to_be_visible()
+    expect(page.locator("#demonstration")).to_be_visible()
+    expect(page.locator("#protocol-terms")).to_contain_text("Your right to withdraw")
+    expect(page.locator("#protocol-terms")).to_contain_text("About 25 minutes.")
+    expect(page.locator("#investigators")).to_contain_text("Principal investigator")
+    expect(page.locator("#contact-email")).to_have_attribute(
+        "href", "mailto:investigator@example.org"
+    )
+    expect(page.locator("#consent-statement")).to_contain_text("I am 18 or older")
+    expect(page.locator("#withdraw")).to_be_hidden()  # nothing to withdraw before consent
+    page.check("#consent-box")
+    page.click("#start")
+    expect(page.locator("#query")).to_be_visible()
+    code = state_of(page)["code"]
+    answer_item(page)
+    expect(page.locator("#withdraw")).to_be_visible()
+    page.click("#withdraw")
+    expect(page.locator("#confirm-withdraw")).to_be_visible()
+    expect(page.locator("#withdraw-effect")).to_contain_text("will be deleted")
+    page.click("#withdraw-no")  # going back shows the same question again
+    expect(page.locator("#query")).to_be_visible()
+    assert tables_of(server, code)["training"]["answered_at"].notna().sum() == 1
+    page.click("#withdraw")
+    page.click("#withdraw-yes")
+    expect(page.locator("#withdrawn")).to_be_visible()
+    expect(page.locator("#withdrawn-note")).to_contain_text("deleted")
+    expect(page.locator("#withdraw")).to_be_hidden()
+    assert all(len(t) == 0 for t in tables_of(server, code).values())
+    page.reload()  # the browser forgot the participant: a new person would consent afresh
+    expect(page.locator("#consent")).to_be_visible()

@@ -23,6 +23,7 @@ from richpref.study.models import (
     Participant,
     PostAnswer,
     Setting,
+    StoredProtocol,
     TrainingQuery,
     ValidationItem,
 )
@@ -98,8 +99,9 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
         side clicked, the feature's name or ``unknown``), ``validation`` (one row per
         situation: the block shown on each side, each block's MAP hypothesis, the chosen
         block, each block's Table 1 ratings ``{block}_q{k}``; a block the item does not show
-        has empty cells) and ``post`` (Table 2 and
-        the comment).
+        has empty cells), ``post`` (Table 2 and the comment) and ``protocols`` (every
+        protocol the study served: digest, version, its text as JSON; a participant's
+        ``consent_digest`` names the one they agreed to).
 
         ``synthesised`` is empty (None) for a pool query; for a query synthesised through
         the simulator (a study with ``StudyConfig.synthesis``) it is the query's JSON as
@@ -111,6 +113,15 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
     with sessions() as session:
         names = _stored_feature_names(session)
         people = session.scalars(select(Participant).order_by(Participant.id)).all()
+        stored = session.scalars(select(StoredProtocol).order_by(StoredProtocol.stored_at)).all()
+        versions = {p.digest: p.version for p in stored}
+        protocols = pd.DataFrame(
+            [
+                {"digest": p.digest, "version": p.version, "text": p.text, "stored_at": p.stored_at}
+                for p in stored
+            ],
+            columns=["digest", "version", "text", "stored_at"],
+        )
         codes = {p.id: p.code for p in people}
         participants = pd.DataFrame(
             [
@@ -123,6 +134,9 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
                     "block_order": p.block_order,
                     "simulated": p.simulated,
                     "status": p.status,
+                    "consent_version": versions.get(p.consent_digest),
+                    "consent_digest": p.consent_digest,
+                    "withdrawn_at": p.withdrawn_at,
                     "created_at": p.created_at,
                     "updated_at": p.updated_at,
                     "completed_at": p.completed_at,
@@ -138,6 +152,9 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
                 "block_order",
                 "simulated",
                 "status",
+                "consent_version",
+                "consent_digest",
+                "withdrawn_at",
                 "created_at",
                 "updated_at",
                 "completed_at",
@@ -214,7 +231,7 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
         for column in table.columns:
             if column.endswith(("_hypothesis", *(f"q{k}" for k in range(1, 10)))):
                 table[column] = table[column].astype("Int64")
-    for table in (participants, training, validation, post):
+    for table in (participants, training, validation, post, protocols):
         for column in TIME_COLUMNS & set(table.columns):
             # UTC on every database: SQLite gives back naive times (stored as UTC), and
             # PostgreSQL aware ones
@@ -224,10 +241,19 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
         "training": training,
         "validation": validation,
         "post": post,
+        "protocols": protocols,
     }
 
 
-TIME_COLUMNS = {"created_at", "updated_at", "completed_at", "shown_at", "answered_at"}
+TIME_COLUMNS = {
+    "created_at",
+    "updated_at",
+    "completed_at",
+    "withdrawn_at",
+    "shown_at",
+    "answered_at",
+    "stored_at",
+}
 """The exports' timestamp columns: UTC, and ISO 8601 in CSV (:func:`csv_text`)."""
 TIME_DTYPE = "datetime64[us, UTC]"
 """Their type: microseconds in UTC, whatever the database gave back."""

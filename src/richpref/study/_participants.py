@@ -64,6 +64,8 @@ from richpref.study.models import (
     ValidationShown,
     utcnow,
 )
+from richpref.study.protocol import DEMONSTRATION
+from richpref.study.protocol import Protocol as StudyProtocol
 
 
 class QueryChooser(Protocol):
@@ -136,6 +138,8 @@ class Participants:
         completion: how a finished participant is sent back to a recruitment platform.
         content: what participants are shown of the domain.
         learners: each block's learner (the next query, the MAP hypothesis).
+        protocol: what participants consent to (stored by the study: its digest is each
+            new participant's consent) and what withdrawing does.
     """
 
     def __init__(
@@ -145,12 +149,15 @@ class Participants:
         completion: Completion,
         content: StudyContent,
         learners: QueryChooser,
+        protocol: StudyProtocol = DEMONSTRATION,
     ) -> None:
         self._sessions = sessions
         self._config = config
         self._completion = completion
         self._content = content
         self._learners = learners
+        self._protocol = protocol
+        self._consent = protocol.digest()
 
     # ------------------------------------------------------------------- registration
     def register(
@@ -204,6 +211,7 @@ class Participants:
                     seed=0,
                     simulated=simulated,
                     status=status,
+                    consent_digest=self._consent,
                     **ids,
                 )
                 session.add(participant)
@@ -246,6 +254,13 @@ class Participants:
             )
             code = participant.code
         return Registration(token, code, resumed=True)
+
+    def _active(self, session: Session, token: str) -> Participant:
+        """The participant of ``token``, who must not have withdrawn (to answer anything)."""
+        participant = self._participant(session, token)
+        if participant.withdrawn_at is not None:
+            raise WrongItemError("you have withdrawn from the study: nothing more is asked.")
+        return participant
 
     def _participant(self, session: Session, token: str) -> Participant:
         if not isinstance(token, str) or not token:
@@ -315,6 +330,31 @@ class Participants:
             )
         return items
 
+    # -------------------------------------------------------------------- withdrawal
+    def withdraw(self, token: str) -> dict:
+        """Withdraws the participant, from any phase, as the protocol says.
+
+        Under ``on_withdrawal = "delete"`` the participant and every answer of theirs are
+        deleted (their token then names nobody); under ``"flag"`` the answers stay, marked
+        with the time of withdrawal, and the analysis leaves them out. Withdrawing twice is
+        the same as once.
+
+        Returns:
+            The ``withdrawn`` state (with ``deleted`` true when the answers were deleted).
+
+        Raises:
+            UnknownParticipantError: for an unknown token.
+        """
+        with self._sessions.begin() as session:
+            participant = self._participant(session, token)
+            code = participant.code
+            if self._protocol.on_withdrawal == "delete":
+                session.delete(participant)
+                return _withdrawn_state(code)
+            if participant.withdrawn_at is None:
+                participant.withdrawn_at = utcnow()
+            return self._state(session, participant) | {"deleted": False}
+
     # ------------------------------------------------------------------------- state
     def state(self, token: str) -> dict:
         """What the participant sees now.
@@ -339,6 +379,8 @@ class Participants:
             "blocks": list(participant.blocks),
             "online": participant.external_id is not None,
         }
+        if participant.withdrawn_at is not None:
+            return base | {"phase": "withdrawn"}
         pending = session.scalar(
             select(TrainingQuery)
             .where(TrainingQuery.participant_id == participant.id)
@@ -400,7 +442,7 @@ class Participants:
                 )
 
         with self._sessions() as session:
-            participant = self._participant(session, token)
+            participant = self._active(session, token)
             row = find(session, participant)
             if row.answered_at is not None:
                 check_unchanged(row)
@@ -600,7 +642,7 @@ class Participants:
             )
         fields = {f"q{k + 1}": v for k, v in enumerate(values)} | {"comment": comment}
         with self._sessions() as session:
-            participant = self._participant(session, token)
+            participant = self._active(session, token)
             state = self._state(session, participant)
             if state["phase"] == "done":
                 stored = session.get(PostAnswer, participant.id)
@@ -657,14 +699,21 @@ def _ratings(name: str, values, count: int) -> list[int]:
     return values
 
 
+def _withdrawn_state(code: str) -> dict:
+    """What a participant whose answers were deleted sees: only that they withdrew."""
+    return {"code": code, "blocks": [], "online": False, "phase": "withdrawn", "deleted": True}
+
+
 def _describe(state: dict) -> str:
     if state["phase"] == "training":
         return f"query {state['position']} of the {state['block']} block"
     if state["phase"] == "validation":
         return f"validation item {state['position']}"
-    return {"post": "the post-study questionnaire", "done": "nothing: the study is complete"}[
-        state["phase"]
-    ]
+    return {
+        "post": "the post-study questionnaire",
+        "done": "nothing: the study is complete",
+        "withdrawn": "nothing: you have withdrawn from the study",
+    }[state["phase"]]
 
 
 def _control_character(text: str) -> str | None:

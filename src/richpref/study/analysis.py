@@ -143,10 +143,11 @@ class StudyAnalysis:
             (from the block that asks features), whether each is at a grid bound
             (``*_at_bound``), answers used, skips.
         sample: one row per participant in the database: ``simulated``, ``status``,
-            ``finished``, ``analysed`` and ``excluded`` (``unfinished``, ``simulated``,
-            ``pilot``, ``test`` or empty).
-        counts: ``participants``, ``analysed``, ``unfinished``, ``simulated`` (finished
-            simulated participants), ``pilot`` and ``test`` (finished ones of each),
+            ``finished``, ``analysed`` and ``excluded`` (``withdrawn``, ``unfinished``,
+            ``simulated``, ``pilot``, ``test`` or empty).
+        counts: ``participants``, ``analysed``, ``withdrawn``, ``unfinished``,
+            ``simulated`` (finished simulated participants), ``pilot`` and ``test``
+            (finished ones of each),
             ``include_simulated`` and ``include_statuses``.
         contrast: the two blocks compared.
     """
@@ -177,10 +178,11 @@ def select_participants(
             real participants only by default, not the lab's pilot runs and tests.
 
     Returns:
-        ``(sample, counts)`` as in :class:`StudyAnalysis`. An unfinished participant counts
-        as unfinished whatever else they are, and a finished simulated one as simulated
-        whatever their status, so ``participants = analysed + unfinished + excluded
-        simulated + excluded pilots + excluded tests``.
+        ``(sample, counts)`` as in :class:`StudyAnalysis`. A withdrawn participant (kept
+        flagged by the protocol) is never analysed and counts as withdrawn; an unfinished one
+        counts as unfinished whatever else they are, and a finished simulated one as
+        simulated whatever their status, so ``participants = analysed + withdrawn +
+        unfinished + excluded simulated + excluded pilots + excluded tests``.
 
     Raises:
         ValueError: for a status that is not one of ``STATUSES``.
@@ -197,11 +199,20 @@ def select_participants(
         else np.full(len(participants), "real")
     )
     wanted = np.isin(status, include_statuses)
-    analysed = finished & (include_simulated | ~simulated) & (simulated | wanted)
+    withdrawn = (
+        participants["withdrawn_at"].notna().to_numpy(dtype=bool)
+        if "withdrawn_at" in participants
+        else np.zeros(len(participants), dtype=bool)
+    )
+    analysed = finished & ~withdrawn & (include_simulated | ~simulated) & (simulated | wanted)
     excluded = np.where(
-        ~finished,
-        "unfinished",
-        np.where(analysed, "", np.where(simulated, "simulated", status)),
+        withdrawn,
+        "withdrawn",
+        np.where(
+            ~finished,
+            "unfinished",
+            np.where(analysed, "", np.where(simulated, "simulated", status)),
+        ),
     )
     sample = pd.DataFrame(
         {
@@ -213,12 +224,13 @@ def select_participants(
             "excluded": excluded,
         }
     )
-    people = finished & ~simulated
+    people = finished & ~simulated & ~withdrawn
     counts = {
         "participants": len(sample),
         "analysed": int(analysed.sum()),
-        "unfinished": int((~finished).sum()),
-        "simulated": int((finished & simulated).sum()),
+        "withdrawn": int(withdrawn.sum()),
+        "unfinished": int((~finished & ~withdrawn).sum()),
+        "simulated": int((finished & simulated & ~withdrawn).sum()),
         "include_simulated": bool(include_simulated),
         **{name: int((people & (status == name)).sum()) for name in STATUSES if name != "real"},
         "include_statuses": include_statuses,

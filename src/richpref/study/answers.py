@@ -16,11 +16,12 @@ from richpref.study.blocks import BLOCKS, Block
 
 __all__ = ["BLOCKS", "PHASES", "SIDES", "UNKNOWN", "Answer", "Block", "Phase", "Side"]
 
-Phase = Literal["training", "validation", "post", "done"]
-"""Where a participant is: a training query, a validation item, the questionnaire, finished."""
+Phase = Literal["training", "validation", "post", "done", "withdrawn"]
+"""Where a participant is: a training query, a validation item, the questionnaire, finished,
+or withdrawn (under a protocol that keeps withdrawn answers flagged)."""
 
-PHASES: tuple[Phase, ...] = get_args(Phase)
-"""The phases in the order a participant goes through them."""
+PHASES: tuple[Phase, ...] = get_args(Phase)[:4]
+"""The phases in the order a participant goes through them (``withdrawn`` ends any)."""
 
 Side = Literal["left", "right"]
 """The side of the screen a trajectory is shown on (what a participant clicks)."""

@@ -36,7 +36,8 @@ class Column:
     """One column of an exported table.
 
     Attributes:
-        table: the table (``participants``, ``training``, ``validation``, ``post``).
+        table: the table (``participants``, ``training``, ``validation``, ``post``,
+            ``protocols``).
         column: the column's name.
         type: ``string``, ``integer``, ``boolean``, ``JSON text`` or :data:`TIMESTAMP`.
         meaning: what it holds, in a sentence.
@@ -103,6 +104,26 @@ def codebook(blocks: Sequence[str], feature_names: Sequence[str]) -> list[Column
             "by default)",
             "",
             ", ".join(STATUSES),
+        ),
+        (
+            "participants",
+            "consent_version",
+            "string",
+            "the version of the protocol they consented to (see the protocols table)",
+        ),
+        (
+            "participants",
+            "consent_digest",
+            "string",
+            "the SHA-256 of that protocol's text, in hex: its row in the protocols table "
+            "(empty for a participant from before protocols were stored)",
+        ),
+        (
+            "participants",
+            "withdrawn_at",
+            TIMESTAMP,
+            "when they withdrew, under a protocol that keeps withdrawn answers flagged; "
+            "withdrawn participants are never analysed",
         ),
         ("participants", "created_at", TIMESTAMP, "when they consented and registered"),
         ("participants", "updated_at", TIMESTAMP, "their record's last change"),
@@ -204,6 +225,16 @@ def codebook(blocks: Sequence[str], feature_names: Sequence[str]) -> list[Column
             f"the free-text comment (at most {MAX_COMMENT} characters, no control characters)",
         ),
         ("post", "answered_at", TIMESTAMP, "when the questionnaire was answered"),
+        ("protocols", "digest", "string", "the SHA-256 of the protocol's text, in hex"),
+        ("protocols", "version", "string", "the protocol's version (an amendment is a new one)"),
+        (
+            "protocols",
+            "text",
+            "JSON text",
+            "the protocol as served: investigators, contact, the consent texts, what "
+            "withdrawing does, the debrief (richpref.study.protocol.Protocol)",
+        ),
+        ("protocols", "stored_at", TIMESTAMP, "when the study first served it"),
     ]
     return [Column(*row) for row in rows]
 

@@ -261,6 +261,13 @@ def serve(
         min=1,
         help="With --synthesise: gradient steps per restart of each synthesis (default 60).",
     ),
+    protocol_file: Path | None = typer.Option(
+        None,
+        "--protocol",
+        help="The study's protocol (TOML: investigators, contact, the consent texts, what "
+        "withdrawing does, the debrief; `richpref study protocol --template` writes one). "
+        "Without it the demonstration protocol is served, which names no investigator.",
+    ),
     password_file: Path | None = typer.Option(
         None,
         "--admin-password-file",
@@ -287,7 +294,20 @@ def serve(
         raise typer.BadParameter(f"choose one of {OBJECTIVES}.", param_hint="--objective")
     if synthesis_steps is not None and not synthesise:
         raise typer.BadParameter("needs --synthesise.", param_hint="--synthesis-steps")
+    from richpref.study.protocol import DEMONSTRATION, load_protocol
+
+    try:
+        served = DEMONSTRATION if protocol_file is None else load_protocol(protocol_file)
+    except ValueError as error:
+        _fail(f"--protocol: {error}")
     stages = _Stages()
+    if served.demonstration:
+        console.print(
+            "[yellow]warning:[/yellow] serving the demonstration protocol, which names no "
+            "investigator: not for real participants (--protocol FILE; `richpref study "
+            "protocol --template` writes one to fill in).",
+            soft_wrap=True,
+        )
     stages(f"opening the database {db}")
     engine, sessions = _open(db)
     feature_domain = _feature_domain_dir(domain_file)
@@ -337,6 +357,7 @@ def serve(
         "completion": completion.to_dict(),
         "allowed_hosts": sorted({*LOOPBACK, host, *allowed_host}),
         "cached_learners": cached_learners,
+        "protocol": served.to_json(),
     }
     try:
         study = _make_study(domain, sessions, settings, stages)
@@ -418,6 +439,7 @@ def _hand_over_password(password: str, path: Path) -> None:
 
 def _make_study(domain, sessions, settings: dict, stages: _Stages):
     from richpref.study.config import Completion, StudyConfig
+    from richpref.study.protocol import Protocol
     from richpref.study.service import Study
 
     return Study(
@@ -427,6 +449,7 @@ def _make_study(domain, sessions, settings: dict, stages: _Stages):
         completion=Completion(**settings["completion"]),
         progress=stages,
         cached_learners=settings.get("cached_learners", DEFAULT_CACHED_LEARNERS),
+        protocol=Protocol.from_json(settings["protocol"]) if settings.get("protocol") else None,
     )
 
 
@@ -478,6 +501,41 @@ def admin(
     except ValueError as error:
         _fail(error)
     console.print("admin password set.")
+
+
+@study_app.command()
+def protocol(
+    path: Path | None = typer.Argument(None, help="A protocol file to check."),
+    template: bool = typer.Option(
+        False, "--template", help="Print the template (every field, and what it is for)."
+    ),
+) -> None:
+    """Writes the protocol template, or checks a protocol file and shows what it says.
+
+    ``richpref study protocol --template > protocol.toml``, fill it in, then
+    ``richpref study protocol protocol.toml`` before ``serve --protocol protocol.toml``.
+    """
+    from richpref.study.protocol import load_protocol, template_text
+
+    if template:
+        sys.stdout.write(template_text())
+        return
+    if path is None:
+        raise typer.BadParameter("give a protocol file to check, or --template.")
+    try:
+        checked = load_protocol(path)
+    except ValueError as error:
+        _fail(error)
+    console.print(
+        f"{path}: version {checked.version!r}, {len(checked.investigators)} investigator(s), "
+        f"withdrawal {checked.on_withdrawal}s the answers, digest {checked.digest()[:16]}",
+        highlight=False,
+    )
+    if checked.demonstration:
+        console.print(
+            "[yellow]warning:[/yellow] it is marked as a demonstration (`demonstration = "
+            "true`): remove that line once every field is your study's."
+        )
 
 
 @study_app.command()

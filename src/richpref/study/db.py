@@ -141,11 +141,21 @@ def migrate(engine: Engine, revision: str = "head") -> None:
 
 
 def downgrade(engine: Engine, revision: str = "base") -> None:
-    """Downgrades the schema to ``revision`` (default: empty; every table is dropped)."""
+    """Downgrades the schema to ``revision`` (default: empty; every table is dropped).
+
+    One revision at a time, each in its own transaction: SQLite does not roll back a
+    table's rebuild, so a later revision that refuses (a downgrade that would lose what its
+    schema cannot hold) leaves the database whole at the revision above it, never between
+    two. Each revision's downgrade checks before it changes anything.
+    """
     config = _alembic_config()
-    with _migrating(engine) as connection:
-        config.attributes["connection"] = connection
-        command.downgrade(config, revision)
+    script = ScriptDirectory.from_config(config)
+    target = None if revision == "base" else script.get_revision(revision).revision
+    while (current := current_revision(engine)) not in (None, target):
+        below = script.get_revision(current).down_revision
+        with _migrating(engine) as connection:
+            config.attributes["connection"] = connection
+            command.downgrade(config, below or "base")
 
 
 @contextmanager

@@ -44,6 +44,21 @@ class Setting(Base):
     value: Mapped[str] = mapped_column(Text)
 
 
+class StoredProtocol(Base):
+    """A protocol the study served (:class:`~richpref.study.protocol.Protocol`), by digest.
+
+    Each version a study has served stays, so that every participant's consent
+    (``participants.consent_digest``) names the text they agreed to.
+    """
+
+    __tablename__ = "protocols"
+
+    digest: Mapped[str] = mapped_column(String(64), primary_key=True)
+    version: Mapped[str] = mapped_column(String(128), unique=True)
+    text: Mapped[str] = mapped_column(Text)
+    stored_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
 class Participant(Base):
     """One participant.
 
@@ -51,7 +66,9 @@ class Participant(Base):
     id returning resumes); ``external_study`` and ``external_session`` are the platform's
     study and session ids, stored as given. ``status`` is ``real``, ``pilot`` or ``test``
     (:data:`~richpref.study.config.STATUSES`); ``simulated`` marks a participant the program
-    answered for (``--simulate``).
+    answered for (``--simulate``). ``consent_digest`` is the protocol they consented to
+    (:class:`StoredProtocol`; empty for participants of a study before protocols were
+    stored), ``withdrawn_at`` when they withdrew, under a protocol that flags withdrawals.
     """
 
     __tablename__ = "participants"
@@ -66,6 +83,8 @@ class Participant(Base):
     seed: Mapped[int] = mapped_column(BigInteger)
     simulated: Mapped[bool] = mapped_column(Boolean, default=False)
     status: Mapped[str] = mapped_column(String(8), default="real", server_default="real")
+    consent_digest: Mapped[str | None] = mapped_column(String(64))
+    withdrawn_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     completed_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))

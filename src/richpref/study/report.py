@@ -129,6 +129,11 @@ def sample_lines(counts: dict) -> list[str]:
         "",
         f"- **{_people(counts['analysed'])} analysed**: finished, "
         + (f"{simulated} of them simulated." if included else "none of them simulated."),
+        *(
+            [f"- {_people(counts['withdrawn'])} withdrawn (their answers kept flagged): excluded."]
+            if counts.get("withdrawn")
+            else []
+        ),
         f"- {_people(counts['unfinished'])} unfinished (no completion time): excluded.",
         f"- {_people(simulated)} simulated (finished): "
         + (

@@ -39,6 +39,7 @@ import json
 from collections.abc import Callable, Sequence
 
 import pandas as pd
+from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -107,7 +108,8 @@ from richpref.study.config import (
     Completion,
     StudyConfig,
 )
-from richpref.study.models import Setting
+from richpref.study.models import Setting, StoredProtocol
+from richpref.study.protocol import DEMONSTRATION, Protocol
 
 __all__ = [
     "BLOCKS",
@@ -189,9 +191,13 @@ class Study:
         progress: called with the name of each start-up stage before it runs.
         cached_learners: how many (participant, block) learners to keep between requests
             (:class:`LearnerCache`); 0 replays every block's answers on each request.
+        protocol: what participants read and consent to, and what withdrawing does
+            (:mod:`~richpref.study.protocol`); the built-in demonstration protocol if None.
+            Stored under its digest; each participant's consent names it.
 
     Raises:
-        StudyMismatchError: when the database holds another study.
+        StudyMismatchError: when the database holds another study, or a protocol of the same
+            version with another text (an amendment needs a new version).
         ValueError: when the config does not fit the domain.
     """
 
@@ -204,8 +210,11 @@ class Study:
         completion: Completion | None = None,
         progress: Callable[[str], None] | None = None,
         cached_learners: int = DEFAULT_CACHED_LEARNERS,
+        protocol: Protocol | None = None,
     ) -> None:
         self.domain = domain
+        self.protocol = protocol or DEMONSTRATION
+        """What participants read and consent to (:class:`~richpref.study.protocol.Protocol`)."""
         self.config = config or StudyConfig()
         self.completion = completion or Completion()
         self.sessions = sessions
@@ -231,6 +240,7 @@ class Study:
         # self.queries: the pool queries the study shows, ``(Q,)``: the perceptible ones
         # (:mod:`~richpref.driving.perceptibility`), or those far enough apart.
         _check_settings(sessions, self.config, settings)
+        _claim_protocol(sessions, self.protocol)
         self.learners = BlockLearners(
             domain, self.config, self.content, self.queries, report, cached_learners
         )
@@ -238,7 +248,7 @@ class Study:
         requests (:attr:`BlockLearners.cache`), the synthesis
         (:mod:`~richpref.study._selection`)."""
         self._participants = Participants(
-            sessions, self.config, self.completion, self.content, self.learners
+            sessions, self.config, self.completion, self.content, self.learners, self.protocol
         )
 
     # ------------------------------------------------------------------- participants
@@ -296,6 +306,10 @@ class Study:
         """Stores the post-study questionnaire (:meth:`Participants.answer_post`)."""
         return self._participants.answer_post(token, ratings, comment)
 
+    def withdraw(self, token: str) -> dict:
+        """Withdraws a participant as the protocol says (:meth:`Participants.withdraw`)."""
+        return self._participants.withdraw(token)
+
     # --------------------------------------------------------------- what is shown
     def meta(self) -> dict:
         """What the front end needs once: the features in plain words, the items, the road.
@@ -310,6 +324,7 @@ class Study:
             "queries_per_block": self.config.queries_per_block,
             "blocks": [block_kind(block).to_json() for block in self.config.blocks],
             "validation_total": self.config.validation_items,
+            "protocol": self.protocol.to_dict(),
             **self.content.meta(),
         }
 
@@ -368,6 +383,33 @@ def _check_settings(
         _claim_settings(sessions, wanted)
     except IntegrityError:  # another server process stored them at the same moment
         _claim_settings(sessions, wanted)
+
+
+def _claim_protocol(sessions: sessionmaker[Session], protocol: Protocol) -> None:
+    """Stores ``protocol`` unless it is there; refuses another text under its version."""
+    try:
+        _store_protocol(sessions, protocol)
+    except IntegrityError:  # another server process stored it at the same moment
+        _store_protocol(sessions, protocol)
+
+
+def _store_protocol(sessions: sessionmaker[Session], protocol: Protocol) -> None:
+    digest = protocol.digest()
+    with sessions.begin() as session:
+        if session.get(StoredProtocol, digest) is not None:
+            return
+        same = session.scalar(
+            select(StoredProtocol).where(StoredProtocol.version == protocol.version)
+        )
+        if same is not None:
+            raise StudyMismatchError(
+                f"this study served protocol version {protocol.version!r} with another text "
+                "(its digest differs): an amendment needs a new version, or serve the text "
+                "the participants of that version consented to."
+            )
+        session.add(
+            StoredProtocol(digest=digest, version=protocol.version, text=protocol.to_json())
+        )
 
 
 def _claim_settings(sessions: sessionmaker[Session], wanted: dict[str, str]) -> None:

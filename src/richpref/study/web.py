@@ -60,7 +60,7 @@ from richpref.study.service import (
 )
 
 STATIC = Path(__file__).parent / "static"
-TABLES = ("participants", "training", "validation", "post")
+TABLES = ("participants", "training", "validation", "post", "protocols")
 Rating = Annotated[int, Field(ge=1, le=7, strict=True)]
 Position = Annotated[int, Field(ge=0, le=10**6, strict=True)]
 BlockName = Annotated[str, Field(min_length=1, max_length=32, pattern=r"^[a-z_]+$")]
@@ -133,6 +133,12 @@ class ValidationBody(_Body):
     position: Position
     choice: Side
     ratings: RatingsBody
+
+
+class WithdrawBody(_Body):
+    """Withdrawal from the study, confirmed (must be ``true``)."""
+
+    confirm: Literal[True]
 
 
 class PostBody(_Body):
@@ -281,6 +287,14 @@ def create_app(study: Study, *, allowed_hosts: Iterable[str] | None = None) -> F
     def post(body: PostBody, token: Token) -> dict:
         """The post-study questionnaire; returns the final state."""
         return study.answer_post(token, body.ratings, body.comment)
+
+    @app.post("/api/withdraw", responses=error_responses(404, 413, 422))
+    def withdraw(body: WithdrawBody, token: Token) -> dict:
+        """Withdraws the participant, from any page; returns the withdrawn state.
+
+        Their answers are deleted, or kept flagged as withdrawn, as the protocol says.
+        """
+        return study.withdraw(token)
 
     @app.get(
         "/admin",

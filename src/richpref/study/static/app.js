@@ -120,7 +120,11 @@ function readExternal() {
 }
 
 function show(section) {
-  for (const id of ["consent", "query", "post", "done"]) $(id).hidden = id !== section;
+  for (const id of ["consent", "query", "post", "done", "confirm-withdraw", "withdrawn"]) {
+    $(id).hidden = id !== section;
+  }
+  // Withdrawing is offered on every page of a participant who has started.
+  $("withdraw").hidden = !(current && ["training", "validation", "post"].includes(current.phase));
 }
 
 // ---------------------------------------------------------------- drawing
@@ -422,6 +426,67 @@ function renderDone(state) {
   }
 }
 
+// Plain text as paragraphs (a blank line between them), escaped.
+function paragraphs(text) {
+  const escape = (t) => t.replace(/[&<>"']/g, (c) => `&#${c.charCodeAt(0)};`);
+  return text.split(/\n\s*\n/).map((p) => `<p>${escape(p.trim())}</p>`).join("");
+}
+
+// The protocol's texts on the consent page, and its demonstration notice.
+function showProtocol(protocol) {
+  const terms = [["purpose", "Why"], ["procedure", "What you do"], ["duration", "How long"],
+    ["risks", "Risks"], ["benefits", "Benefits"], ["compensation", "Compensation"],
+    ["data", "What we record"], ["retention", "How long we keep it"],
+    ["withdrawal", "Your right to withdraw"]];
+  $("protocol-terms").innerHTML = terms.map(([key, name]) =>
+    `<dt>${name}</dt><dd>${paragraphs(protocol.consent[key])}</dd>`).join("");
+  const escape = (t) => t.replace(/[&<>"']/g, (c) => `&#${c.charCodeAt(0)};`);
+  $("investigators").innerHTML = protocol.investigators.map((p) =>
+    `<li>${escape(p.name)}, ${escape(p.role)}, ${escape(p.affiliation)} (${escape(p.email)})</li>`).join("");
+  $("contact-email").textContent = protocol.contact_email;
+  $("contact-email").href = `mailto:${protocol.contact_email}`;
+  $("ethics-board").textContent = protocol.ethics_board;
+  $("protocol-version").textContent = protocol.version;
+  $("consent-statement").textContent = protocol.consent.statement;
+  $("debrief").innerHTML = paragraphs(protocol.debrief);
+  $("demonstration").hidden = !protocol.demonstration;
+  document.title = $("site-title").textContent = protocol.title;
+}
+
+function renderWithdrawn(state) {
+  show("withdrawn");
+  $("progress").textContent = "";
+  $("withdrawn-note").textContent = state.deleted
+    ? "Your answers have been deleted. Thank you for your time."
+    : "Your answers will not be used. Thank you for your time.";
+  forgetToken();
+}
+
+// The withdraw button: a confirmation, then /api/withdraw.
+function askWithdraw() {
+  stopPlaying();
+  const deletes = meta.protocol.on_withdrawal === "delete";
+  $("withdraw-effect").textContent = (deletes
+    ? "Your answers so far will be deleted, and you will not be asked anything more."
+    : "Your answers so far will be kept marked as withdrawn and left out of the results, and " +
+      "you will not be asked anything more.") + " You do not need to give a reason.";
+  show("confirm-withdraw");
+  $("withdraw").hidden = true;
+  document.querySelector("#confirm-withdraw h2").focus({ preventScroll: true });
+}
+
+async function withdraw() {
+  $("withdraw-yes").disabled = true;
+  setMessage("withdraw-error", "");
+  try {
+    render(await apiRetrying("/api/withdraw", { confirm: true }));
+  } catch (error) {
+    setMessage("withdraw-error", `Could not withdraw: ${error.message}`);
+  } finally {
+    $("withdraw-yes").disabled = false;
+  }
+}
+
 // Shows `state`: every call is a new item, which opens at its top.
 function render(state) {
   current = state;
@@ -466,6 +531,8 @@ function render(state) {
     $("submit-post").disabled = true;
   } else if (state.phase === "done") {
     renderDone(state);
+  } else if (state.phase === "withdrawn") {
+    renderWithdrawn(state);
   }
   window.scrollTo(0, 0);
   const section = state.phase === "training" || state.phase === "validation" ? "query" : state.phase;
@@ -582,12 +649,15 @@ function kioskReset() {
 
 async function init() {
   meta = await api("/api/meta");
+  showProtocol(meta.protocol);
   $("feature-list").innerHTML = meta.features.map((f) => `<dt>${f.label}</dt><dd>${f.text}</dd>`).join("");
   $("feature-options").innerHTML =
     meta.features.map((f) => `<label><input type="radio" name="feature" value="${f.name}"> ${f.label} <span class="muted">(${f.text})</span></label>`).join("") +
     `<label><input type="radio" name="feature" value="unknown"> I don't know</label>`;
   if (!meta.world) {   // a domain other than driving: its own frames, in general words
-    document.title = $("site-title").textContent = "Teaching a computer what you want";
+    if (meta.protocol.demonstration) {   // a real protocol has its own title
+      document.title = $("site-title").textContent = "Teaching a computer what you want";
+    }
     $("intro-driving").hidden = true;
     $("intro-domain").hidden = false;
     $("aspects-title").textContent = "The aspects of a trajectory";
@@ -609,6 +679,9 @@ async function init() {
   $("submit-query").addEventListener("click", submitQuery);
   $("submit-post").addEventListener("click", submitPost);
   $("next-participant").addEventListener("click", nextParticipant);
+  $("withdraw").addEventListener("click", askWithdraw);
+  $("withdraw-yes").addEventListener("click", withdraw);
+  $("withdraw-no").addEventListener("click", () => render(current));
   window.addEventListener("resize", () => drawScene(animation.t));
 
   kioskReset();

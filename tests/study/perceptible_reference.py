@@ -56,3 +56,30 @@ def perceptible(domain, min_separation, min_travel=0.0, margin=0.0):
         elif min(gaps) > 0:
             passing.add(q)
     return passing, borderline
+
+
+def _measures(a, b):
+    separation = max(math.dist(p, q) for p, q in zip(a, b, strict=True))
+
+    def travel(points):
+        return sum(math.dist(p, q) for p, q in itertools.pairwise(points))
+
+    return separation, min(travel(a), travel(b))
+
+
+def situation_measures(domain, situation, first, second):
+    """(separation, shorter travel) of hypotheses ``first``'s and ``second``'s optimal drives
+    in a test situation, from independent rollouts."""
+    world = domain.config.world
+    start = domain.extension.test.starts[situation].tolist()
+    a, b = (
+        rollout(start, domain.test_actions[h, situation].tolist(), world.dt, world.friction)
+        for h in (first, second)
+    )
+    return _measures(a, b)
+
+
+def training_measures(domain, query):
+    """(separation, shorter travel) of one pool query, from independent rollouts."""
+    separation, travel_a, travel_b = query_measures(domain, query)
+    return separation, min(travel_a, travel_b)

@@ -175,6 +175,9 @@ def test_simulated_participants_are_excluded_unless_asked_for(make_study, study_
         "pilot": 0,
         "test": 0,
         "include_statuses": ("real",),
+        "validation_items": 2 * study.config.validation_items,
+        "validation_not_apart": 0,  # every item's drives pass the criterion here
+        "validation_unmeasured": 0,
     }
     assert set(default.betas["participant"]) == set(default.choices["participant"]) == set(real)
     assert default.likert["participants"].tolist() == [2] * 4
@@ -187,6 +190,7 @@ def test_simulated_participants_are_excluded_unless_asked_for(make_study, study_
     assert report.index("## Participants") < report.index("## Validation ratings")
     assert "**2 participants analysed**: finished, none of them simulated." in report
     assert "- 2 participants simulated (finished): excluded" in report
+    assert f"- Of their {2 * study.config.validation_items} answered validation items, 0 " in report
 
     pooled = analysis.analyze_tables(tables, study_domain, study.config, include_simulated=True)
     assert pooled.counts["analysed"] == 4 and pooled.counts["simulated"] == 2

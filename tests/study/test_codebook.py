@@ -37,6 +37,8 @@ def test_the_codebook_describes_every_exported_column_and_its_values(make_study,
                 assert pd.api.types.is_integer_dtype(values), column
             elif column.type == "boolean":
                 assert values.map(type).isin([bool]).all(), column
+            elif column.type == "number":
+                assert pd.api.types.is_float_dtype(values) and (values >= 0).all(), column
             elif column.type == codebook.TIMESTAMP:
                 dtype = table[column.column].dtype
                 assert isinstance(dtype, pd.DatetimeTZDtype) and str(dtype.tz) == "UTC", column

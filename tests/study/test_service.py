@@ -235,11 +235,31 @@ def test_validation_shows_each_blocks_map_trajectories(make_study, study_domain)
         model = study.config.model(block)
         expected = reference.argmax_first(reference.log_posterior(model, hyps, uniform, answers))
         assert (tables["validation"][f"{block}_hypothesis"] == expected).all()
-    situations = tables["validation"]["situation"].tolist()
-    spe = study_domain.config.test_starts_per_env
+    validation = tables["validation"]
+    situations = validation["situation"].tolist()
     assert len(set(situations)) == len(situations)
-    num_envs = study_domain.test_features.shape[1] // spe
-    assert {s // spe for s in situations[:num_envs]} == set(range(num_envs))
+    # Each item's two drives were measured as shown, and are apart where any situation was
+    # (independent rollouts); every training query shown was apart too.
+    criterion = study.config.criterion()
+    for row in validation.itertuples():
+        maps = (row.comparison_hypothesis, row.rich_hypothesis)
+        separation, travel = perceptible_reference.situation_measures(
+            study_domain, row.situation, *maps
+        )
+        assert math.isclose(row.separation, separation, rel_tol=1e-4, abs_tol=1e-5)
+        assert math.isclose(row.travel, travel, rel_tol=1e-4, abs_tol=1e-5)
+        assert row.apart == (separation >= criterion.min_separation)
+    for row in training.itertuples():
+        separation, travel = perceptible_reference.training_measures(study_domain, row.query_index)
+        assert math.isclose(row.separation, separation, rel_tol=1e-4, abs_tol=1e-5)
+        assert row.apart
+    apart = [
+        s
+        for s in range(study_domain.test_features.shape[1])
+        if perceptible_reference.situation_measures(study_domain, s, *maps)[0]
+        >= criterion.min_separation
+    ]
+    assert validation["apart"].all() == (len(apart) >= len(validation))
     item = state["item"]
     first = tables["validation"].iloc[0]
     left = first["left_block"]
@@ -392,3 +412,29 @@ def test_simulated_participants_complete_the_study(make_study):
     b = export_tables(again.sessions)["training"]
     columns = ["block", "position", "query_index", "choice", "feature"]
     assert a[a.participant == codes[0]][columns].reset_index(drop=True).equals(b[columns])
+
+
+def test_validation_items_skip_situations_whose_drives_look_the_same(make_study, monkeypatch):
+    """9 of 30 validation items once showed two drives less than a car length apart: each
+    item now takes the next situation in the random order whose pair passes the criterion,
+    and, with none left, the most separated one, recorded as not apart."""
+    from richpref.study.answers import Apartness
+
+    study = make_study(StudyConfig(queries_per_block=3, validation_items=3))
+    content = study.content
+    order = content.validation_situations(np.random.default_rng(0))
+    apart_ones = set(order[1::2][:2])  # two situations pass; the others are too close
+
+    def measured(situation, first, second):
+        return Apartness(float(situation), 0.5, situation in apart_ones)
+
+    monkeypatch.setattr(content, "situation_apartness", measured)
+    token, _ = study.create_participant()
+    answer_training(study, token)
+    validation = export_tables(study.sessions)["validation"].sort_values("position")
+    shown = validation["situation"].tolist()
+    assert validation["apart"].tolist() == [True, True, False]
+    assert set(shown[:2]) == apart_ones
+    rest = set(range(study.domain.test_features.shape[1])) - apart_ones
+    assert shown[2] == max(rest)  # the most separated of what is left
+    assert validation["separation"].tolist() == [float(s) for s in shown]

@@ -26,6 +26,7 @@ from richpref.driving import artifact as driving_artifact
 from richpref.errors import StudyMismatchError
 from richpref.study._domains import FrameContent
 from richpref.study._driving import DrivingContent
+from richpref.study.answers import Apartness
 from richpref.study.config import StudyConfig
 from richpref.study.models import Setting
 
@@ -62,6 +63,12 @@ class DomainContent(Protocol):
 
     def validation_payload(self, situation: int, left: int, right: int) -> dict:
         """Hypotheses ``left``'s and ``right``'s optima in test situation ``situation``."""
+
+    def apartness(self, row) -> Apartness:
+        """How different a training query's trajectories look (as ``query_payload`` draws)."""
+
+    def situation_apartness(self, situation: int, first: int, second: int) -> Apartness:
+        """How different two hypotheses' optima look in a test situation."""
 
 
 CONTENTS: dict[str, Callable[..., DomainContent]] = {"driving": DrivingContent}

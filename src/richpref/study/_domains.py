@@ -28,6 +28,7 @@ from PIL import Image
 
 from richpref.domains.artifact import config_to_dict, describe_source, domain_hash
 from richpref.domains.domain import Domain
+from richpref.study.answers import Apartness
 from richpref.study.config import StudyConfig
 
 MAX_WIDTH = 240
@@ -120,6 +121,23 @@ class FrameContent:
     def meta(self) -> dict:
         """Nothing beyond the features: the browser shows the frames as they are."""
         return {}
+
+    def apartness(self, row) -> Apartness:
+        """A pool query's two trajectories' ``source.distance`` against ``min_distance``."""
+        distance = float(
+            self.domain.source.distance(*self.domain.query_trajectories(row.query_index))
+        )
+        return Apartness(distance, None, distance >= self.min_distance)
+
+    def situation_apartness(self, situation: int, first: int, second: int) -> Apartness:
+        """Two hypotheses' optima in a test situation, by ``source.distance``."""
+        domain = self.domain
+        where = domain.test_situations[situation]
+        a, b = (
+            domain.source.rollout(where, domain.test_actions[h, situation]) for h in (first, second)
+        )
+        distance = float(domain.source.distance(a, b))
+        return Apartness(distance, None, distance >= self.min_distance)
 
     def _far_apart(self) -> np.ndarray:
         domain = self.domain

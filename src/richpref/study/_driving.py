@@ -23,6 +23,7 @@ from richpref.driving.perceptibility import DomainPaths, perceptible_queries, vi
 from richpref.driving.synthesis import SynthesizedQuery
 from richpref.driving.world import CAR_LENGTH, CAR_WIDTH
 from richpref.study._synthesis import stored_delta_phi, synthesised_text
+from richpref.study.answers import Apartness
 from richpref.study.config import FEATURE_LABELS, StudyConfig
 
 
@@ -153,6 +154,30 @@ class DrivingContent:
             "left_features": np.round(features[left, situation], 9).tolist(),
             "right_features": np.round(features[right, situation], 9).tolist(),
         }
+
+    def apartness(self, row) -> Apartness:
+        """A training query's drives (pool or synthesised) against the perceptibility criterion."""
+        if getattr(row, "synthesised", None) is not None:
+            a, b = self._drives(row.synthesised)
+        else:
+            env, (i, j) = (
+                self.domain.query_env[row.query_index],
+                self.domain.query_pair[row.query_index],
+            )
+            a, b = self.paths.train[env, i], self.paths.train[env, j]
+        return self._apartness(a, b)
+
+    def situation_apartness(self, situation: int, first: int, second: int) -> Apartness:
+        """Two hypotheses' optimal drives in a test situation, against the criterion."""
+        return self._apartness(
+            self.paths.test[first, situation], self.paths.test[second, situation]
+        )
+
+    def _apartness(self, a: np.ndarray, b: np.ndarray) -> Apartness:
+        measured = visibility(a[None], b[None])
+        travel = float(min(measured.travel_a[0], measured.travel_b[0]))
+        apart = bool(self.config.criterion().passes(measured)[0])
+        return Apartness(float(measured.separation[0]), travel, apart)
 
     # ------------------------------------------------------------ synthesised queries
     def perceptible(self, query: SynthesizedQuery) -> bool:

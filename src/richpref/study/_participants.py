@@ -43,7 +43,7 @@ from richpref.study._credentials import hash_token
 from richpref.study._errors import InvalidAnswerError, UnknownParticipantError, WrongItemError
 from richpref.study._exports import check_status
 from richpref.study._synthesis import synthesised_text
-from richpref.study.answers import SIDES, UNKNOWN, Answer, Side
+from richpref.study.answers import SIDES, UNKNOWN, Answer, Apartness, Side
 from richpref.study.blocks import Block, block_kind, block_seed
 from richpref.study.config import (
     CONTROL_CHARACTERS,
@@ -107,6 +107,12 @@ class StudyContent(Protocol):
 
     def validation_payload(self, situation: int, left: int, right: int) -> dict:
         """What the browser draws for hypotheses ``left``'s and ``right``'s optima."""
+
+    def apartness(self, row: TrainingQuery) -> Apartness:
+        """How different a training query's two trajectories look."""
+
+    def situation_apartness(self, situation: int, first: int, second: int) -> Apartness:
+        """How different two hypotheses' optima look in a test situation."""
 
 
 class Registration(NamedTuple):
@@ -286,7 +292,7 @@ class Participants:
             synthesised = synthesised_text(query) if query.synthesised else None
             query = query.pool_query
         side = _rng(participant, block_seed(block), position).random() < 0.5
-        return TrainingQuery(
+        row = TrainingQuery(
             participant_id=participant.id,
             block=block,
             position=position,
@@ -294,6 +300,9 @@ class Participants:
             a_on_left=bool(side),
             synthesised=synthesised,
         )
+        for column, value in self._content.apartness(row).columns().items():
+            setattr(row, column, value)
+        return row
 
     def _validation_items(
         self, participant: Participant, answers: dict[Block, list[Answer]]
@@ -302,6 +311,13 @@ class Participants:
 
         With the paper's two blocks every item shows both; with more, the items go through
         the pairs of blocks in turn. Which block's trajectory is on the left is random.
+
+        Each item takes the next situation of the content's random order in which its two
+        trajectories pass the study's criterion (:meth:`DomainContent.situation_apartness`:
+        two drives a person cannot tell apart would make the choice and the ratings a
+        guess). Where none is left, it takes the unused situation whose pair is most
+        separated, recorded as not apart (``apart`` false) for the analysis to count; when
+        both blocks learned the same hypothesis, every situation is such a one.
         """
         blocks = participant.blocks
         maps = {
@@ -314,6 +330,12 @@ class Participants:
         items = []
         for k in range(self._config.validation_items):
             first, second = sorted(pairs[k % len(pairs)], key=block_seed)
+            measured = {
+                s: self._content.situation_apartness(s, maps[first], maps[second]) for s in order
+            }
+            apart = [s for s in order if measured[s].apart]
+            situation = apart[0] if apart else max(order, key=lambda s: measured[s].separation)
+            order.remove(situation)
             # Drawn as the paper's two blocks always were: the later block left half the time.
             left, right = (second, first) if rng.random() < 0.5 else (first, second)
             shown = [
@@ -324,8 +346,9 @@ class Participants:
                 ValidationItem(
                     participant_id=participant.id,
                     position=k,
-                    situation=int(order[k]),
+                    situation=int(situation),
                     shown=shown,
+                    **measured[situation].columns(),
                 )
             )
         return items

@@ -571,6 +571,17 @@ def analyze_tables(
         name: tables[name][tables[name]["participant"].isin(kept)]
         for name in ("training", "validation", "post")
     }
+    validation = kept_tables["validation"]
+    if "apart" in validation:  # how many analysed items showed drives a person cannot tell apart
+        counts = counts | {
+            "validation_items": int(validation["answered_at"].notna().sum()),
+            "validation_not_apart": int(
+                (validation["answered_at"].notna() & validation["apart"].eq(False)).sum()
+            ),
+            "validation_unmeasured": int(
+                (validation["answered_at"].notna() & validation["apart"].isna()).sum()
+            ),
+        }
     choices, summary = validation_choices(kept_tables["validation"], contrast)
     betas = (
         beta_estimates(kept_tables["training"], domain, config, contrast)

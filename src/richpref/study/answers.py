@@ -14,7 +14,17 @@ from typing import Literal, get_args
 
 from richpref.study.blocks import BLOCKS, Block
 
-__all__ = ["BLOCKS", "PHASES", "SIDES", "UNKNOWN", "Answer", "Block", "Phase", "Side"]
+__all__ = [
+    "BLOCKS",
+    "PHASES",
+    "SIDES",
+    "UNKNOWN",
+    "Answer",
+    "Apartness",
+    "Block",
+    "Phase",
+    "Side",
+]
 
 Phase = Literal["training", "validation", "post", "done", "withdrawn"]
 """Where a participant is: a training query, a validation item, the questionnaire, finished,
@@ -50,3 +60,25 @@ class Answer:
     choice: int
     feature: int | None
     synthesised: str | None = None
+
+
+@dataclass(frozen=True)
+class Apartness:
+    """How different two trajectories shown side by side look, and whether that is enough.
+
+    Attributes:
+        separation: the driving domain's largest gap between the two user cars at one time
+            (world units), or another domain's ``source.distance``.
+        travel: the shorter of the two trajectories' travel (path length, world units)
+            where the domain defines it, else None.
+        apart: whether the pair passes the study's criterion (``min_separation`` and
+            ``min_travel`` on driving, ``min_distance`` elsewhere).
+    """
+
+    separation: float
+    travel: float | None
+    apart: bool
+
+    def columns(self) -> dict:
+        """The row's ``separation``, ``travel`` and ``apart`` columns."""
+        return {"separation": self.separation, "travel": self.travel, "apart": self.apart}

@@ -39,7 +39,8 @@ class Column:
         table: the table (``participants``, ``training``, ``validation``, ``post``,
             ``protocols``).
         column: the column's name.
-        type: ``string``, ``integer``, ``boolean``, ``JSON text`` or :data:`TIMESTAMP`.
+        type: ``string``, ``integer``, ``number`` (a real number), ``boolean``, ``JSON text``
+            or :data:`TIMESTAMP`.
         meaning: what it holds, in a sentence.
         unit: its unit, where it has one.
         allowed: the values it may take (empty: any of its type); an empty cell always
@@ -160,6 +161,28 @@ def codebook(blocks: Sequence[str], feature_names: Sequence[str]) -> list[Column
             "",
             ", ".join([*feature_names, UNKNOWN]),
         ),
+        (
+            "training",
+            "separation",
+            "number",
+            "how far apart the two trajectories were: on driving, the largest gap between the "
+            "two user cars at one time; elsewhere the domain's own distance (measured when shown)",
+            "world units on driving; the domain's distance elsewhere",
+        ),
+        (
+            "training",
+            "travel",
+            "number",
+            "the shorter of the two trajectories' path lengths (driving only)",
+            "world units",
+        ),
+        (
+            "training",
+            "apart",
+            "boolean",
+            "whether the pair passed the study's criterion (min_separation and min_travel on "
+            "driving, min_distance elsewhere); empty for rows from before it was recorded",
+        ),
         ("training", "shown_at", TIMESTAMP, "when the query was first shown"),
         ("training", "answered_at", TIMESTAMP, "when it was answered; empty if not"),
         ("validation", *code),
@@ -203,6 +226,28 @@ def codebook(blocks: Sequence[str], feature_names: Sequence[str]) -> list[Column
             )
             for block in blocks
             for k, question in enumerate(VALIDATION_ITEMS, start=1)
+        ),
+        (
+            "validation",
+            "separation",
+            "number",
+            "how far apart the two trajectories were: on driving, the largest gap between the "
+            "two user cars at one time; elsewhere the domain's own distance (measured when shown)",
+            "world units on driving; the domain's distance elsewhere",
+        ),
+        (
+            "validation",
+            "travel",
+            "number",
+            "the shorter of the two trajectories' path lengths (driving only)",
+            "world units",
+        ),
+        (
+            "validation",
+            "apart",
+            "boolean",
+            "whether the pair passed the study's criterion (min_separation and min_travel on "
+            "driving, min_distance elsewhere); empty for rows from before it was recorded",
         ),
         ("validation", "shown_at", TIMESTAMP, "when the item was first shown"),
         ("validation", "answered_at", TIMESTAMP, "when it was answered; empty if not"),

@@ -15,6 +15,7 @@ from sqlalchemy import (
     BigInteger,
     Boolean,
     DateTime,
+    Float,
     ForeignKey,
     Integer,
     String,
@@ -135,6 +136,8 @@ class TrainingQuery(Base):
     controls and start state of both drives, the training environment whose other car it
     shows); ``query_index`` then holds its warm start ``pool_query``, a valid pool index that
     the query is not. A synthesis that the best pool query won is stored as that pool query.
+    ``separation``, ``travel`` and ``apart`` are how different its two trajectories looked
+    (:meth:`~richpref.study._content.DomainContent.apartness`), measured when it was shown.
     """
 
     __tablename__ = "training_queries"
@@ -153,6 +156,9 @@ class TrainingQuery(Base):
     choice: Mapped[int | None] = mapped_column(Integer)
     feature: Mapped[int | None] = mapped_column(Integer)
     synthesised: Mapped[str | None] = mapped_column(Text)
+    separation: Mapped[float | None] = mapped_column(Float)
+    travel: Mapped[float | None] = mapped_column(Float)
+    apart: Mapped[bool | None] = mapped_column(Boolean)
 
     participant: Mapped[Participant] = relationship(back_populates="queries")
 
@@ -178,6 +184,9 @@ class ValidationItem(Base):
     shown_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     answered_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     chosen: Mapped[str | None] = mapped_column(String(16))  # a Block
+    separation: Mapped[float | None] = mapped_column(Float)
+    travel: Mapped[float | None] = mapped_column(Float)
+    apart: Mapped[bool | None] = mapped_column(Boolean)
 
     participant: Mapped[Participant] = relationship(back_populates="validations")
     shown: Mapped[list[ValidationShown]] = relationship(

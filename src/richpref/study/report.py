@@ -155,6 +155,16 @@ def sample_lines(counts: dict) -> list[str]:
                 else f"excluded (`--include-status {status}` includes them)."
             )
         )
+    if counts.get("validation_items"):
+        items, close = counts["validation_items"], counts["validation_not_apart"]
+        unmeasured = counts.get("validation_unmeasured", 0)
+        lines.append(
+            f"- Of their {items} answered validation items, {close} showed two trajectories "
+            "that do not pass the study's separation criterion (no situation left passed: "
+            "the choice and ratings there are close to a guess); they are analysed with the "
+            "rest"
+            + (f", and {unmeasured} were shown before items were measured." if unmeasured else ".")
+        )
     lines.append("")
     if included and simulated:
         lines += [

@@ -98,7 +98,7 @@ from richpref.study._synthesis import (
     synthesis_seed,
     synthesised_text,
 )
-from richpref.study.answers import SIDES, UNKNOWN, Answer, Phase, Side
+from richpref.study.answers import SIDES, UNKNOWN, Answer, Apartness, Phase, Side
 from richpref.study.blocks import BLOCK_KINDS, BLOCKS, Block, BlockKind, block_kind
 from richpref.study.codebook import Column
 from richpref.study.config import (
@@ -125,6 +125,7 @@ __all__ = [
     "TIME_DTYPE",
     "UNKNOWN",
     "Answer",
+    "Apartness",
     "Block",
     "BlockKind",
     "BlockLearners",

@@ -45,6 +45,8 @@ def test_the_likert_anova_is_a_paired_test_on_participant_means():
         assert row.p == pytest.approx(p, rel=1e-7)
         assert (row.df_num, row.df_den) == (1, len(ratings) - 1)
         assert row.mean_rich == pytest.approx(np.mean(rich))
+        every = [r + (q % 2) for pairs in ratings.values() for r, _ in pairs]  # each rating
+        assert row.std_rich == pytest.approx(np.std(every, ddof=1))  # the figure's error bar
 
 
 def test_the_anova_needs_two_participants_and_some_variance():

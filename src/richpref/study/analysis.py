@@ -317,8 +317,9 @@ def likert_anova(validation: pd.DataFrame, contrast: Contrast = PAPER_CONTRAST) 
         )
         row = {"item": f"Q{k}", "text": text}
         row |= {
-            f"mean_{block}": long.loc[long.method == block, "rating"].mean()
+            f"{stat}_{block}": getattr(long.loc[long.method == block, "rating"], stat)()
             for block in (treatment, baseline)
+            for stat in ("mean", "std")
         }
         row |= {
             "participants": answered["participant"].nunique(),

@@ -77,11 +77,17 @@ def figure(analysis: StudyAnalysis) -> Figure:
         (-0.2, contrast.treatment, TREATMENT_COLOR),
         (0.2, contrast.baseline, BASELINE_COLOR),
     ):
-        axes[0].bar(x + offset, likert[f"mean_{block}"], 0.4, label=block, color=color)
+        mean = likert[f"mean_{block}"].to_numpy(dtype=float)
+        low, high = likert_error_bars(mean, likert[f"std_{block}"].to_numpy(dtype=float))
+        yerr = np.nan_to_num(np.vstack([mean - low, high - mean]))
+        axes[0].bar(x + offset, mean, 0.4, yerr=yerr, capsize=3, label=block, color=color)
     axes[0].set_xticks(x, likert["item"])
-    axes[0].set_ylim(1, 7)
+    axes[0].set_ylim(*LIKERT_RANGE)
+    axes[0].set_ylabel(f"mean ± sd, clipped to {LIKERT_RANGE[0]} to {LIKERT_RANGE[1]}", fontsize=8)
     axes[0].set_title("Validation ratings (Table 1)", fontsize=9)
-    axes[0].legend(fontsize=8)
+    axes[0].legend(
+        fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncols=2, frameon=False
+    )
     choices = analysis.choices
     share = f"share_{contrast.treatment}"
     axes[1].bar(np.arange(len(choices)), choices[share], color=TREATMENT_COLOR)
@@ -101,13 +107,34 @@ def figure(analysis: StudyAnalysis) -> Figure:
     betas = analysis.betas
     if not betas.empty:
         names = contrast.beta_estimates()
-        values = [betas[c].dropna().astype(float) for c in names]
         labels = [f"βc {block[:5]}." for block in contrast.blocks] + ["βf"]
-        axes[3].boxplot(values, tick_labels=labels)
-        for bound in (float(DEFAULT_GRID[0]), float(DEFAULT_GRID[-1])):
+        bounds = {UPPER: float(DEFAULT_GRID[-1]), LOWER: float(DEFAULT_GRID[0])}
+        for k, name in enumerate(names, start=1):
+            at = betas.get(f"{name}_at_bound", pd.Series("", index=betas.index)).fillna("")
+            values = betas[name].astype(float)
+            interior = values[(at == "") & values.notna()]
+            if len(interior):  # the estimates the grid pins down, as a box
+                axes[3].boxplot([interior], positions=[k], widths=0.5)
+            # An estimate at a grid bound is only a bound: drawn as an arrow at the bound
+            # (pointing past it) with its count, never as a point inside the box.
+            for side, marker in ((UPPER, "^"), (LOWER, "v")):
+                count = int((at == side).sum())
+                if count:
+                    axes[3].plot([k], [bounds[side]], marker=marker, color="#d62728", ms=9)
+                    axes[3].annotate(
+                        f"{count}",
+                        (k, bounds[side]),
+                        textcoords="offset points",
+                        xytext=(8, -3),
+                        fontsize=8,
+                        color="#d62728",
+                    )
+        axes[3].set_xticks(range(1, len(names) + 1), labels)
+        for bound in bounds.values():
             axes[3].axhline(bound, color="grey", lw=1, ls=":")
         axes[3].set_yscale("log")
-        axes[3].set_ylabel("β (dotted: the grid's bounds)", fontsize=8)
+        axes[3].set_xlim(0.5, len(names) + 0.5)
+        axes[3].set_ylabel("β (dotted: the grid's bounds; ▲▼: estimates at one)", fontsize=8)
     axes[3].set_title("β MLE per participant (eq. 11-12)", fontsize=9)
     fig.tight_layout()
     return fig

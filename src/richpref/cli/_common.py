@@ -53,9 +53,10 @@ def main(
     from richpref.cli._progress import configure_logging
 
     # Your own sources (`--domain module:factory`, and the artifacts they built) import from
-    # the current folder, as with `python -m`; spawned workers inherit the path.
+    # the current folder; spawned workers inherit the path. Last on the path, so that a file
+    # there never shadows an installed package the command imports.
     if os.getcwd() not in sys.path:
-        sys.path.insert(0, os.getcwd())
+        sys.path.append(os.getcwd())
 
     if log_file is not None:
         _check_out(log_file, "--log-file")

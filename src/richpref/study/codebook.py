@@ -59,6 +59,34 @@ LIKERT = f"1-{LIKERT_POINTS} (1: strongly disagree, {LIKERT_POINTS}: strongly ag
 """The values of every rating."""
 
 
+def _apartness(table: str) -> list[tuple[str, ...]]:
+    """The columns of how different a shown pair looked (``Apartness``), in ``table``."""
+    return [
+        (
+            table,
+            "separation",
+            "number",
+            "how far apart the two trajectories were: on driving, the largest gap between the "
+            "two user cars at one time; elsewhere the domain's own distance (measured when shown)",
+            "world units on driving; the domain's distance elsewhere",
+        ),
+        (
+            table,
+            "travel",
+            "number",
+            "the shorter of the two trajectories' path lengths (driving only)",
+            "world units",
+        ),
+        (
+            table,
+            "apart",
+            "boolean",
+            "whether the pair passed the study's criterion (min_separation and min_travel on "
+            "driving, min_distance elsewhere); empty for rows from before it was recorded",
+        ),
+    ]
+
+
 def codebook(blocks: Sequence[str], feature_names: Sequence[str]) -> list[Column]:
     """Every exported column of a study with ``blocks`` on a domain with ``feature_names``.
 
@@ -161,28 +189,7 @@ def codebook(blocks: Sequence[str], feature_names: Sequence[str]) -> list[Column
             "",
             ", ".join([*feature_names, UNKNOWN]),
         ),
-        (
-            "training",
-            "separation",
-            "number",
-            "how far apart the two trajectories were: on driving, the largest gap between the "
-            "two user cars at one time; elsewhere the domain's own distance (measured when shown)",
-            "world units on driving; the domain's distance elsewhere",
-        ),
-        (
-            "training",
-            "travel",
-            "number",
-            "the shorter of the two trajectories' path lengths (driving only)",
-            "world units",
-        ),
-        (
-            "training",
-            "apart",
-            "boolean",
-            "whether the pair passed the study's criterion (min_separation and min_travel on "
-            "driving, min_distance elsewhere); empty for rows from before it was recorded",
-        ),
+        *_apartness("training"),
         ("training", "shown_at", TIMESTAMP, "when the query was first shown"),
         ("training", "answered_at", TIMESTAMP, "when it was answered; empty if not"),
         ("validation", *code),
@@ -227,28 +234,7 @@ def codebook(blocks: Sequence[str], feature_names: Sequence[str]) -> list[Column
             for block in blocks
             for k, question in enumerate(VALIDATION_ITEMS, start=1)
         ),
-        (
-            "validation",
-            "separation",
-            "number",
-            "how far apart the two trajectories were: on driving, the largest gap between the "
-            "two user cars at one time; elsewhere the domain's own distance (measured when shown)",
-            "world units on driving; the domain's distance elsewhere",
-        ),
-        (
-            "validation",
-            "travel",
-            "number",
-            "the shorter of the two trajectories' path lengths (driving only)",
-            "world units",
-        ),
-        (
-            "validation",
-            "apart",
-            "boolean",
-            "whether the pair passed the study's criterion (min_separation and min_travel on "
-            "driving, min_distance elsewhere); empty for rows from before it was recorded",
-        ),
+        *_apartness("validation"),
         ("validation", "shown_at", TIMESTAMP, "when the item was first shown"),
         ("validation", "answered_at", TIMESTAMP, "when it was answered; empty if not"),
         ("post", *code),

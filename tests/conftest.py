@@ -32,3 +32,16 @@ def one_line_error(result, *words):
     (line,) = [line for line in result.output.splitlines() if line.startswith("error:")]
     for word in words:
         assert word in line, line
+
+
+SHARED_RUNS = {"quick_run"}
+"""Session fixtures that cost minutes: every test that uses one runs in the same pytest-xdist
+worker (``--dist loadgroup``), so that the fixture is made once per run, not once per worker."""
+
+
+def pytest_collection_modifyitems(config, items):
+    """Groups the tests of each :data:`SHARED_RUNS` fixture onto one xdist worker."""
+    for item in items:
+        shared = SHARED_RUNS & set(getattr(item, "fixturenames", ()))
+        if shared:
+            item.add_marker(pytest.mark.xdist_group(sorted(shared)[0]))

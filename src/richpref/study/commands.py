@@ -1,4 +1,10 @@
-"""``richpref study serve|admin|analyze|export``: the study's command line (thin wrappers)."""
+"""``richpref study serve|admin|protocol|analyze|export``: the study's command line.
+
+One piece above 500 lines: the study's command group and the start-up of its server (the
+timed stages, loading the domain, the protocol, the first admin password, the workers of
+``serve --workers N``), which only ``serve`` and its workers use. The start-up helpers are
+the seam to move out next (a ``_startup`` module), keeping this module the thin commands.
+"""
 
 from __future__ import annotations
 

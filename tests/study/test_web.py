@@ -193,6 +193,29 @@ def test_admin_exports_and_deletes(client, study):
     assert client.get("/api/state", headers=keep).status_code == 200
 
 
+def test_the_admin_marks_a_participant_pilot_or_test(client, study):
+    auth = ("admin", "s3cret")
+    register(client)
+    code = study.participants()["participant"].iloc[0]
+    page = client.get("/admin", auth=auth).text
+    assert f'action="/admin/participants/{code}/status"' in page
+    csrf = re.search(r'name="csrf_token" value="([^"]+)"', page).group(1)
+    url = f"/admin/participants/{code}/status"
+    form = {"auth": auth, "headers": {"Origin": "http://127.0.0.1"}}
+    assert client.post(url, data={"status": "pilot"}, **form).status_code == 403  # no token
+    assert client.post(url, data={"status": "vip", "csrf_token": csrf}, **form).status_code == 422
+    done = client.post(
+        url, data={"status": "pilot", "csrf_token": csrf}, follow_redirects=False, **form
+    )
+    assert done.status_code == 303
+    assert study.participants().set_index("participant").loc[code, "status"] == "pilot"
+    assert "0 real, 1 pilot, 0 test; 0 simulated" in client.get("/admin", auth=auth).text
+    missing = "/admin/participants/NOSUCH/status"
+    assert (
+        client.post(missing, data={"status": "test", "csrf_token": csrf}, **form).status_code == 404
+    )
+
+
 def test_admin_without_a_password_says_how_to_set_one(make_study, tmp_path):
     study = make_study(db=tmp_path / "nopass.db")
     with TestClient(create_app(study), base_url="http://127.0.0.1") as client:

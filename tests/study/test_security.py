@@ -26,9 +26,11 @@ from richpref.cli import app as cli
 from richpref.study.db import open_database
 from richpref.study.security import (
     MAX_BODY,
+    MAX_NESTING,
     CsrfGuard,
     LoginThrottle,
     SecurityMiddleware,
+    json_depth,
     neutralise_formulas,
     normalise_hosts,
     same_origin,
@@ -270,7 +272,7 @@ def test_an_admin_deletes_in_chromium_after_confirming(server):
 BIG_POSITIONS = ["9223372036854775808", "1000001", "-9223372036854775809", "NaN", "Infinity"]
 
 
-@pytest.mark.parametrize("position", [*BIG_POSITIONS, "-Infinity", "1e400", "0.0"])
+@pytest.mark.parametrize("position", [*BIG_POSITIONS, "-Infinity", "1e400", "0.5", '"0"', "true"])
 def test_out_of_range_positions_are_422_not_500(client, study, position):
     headers = register(client) | {"Content-Type": "application/json"}
     state = client.get("/api/state", headers=headers).json()
@@ -288,7 +290,7 @@ def test_out_of_range_positions_are_422_not_500(client, study, position):
     assert snapshot(study) == before
 
 
-@pytest.mark.parametrize("rating", ["NaN", "Infinity", "9223372036854775808", "4.0"])
+@pytest.mark.parametrize("rating", ["NaN", "Infinity", "9223372036854775808", "4.5", '"4"'])
 def test_non_finite_and_huge_ratings_are_422(client, study, rating):
     headers = register(client) | {"Content-Type": "application/json"}
     before = snapshot(study)
@@ -300,12 +302,83 @@ def test_non_finite_and_huge_ratings_are_422(client, study, rating):
     assert snapshot(study) == before
 
 
+def test_whole_numbers_written_with_a_fraction_are_the_integers_the_schema_admits(client, study):
+    """JSON Schema's ``integer`` admits ``1.0``; so does the server, as the integer 1."""
+    schema = client.get("/openapi.json").json()["components"]["schemas"]
+    assert schema["ComparisonAnswer"]["properties"]["position"]["type"] == "integer"
+    headers = register(client) | {"Content-Type": "application/json"}
+    body = b'{"block": "comparison", "position": 0.0, "choice": "left"}'
+    assert client.post("/api/answer", content=body, headers=headers).status_code == 200
+    training = export_tables(study.sessions)["training"]
+    answered = training[training["answered_at"].notna()]
+    assert answered["position"].tolist() == [0]
+    post = b'{"ratings": [4.0, 4, 4, 4, 7.0], "comment": ""}'
+    assert client.post("/api/post", content=post, headers=headers).status_code == 409  # not yet
+
+
+def test_each_blocks_answer_schema_admits_exactly_what_the_study_accepts(client, study):
+    """A rich answer needs a feature the domain has (or "unknown"); a comparison takes none."""
+    spec = client.get("/openapi.json").json()
+    body = spec["paths"]["/api/answer"]["post"]["requestBody"]["content"]["application/json"]
+    assert body["schema"]["discriminator"]["propertyName"] == "block"
+    schemas = spec["components"]["schemas"]
+    rich = schemas["RichAnswer"]
+    assert "feature" in rich["required"]
+    assert rich["properties"]["feature"]["enum"] == [*study.feature_names, "unknown"]
+    assert "feature" not in schemas["ComparisonAnswer"].get("required", [])
+    headers = register(client)
+    before = snapshot(study)
+    refused = [
+        {"block": "rich", "position": 0, "choice": "left", "feature": None},
+        {"block": "rich", "position": 0, "choice": "left"},
+        {"block": "rich", "position": 0, "choice": "left", "feature": "colour"},
+        {"block": "comparison", "position": 0, "choice": "left", "feature": "speed"},
+        {"block": "no_such_block", "position": 0, "choice": "left"},
+    ]
+    for answer in refused:
+        response = client.post("/api/answer", json=answer, headers=headers)
+        assert response.status_code == 422, (answer, response.text)
+        assert response.json()["detail"][0]["loc"][0] == "body"  # the schema's, not the study's
+    assert snapshot(study) == before
+    answer = {"block": "comparison", "position": 0, "choice": "left", "feature": None}
+    assert client.post("/api/answer", json=answer, headers=headers).status_code == 200
+
+
 def test_the_largest_allowed_position_is_a_409_not_a_500(client, study):
     headers = register(client)
     before = snapshot(study)
     body = {"block": "comparison", "position": 10**6, "choice": "left"}
     assert client.post("/api/answer", json=body, headers=headers).status_code == 409
     assert snapshot(study) == before
+
+
+@pytest.mark.parametrize("depth", [33, 5000])
+def test_json_nested_too_deep_is_a_422_naming_the_limit(client, study, depth):
+    """Deep nesting is valid JSON: it gets the 422 the schema lists, not a parser's 400."""
+    headers = register(client) | {"Content-Type": "application/json"}
+    before = snapshot(study)
+    body = '{"block": "comparison", "position": 0, "choice": ' + "[" * (depth - 1)
+    body += "]" * (depth - 1) + "}"
+    response = client.post("/api/answer", content=body.encode(), headers=headers)
+    assert response.status_code == 422
+    assert f"deeper than {MAX_NESTING} levels" in response.json()["detail"]
+    assert snapshot(study) == before
+
+
+def test_json_at_the_nesting_limit_reaches_the_app(client):
+    headers = register(client) | {"Content-Type": "application/json"}
+    inner = "[" * (MAX_NESTING - 1) + "]" * (MAX_NESTING - 1)
+    body = '{"block": "comparison", "position": 0, "choice": ' + inner + "}"
+    response = client.post("/api/answer", content=body.encode(), headers=headers)
+    assert response.status_code == 422
+    assert response.json()["detail"][0]["loc"] == ["body", "comparison", "choice"]
+
+
+def test_json_depth_counts_brackets_outside_strings():
+    assert json_depth(b"4") == 0
+    assert json_depth(b'{"a": [1, {"b": "[[[{"}], "c": {}}') == 3
+    assert json_depth(rb'["\\", ["\"]]"]]') == 2
+    assert json_depth(b"[" * 40 + b"]" * 40) == 40
 
 
 # ------------------------------------------------------------------------ 4. body size limit
@@ -377,9 +450,10 @@ def test_validation_errors_do_not_echo_huge_inputs(client, study):
     broken = client.post("/api/answer", content=broken, headers=json_headers)
     assert broken.status_code == 422 and len(broken.content) < 1000
     for unparsable in (b'{"position": ' + b"1" * 50_000 + b"}", b"[" * 50_000):
-        # Too many digits for Python's int, too deep for its parser: FastAPI's 400.
+        # Too many digits for Python's int, too deep for its parser: a 422 saying so.
         response = client.post("/api/answer", content=unparsable, headers=json_headers)
-        assert response.status_code == 400 and len(response.content) < 1000
+        assert response.status_code == 422 and len(response.content) < 1000
+        assert isinstance(response.json()["detail"], str)
     assert snapshot(study) == before
 
 

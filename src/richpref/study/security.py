@@ -2,7 +2,8 @@
 
 * :class:`SecurityMiddleware` (pure ASGI, outermost): a Host allowlist against DNS rebinding
   (400), a request body limit checked on ``Content-Length`` and on the streamed body (413),
-  and the security headers on every response (CSP, ``X-Frame-Options``,
+  a JSON body nested deeper than :data:`MAX_NESTING` levels refused (422), and the security
+  headers on every response (CSP, ``X-Frame-Options``,
   ``X-Content-Type-Options``, ``Referrer-Policy``; ``Cache-Control: no-store`` on the admin
   pages, the exports and the API).
 * :class:`LoginThrottle`: admin login throttling per client address (429 with
@@ -19,7 +20,9 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import itertools
 import json
+import re
 import secrets
 import threading
 import time
@@ -54,10 +57,18 @@ SECURITY_HEADERS = {
 }
 NO_STORE_PREFIXES = ("/admin", "/api/")
 """Paths whose responses (participant state, admin pages, exports) no cache may keep."""
+MAX_NESTING = 32
+"""The deepest a JSON request body may nest arrays and objects (the real ones nest 2 deep).
+
+Deeper documents are valid JSON, but Python's parser gives up on them somewhere past a
+thousand levels, which FastAPI would answer with a 400 no schema can describe; they get a
+422 naming the limit instead (:func:`json_depth`)."""
 FORMULA_PREFIXES = ("=", "+", "-", "@", "\t", "\r")
 """How a CSV cell starts when a spreadsheet may run it as a formula (OWASP's list)."""
 _MAX_ERRORS = 20
 _MAX_TEXT = 200
+_JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"')  # a JSON string, escapes included
+_NOT_BRACKETS = bytes(range(256)).translate(None, b"[]{}")
 
 
 # --------------------------------------------------------------------------------- hosts
@@ -180,6 +191,11 @@ class SecurityMiddleware:
         if messages[-1]["type"] != "http.request":
             replay = [messages[-1]]
 
+        is_json = "json" in headers.get("content-type", "") and scope.get("method") == "POST"
+        if is_json and json_depth(body) > MAX_NESTING:
+            await _send_json(send_with_headers, 422, _too_deep())
+            return
+
         async def receive_buffered() -> Message:
             return replay.pop() if replay else await receive()
 
@@ -192,6 +208,13 @@ class SecurityMiddleware:
 
     def _too_large(self) -> str:
         return f"request body too large (at most {self.max_body} bytes)."
+
+
+def _too_deep() -> str:
+    return (
+        f"the JSON body nests deeper than {MAX_NESTING} levels; the study's requests nest "
+        "at most 2 deep."
+    )
 
 
 def _headers(scope: Scope) -> dict[str, str]:
@@ -211,6 +234,17 @@ async def _send_json(send: Send, status: int, detail: str) -> None:
         headers.append((b"connection", b"close"))
     await send({"type": "http.response.start", "status": status, "headers": headers})
     await send({"type": "http.response.body", "body": body})
+
+
+def json_depth(body: bytes) -> int:
+    """How deep ``body``, a JSON document, nests arrays and objects (``0`` for a scalar).
+
+    Brackets inside strings are not counted. A malformed document gets some number: the
+    parser that reads it afterwards says what is wrong with it.
+    """
+    brackets = _JSON_STRING.sub(b"", body).translate(None, _NOT_BRACKETS)
+    steps = (1 if b in b"[{" else -1 for b in brackets)
+    return max(itertools.accumulate(steps, initial=0))
 
 
 # ------------------------------------------------------------------------------ throttle
@@ -396,7 +430,8 @@ _DESCRIPTIONS = {
     404: "Unknown participant, token or export.",
     409: "Not the participant's current item, or a changed answer.",
     413: f"Request body over {MAX_BODY} bytes.",
-    422: "Invalid request: the validation issues, or the study's message.",
+    422: "Invalid request: the validation issues, or the study's message (a JSON body "
+    f"nested deeper than {MAX_NESTING} levels included).",
     429: "Too many failed admin logins from this address: wait Retry-After seconds.",
     503: "No admin password is set.",
 }

@@ -27,18 +27,21 @@ import io
 import math
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Literal, Union
 
 import pandas as pd
 from fastapi import Depends, FastAPI, Form, Header, HTTPException, Request
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
 from fastapi.security import HTTPBasic, HTTPBasicCredentials
 from fastapi.staticfiles import StaticFiles
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, create_model
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from richpref.study import codebook
-from richpref.study.answers import Side
+from richpref.study.answers import UNKNOWN, Side
+from richpref.study.blocks import Block, block_kind
 from richpref.study.config import FREE_TEXT, MAX_COMMENT, STATUSES
 from richpref.study.security import (
     DEFAULT_ALLOWED_HOSTS,
@@ -61,8 +64,20 @@ from richpref.study.service import (
 
 STATIC = Path(__file__).parent / "static"
 TABLES = ("participants", "training", "validation", "post", "protocols")
-Rating = Annotated[int, Field(ge=1, le=7, strict=True)]
-Position = Annotated[int, Field(ge=0, le=10**6, strict=True)]
+
+
+def _whole(value: object) -> object:
+    """``1.0`` as ``1``: JSON Schema's ``integer`` admits a number with a zero fraction."""
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+# Integer fields take an integer, or a number with a zero fraction; never a string or bool.
+# (The validator goes after the Field: before it, pydantic would write ge/le, not
+# minimum/maximum, into the JSON schema.)
+Rating = Annotated[int, Field(ge=1, le=7, strict=True), BeforeValidator(_whole)]
+Position = Annotated[int, Field(ge=0, le=10**6, strict=True), BeforeValidator(_whole)]
 BlockName = Annotated[str, Field(min_length=1, max_length=32, pattern=r"^[a-z_]+$")]
 """A block's name (:mod:`~richpref.study.blocks`); the study checks it is one of its own."""
 
@@ -112,12 +127,53 @@ class ResumeBody(_Body):
 
 
 class AnswerBody(_Body):
-    """A training answer."""
+    """A training answer (the fields of every block; :func:`answer_body` refines it)."""
 
     block: BlockName
     position: Position
     choice: Side
     feature: str | None = None
+
+
+def answer_body(blocks: Iterable[Block], feature_names: Iterable[str]) -> object:
+    """The training answer's request body for a study's blocks, as its schema shows it.
+
+    One model per block, told apart by ``block``: a block that asks the feature question
+    (:attr:`~richpref.study.blocks.BlockKind.asks_feature`) requires ``feature``, one of the
+    domain's feature names or :data:`~richpref.study.answers.UNKNOWN`; any other takes
+    ``feature`` null or absent. So every body the schema admits names a block, a side and
+    a feature that the study accepts (it may still be the wrong item: 409).
+
+    Args:
+        blocks: the study's blocks.
+        feature_names: the domain's features, in the learner's order.
+
+    Returns:
+        A pydantic model, or a union of them discriminated by ``block``.
+    """
+    names = tuple(feature_names)
+    models = []
+    for block in dict.fromkeys(blocks):
+        if block_kind(block).asks_feature:
+            choices = Literal[(*names, UNKNOWN)]
+            feature = (choices, Field(description="the feature that mattered most"))
+        else:
+            feature = (None, Field(None, description="null: this block asks no feature"))
+        title = "".join(part.capitalize() for part in block.split("_"))
+        models.append(
+            create_model(
+                f"{title}Answer",
+                __base__=_Body,
+                __doc__=f"A training answer in the {block} block.",
+                block=(Literal[block], ...),
+                position=(Position, ...),
+                choice=(Side, ...),
+                feature=feature,
+            )
+        )
+    if len(models) == 1:
+        return models[0]
+    return Annotated[Union[tuple(models)], Field(discriminator="block")]  # noqa: UP007
 
 
 class RatingsBody(_Body):
@@ -218,6 +274,15 @@ def create_app(study: Study, *, allowed_hosts: Iterable[str] | None = None) -> F
     app.add_middleware(SecurityMiddleware, allowed_hosts=hosts)
     app.add_exception_handler(RequestValidationError, validation_error_handler)
 
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, error: StarletteHTTPException) -> Response:
+        # FastAPI answers a body its JSON parser gives up on (a number of over 4300 digits)
+        # with a 400 that no schema describes; it is an invalid request like any other.
+        if error.status_code == 400 and error.detail == "There was an error parsing the body":
+            detail = "the request body could not be read as JSON (a number of over 4300 digits?)."
+            return JSONResponse({"detail": detail}, status_code=422)
+        return await http_exception_handler(request, error)
+
     @app.exception_handler(StudyError)
     def _study_error(_request: Request, error: StudyError) -> JSONResponse:
         return JSONResponse({"detail": str(error)}, status_code=error_status(error))
@@ -271,10 +336,14 @@ def create_app(study: Study, *, allowed_hosts: Iterable[str] | None = None) -> F
         """The participant's current item."""
         return study.state(token)
 
-    @app.post("/api/answer", responses=error_responses(404, 409, 413, 422))
     def answer(body: AnswerBody, token: Token) -> dict:
         """A training answer; returns the next state."""
         return study.answer_query(token, body.block, body.position, body.choice, body.feature)
+
+    # The body's model is this study's (its blocks and features), built at run time; the
+    # module's postponed annotations cannot name it, so it is set on the function itself.
+    answer.__annotations__["body"] = answer_body(study.config.blocks, study.feature_names)
+    app.post("/api/answer", responses=error_responses(404, 409, 413, 422))(answer)
 
     @app.post("/api/validation", responses=error_responses(404, 409, 413, 422))
     def validation(body: ValidationBody, token: Token) -> dict:

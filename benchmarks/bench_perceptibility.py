@@ -6,10 +6,19 @@ user cars get at least ``d`` apart at some time step, for several ``d`` around t
 travel. The study shows only the queries passing the default. With ``--participants N``, N
 simulated participants also take the study on the last scale's domain with and without the
 filter, under volume removal and information gain, and the share of the asked queries below
-one car length is reported.
+one car length is reported. Travel is each drive's displacement, start to end; the share of
+queries whose shorter drive travels at least ``d`` is reported for the same ``d``, and the
+share passing both defaults (one car length each).
+
+With ``--rendered``, the same for the frame-rendered domains of the examples (Pendulum-v1,
+horizon 40; MountainCarContinuous-v0, horizon 80; the default ``FeatureDomainConfig``): the
+share of each pool that passes the domain's default threshold (the median of its pool's
+distances, :func:`~richpref.study._domains.default_min_distance`), and what the frames show:
+for ``--sample`` queries on each side of the threshold, the largest share of pixels that
+differ between the two trajectories' frames at one time, raw and with the study's trail.
 
 Usage: ``python benchmarks/bench_perceptibility.py [--artifacts DIR] [--scales quick paper]
-[--participants 10]``.
+[--participants 10] [--rendered] [--sample 40]``.
 """
 
 from __future__ import annotations
@@ -44,8 +53,13 @@ def main() -> None:
     parser.add_argument("--artifacts", type=Path, default=Path("artifacts"))
     parser.add_argument("--scales", nargs="+", default=["quick", "paper"])
     parser.add_argument("--participants", type=int, default=0)
+    parser.add_argument("--rendered", action="store_true")
+    parser.add_argument("--sample", type=int, default=40)
     args = parser.parse_args()
     print(json.dumps(machine()), flush=True)
+    if args.rendered:
+        print(json.dumps(rendered(args.artifacts, args.sample), indent=2))
+        return
     report = {}
     for scale in args.scales:
         domain, _ = load_domain(scale, args.artifacts)
@@ -64,6 +78,12 @@ def main() -> None:
             "pass_share_by_min_separation": {
                 f"{d:.4f}": round(float((measured.separation >= d).mean()), 3) for d in THRESHOLDS
             },
+            "pass_share_by_min_travel": {
+                f"{d:.4f}": round(float((travel >= d).mean()), 3) for d in THRESHOLDS
+            },
+            "pass_share_separation_only": round(
+                float((measured.separation >= CAR_LENGTH).mean()), 3
+            ),
             "separation_quantiles": dict(
                 zip(
                     map(str, quantiles),
@@ -71,7 +91,7 @@ def main() -> None:
                     strict=True,
                 )
             ),
-            "shorter_travel_quantiles": dict(
+            "shorter_displacement_quantiles": dict(
                 zip(
                     map(str, quantiles),
                     np.quantile(travel, quantiles).round(3).tolist(),
@@ -116,6 +136,65 @@ def asked(domain, separation: np.ndarray, participants: int) -> dict:
                 ),
             }
     return results
+
+
+def pixel_share(domain, query: int, trail: bool) -> float:
+    """The largest share of pixels differing (> 16 in a channel) between a query's frames."""
+    from richpref.study._domains import downscaled, with_trail
+
+    situation = int(domain.train_situations[domain.query_env[query]])
+    pair = []
+    for actions in domain.query_actions(query):
+        frames = np.stack([downscaled(f) for f in domain.source.frames(situation, actions)])
+        pair.append((with_trail(frames) if trail else frames).astype(np.int16))
+    return float((np.abs(pair[0] - pair[1]).max(axis=-1) > 16).mean(axis=(1, 2)).max())
+
+
+RENDERED = {"Pendulum-v1": ("PENDULUM", 40), "MountainCarContinuous-v0": ("MOUNTAIN_CAR", 80)}
+"""The rendered domains measured, with their feature set and horizon (as in examples/)."""
+
+
+def rendered(artifacts: Path, sample: int) -> dict:
+    """Each rendered domain's default threshold, pass share, and pixel differences."""
+    from richpref.domains import classic_control
+    from richpref.domains.artifact import load_or_build
+    from richpref.domains.build import FeatureDomainConfig
+    from richpref.domains.gymnasium_source import GymnasiumSource
+    from richpref.study._domains import FrameContent
+
+    report = {}
+    for env_id, (features, horizon) in RENDERED.items():
+        source = GymnasiumSource(env_id, getattr(classic_control, features), horizon=horizon)
+        start = time.perf_counter()
+        domain, _, _ = load_or_build(source, FeatureDomainConfig(), artifacts)
+        built = time.perf_counter() - start
+        start = time.perf_counter()
+        content = FrameContent(domain, StudyConfig(queries_per_block=1, validation_items=1))
+        measured = time.perf_counter() - start
+        distances = content.distances
+        shown = distances >= content.min_distance
+        rng = np.random.default_rng(0)
+
+        sides = {}
+        for name, mask in (("shown", shown), ("left_out", ~shown)):
+            picked = rng.permutation(np.flatnonzero(mask))[:sample]
+            raw = [pixel_share(domain, int(q), False) for q in picked]
+            trailed = [pixel_share(domain, int(q), True) for q in picked]
+            sides[name] = {
+                "queries": int(picked.size),
+                "median_pixel_share": round(float(np.median(raw)), 4),
+                "median_pixel_share_with_trail": round(float(np.median(trailed)), 4),
+            }
+        report[env_id] = {
+            "pool_queries": int(distances.size),
+            "default_min_distance": round(content.min_distance, 4),
+            "pass_share": round(float(shown.mean()), 3),
+            "distance_quartiles": np.quantile(distances, [0.25, 0.5, 0.75]).round(4).tolist(),
+            "build_s": round(built, 1),
+            "distances_s": round(measured, 2),
+            **sides,
+        }
+    return report
 
 
 if __name__ == "__main__":

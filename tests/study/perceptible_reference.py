@@ -4,7 +4,6 @@ Independent of :mod:`richpref.driving.perceptibility` and :mod:`richpref.driving
 the kinematics are rewritten here from the paper's equations.
 """
 
-import itertools
 import math
 
 
@@ -24,7 +23,7 @@ def rollout(start, controls, dt, friction):
 
 
 def query_measures(domain, query):
-    """(separation, travel of A, travel of B) of one pool query."""
+    """(separation, travel of A, travel of B) of one pool query; travel is start to end."""
     world = domain.config.world
     env = int(domain.query_env[query])
     start = domain.extension.train.starts[env].tolist()
@@ -34,13 +33,13 @@ def query_measures(domain, query):
     )
     separation = max(math.dist(p, q) for p, q in zip(a, b, strict=True))
 
-    def travel(points):
-        return sum(math.dist(p, q) for p, q in itertools.pairwise(points))
+    def travel(points):  # displacement: how far the car ends from where it started
+        return math.dist(points[0], points[-1])
 
     return separation, travel(a), travel(b)
 
 
-def perceptible(domain, min_separation, min_travel=0.0, margin=0.0):
+def perceptible(domain, min_separation, min_travel, margin=0.0):
     """The pool queries passing the criterion, as a set; ``margin`` excludes borderline ones.
 
     Returns:
@@ -61,8 +60,8 @@ def perceptible(domain, min_separation, min_travel=0.0, margin=0.0):
 def _measures(a, b):
     separation = max(math.dist(p, q) for p, q in zip(a, b, strict=True))
 
-    def travel(points):
-        return sum(math.dist(p, q) for p, q in itertools.pairwise(points))
+    def travel(points):  # displacement: how far the car ends from where it started
+        return math.dist(points[0], points[-1])
 
     return separation, min(travel(a), travel(b))
 

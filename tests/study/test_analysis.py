@@ -12,6 +12,8 @@ from richpref.driving.world import FEATURE_NAMES
 from richpref.learning import estimate_beta_c, estimate_beta_f
 from richpref.study import analysis
 from richpref.study import report as reports
+from richpref.study.config import PAPER_OVERALL_ITEMS, POST_ITEMS
+from richpref.study.protocol import DEMONSTRATION
 from richpref.study.service import InvalidAnswerError, UnknownParticipantError, export_tables
 from richpref.study.simulate import participant_for, run_participant
 
@@ -82,6 +84,23 @@ def test_post_summary():
     summary = analysis.post_summary(post)
     assert summary["mean"].tolist() == [k + 1 for k in range(1, 6)]
     assert summary["n"].tolist() == [2] * 5
+    assert summary["text"].tolist() == list(POST_ITEMS)
+
+
+def test_post_summary_of_protocols_with_other_items():
+    """Item k's text comes from the protocols; an unanswered extra item is left out."""
+    post = pd.DataFrame(
+        {f"q{k}": pd.array([4, 6 if k < 7 else None], dtype="Int64") for k in range(1, 9)}
+    )
+    protocols = pd.DataFrame({"text": [DEMONSTRATION.to_json()]})
+    texts = analysis.questionnaire_texts(protocols)
+    assert texts == list(DEMONSTRATION.questionnaire)
+    summary = analysis.post_summary(post, texts)
+    assert summary["item"].tolist() == [f"Q{k}" for k in range(1, 9)]
+    assert summary["n"].tolist() == [2] * 6 + [1] * 2
+    assert summary["text"].tolist()[5:] == list(PAPER_OVERALL_ITEMS)
+    short = analysis.post_summary(post[["q1", "q2"]].assign(q9=pd.array([None, None], "Int64")))
+    assert summary["text"][0] == short["text"][0] and short["item"].tolist() == ["Q1", "Q2"]
 
 
 def test_beta_estimates_use_the_map_of_all_answers_as_reference(make_study, study_domain):
@@ -183,7 +202,9 @@ def test_simulated_participants_are_excluded_unless_asked_for(make_study, study_
     }
     assert set(default.betas["participant"]) == set(default.choices["participant"]) == set(real)
     assert default.likert["participants"].tolist() == [2] * 4
-    assert default.post["n"].tolist() == [2] * 5
+    items = len(DEMONSTRATION.questionnaire)  # Table 2's and Fig. 6(c)'s
+    assert default.post["n"].tolist() == [2] * items
+    assert default.post["text"].tolist() == list(DEMONSTRATION.questionnaire)
     real_post = tables["post"][tables["post"]["participant"].isin(real)]
     assert default.post["mean"].tolist() == analysis.post_summary(real_post)["mean"].tolist()
     sample = default.sample.set_index("participant")
@@ -197,7 +218,7 @@ def test_simulated_participants_are_excluded_unless_asked_for(make_study, study_
     pooled = analysis.analyze_tables(tables, study_domain, study.config, include_simulated=True)
     assert pooled.counts["analysed"] == 4 and pooled.counts["simulated"] == 2
     assert set(pooled.betas["participant"]) == set(real + fake)
-    assert pooled.post["n"].tolist() == [4] * 5
+    assert pooled.post["n"].tolist() == [4] * items
     assert pooled.choice_summary["situations"] == 4 * study.config.validation_items
     assert default.choice_summary["situations"] == 2 * study.config.validation_items
     report = reports.to_markdown(pooled)

@@ -1,3 +1,4 @@
+import dataclasses
 import sys
 from concurrent.futures import ThreadPoolExecutor
 
@@ -9,6 +10,7 @@ from alembic.runtime.migration import MigrationContext
 from sqlalchemy.orm import sessionmaker
 from tests.study.conftest import SMALL_STUDY
 
+from richpref.study.config import POST_ITEMS
 from richpref.study.db import (
     DatabaseError,
     current_revision,
@@ -20,6 +22,7 @@ from richpref.study.db import (
     open_database,
 )
 from richpref.study.models import Base
+from richpref.study.protocol import DEMONSTRATION
 from richpref.study.service import Study, export_tables
 from richpref.study.simulate import participant_for, run_participant
 
@@ -244,7 +247,9 @@ def test_postgresql_serves_a_study(postgres_url, study_domain):
     engine, sessions = open_database(postgres_url)
     assert engine.dialect.name == "postgresql"
     assert _schema_matches(engine) == []
-    study = Study(study_domain, sessions, SMALL_STUDY)
+    # A protocol asking Table 2's five items, which the oldest revisions have columns for.
+    table_2 = dataclasses.replace(DEMONSTRATION, version="table-2", questionnaire=POST_ITEMS)
+    study = Study(study_domain, sessions, SMALL_STUDY, protocol=table_2)
     with ThreadPoolExecutor(6) as pool:
         codes = list(
             pool.map(lambda k: run_participant(study, participant_for(study_domain, k)), range(6))
@@ -331,4 +336,64 @@ def test_the_status_migration_on_sqlite(tmp_path):
 def test_the_status_migration_on_postgresql(postgres_url):
     engine = make_engine(postgres_url)
     _check_the_status_migration(engine)
+    engine.dispose()
+
+
+def _check_the_post_ratings_migration(engine) -> None:
+    """0007 -> 0008 moves q1 ... q5 into rows, exactly; back only for five-item answers."""
+    migrate(engine, "0007")
+    now = "2026-12-20 10:00:00"
+    with engine.begin() as connection:
+        for k, ratings in ((1, (1, 2, 3, 4, 5)), (2, (7, 6, 5, 4, 3))):
+            connection.execute(
+                sa.text(
+                    "INSERT INTO participants (id, code, block_order, seed, simulated, status, "
+                    "created_at, updated_at) VALUES (:k, :code, 'comparison,rich', 7, :no, "
+                    "'real', :now, :now)"
+                ),
+                {"k": k, "code": f"CODE{k}", "no": False, "now": now},
+            )
+            connection.execute(
+                sa.text(
+                    "INSERT INTO post_answers (participant_id, q1, q2, q3, q4, q5, comment, "
+                    "answered_at) VALUES (:k, :q1, :q2, :q3, :q4, :q5, 'ok', :now)"
+                ),
+                {"k": k, "now": now} | {f"q{q}": r for q, r in enumerate(ratings, start=1)},
+            )
+
+    def old_rows():
+        with engine.connect() as connection:
+            query = "SELECT participant_id, q1, q2, q3, q4, q5, comment FROM post_answers"
+            return sorted(tuple(r) for r in connection.execute(sa.text(query)))
+
+    before = old_rows()
+    migrate(engine)
+    assert _schema_matches(engine) == []
+    post = export_tables(sessionmaker(engine))["post"].set_index("participant")
+    assert [post.loc["CODE1", f"q{q}"] for q in range(1, 6)] == [1, 2, 3, 4, 5]
+    assert [post.loc["CODE2", f"q{q}"] for q in range(1, 6)] == [7, 6, 5, 4, 3]
+    assert post["questionnaire_items"].tolist() == [5, 5]
+    downgrade(engine, "0007")
+    assert old_rows() == before
+    migrate(engine)
+    with engine.begin() as connection:  # a participant of an eight-item protocol
+        connection.execute(
+            sa.text(
+                "INSERT INTO post_ratings (participant_id, question, rating) VALUES (2, 6, 4)"
+            )
+        )
+    with pytest.raises(RuntimeError, match="1 participants rated a questionnaire"):
+        downgrade(engine, "0007")
+    assert current_revision(engine) == "0008"
+
+
+def test_the_post_ratings_migration_on_sqlite(tmp_path):
+    engine = make_engine(str(tmp_path / "post.db"))
+    _check_the_post_ratings_migration(engine)
+    engine.dispose()
+
+
+def test_the_post_ratings_migration_on_postgresql(postgres_url):
+    engine = make_engine(postgres_url)
+    _check_the_post_ratings_migration(engine)
     engine.dispose()

@@ -14,7 +14,13 @@ from tests.study.conftest import PENDULUM_STUDY
 from typer.testing import CliRunner
 
 from richpref.cli import app
-from richpref.study._domains import MAX_WIDTH, feature_label, png_data_url
+from richpref.study._domains import (
+    MAX_WIDTH,
+    downscaled,
+    feature_label,
+    png_data_url,
+    with_trail,
+)
 from richpref.study.config import VALIDATION_ITEMS, StudyConfig
 from richpref.study.db import open_database
 from richpref.study.models import Setting
@@ -37,18 +43,82 @@ def _image(url: str) -> Image.Image:
 def _check_frames(payload: dict, steps: int) -> None:
     assert set(payload["frames"]) == {"left", "right"}
     for side in ("left", "right"):
-        frames = payload["frames"][side]
-        assert len(frames) == steps + 1
-        for url in (frames[0], frames[-1]):
-            assert 0 < _image(url).width <= MAX_WIDTH
+        sprite = payload["frames"][side]
+        assert sprite["url"].startswith("/media/frames/") and sprite["url"].endswith(".png")
+        assert sprite["count"] == steps + 1
+        assert 0 < sprite["width"] <= MAX_WIDTH and sprite["columns"] ** 2 >= sprite["count"]
     for key in ("left", "right", "other", "kind"):
         assert key not in payload  # no driving state arrays
+
+
+def _tiles(png: bytes, layout: dict) -> np.ndarray:
+    """A sprite's frames, ``(N, h, w, 3)``, cut out by its layout."""
+    sheet = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+    w, h, c = layout["width"], layout["height"], layout["columns"]
+    return np.stack(
+        [
+            sheet[(k // c) * h : (k // c + 1) * h, (k % c) * w : (k % c + 1) * w]
+            for k in range(layout["count"])
+        ]
+    )
+
+
+def test_sprites_are_cacheable_pngs_of_the_frames_with_their_trail(
+    make_pendulum_study, make_study, pendulum_artifact
+):
+    """Each side's frames come from one immutable URL; the state itself is small."""
+    domain = pendulum_artifact[0]
+    study = make_pendulum_study()
+    with TestClient(create_app(study), base_url="http://127.0.0.1") as client:
+        token = client.post("/api/participants", json={"consent": True}).json()["token"]
+        state = client.get("/api/state", headers={"X-Participant-Token": token})
+        assert len(state.content) < 5000  # it was 281-403 kB of data URLs
+        query = state.json()["query"]
+        row = study.tables()["training"].iloc[0]
+        env, (a, b) = int(domain.query_env[row.query_index]), domain.query_pair[row.query_index]
+        left = int(a) if row.a_on_left else int(b)
+        sprite = query["frames"]["left"]
+        assert sprite["url"] == study.content.sprite_url("train", env, left)
+        response = client.get(sprite["url"])
+        assert response.status_code == 200 and response.headers["content-type"] == "image/png"
+        assert response.headers["cache-control"] == "public, max-age=31536000, immutable"
+        situation = int(domain.train_situations[env])
+        frames = domain.source.frames(situation, domain.train_actions[env, left])
+        expected = with_trail(np.stack([downscaled(f) for f in frames]))
+        assert np.array_equal(_tiles(response.content, sprite), expected)
+        assert client.get(sprite["url"]).content == response.content  # the same bytes again
+        key = study.content.sprite_key
+        for url in (
+            f"/media/frames/{'0' * 16}-1/train/{env}/{left}.png",  # another domain
+            f"/media/frames/{key}/train/{domain.train_actions.shape[0]}/0.png",
+            f"/media/frames/{key}/test/0/{domain.test_actions.shape[0]}.png",
+        ):
+            assert client.get(url).status_code == 404, url
+        assert client.get(f"/media/frames/{key}/elsewhere/0/0.png").status_code == 422
+    with TestClient(create_app(make_study()), base_url="http://127.0.0.1") as client:
+        assert client.get(f"/media/frames/{key}/train/0/0.png").status_code == 404  # driving
+
+
+def test_a_trail_shows_the_whole_motion_in_every_still():
+    """A dark square crossing a white frame: every still shows where it has been and will be."""
+    frames = np.full((9, 20, 60, 3), 255, np.uint8)
+    for t in range(9):
+        frames[t, 5:15, 5 * t + 5 : 5 * t + 15] = 0
+    trailed = with_trail(frames)
+    assert np.array_equal(
+        trailed[:, 5:15][frames[:, 5:15] == 0], frames[:, 5:15][frames[:, 5:15] == 0]
+    )
+    first, last = trailed[0], trailed[-1]
+    assert (first[5:15, 50:55] < 240).all() and (first[5:15, 50:55] > 100).all()  # the end, faint
+    assert (last[5:15, 5:10] < 240).all()  # the start, faint, in the last still
+    assert (first[:5] == 255).all() and (first[15:] == 255).all()  # nothing else drawn
+    assert last[10, 7, 0] > first[10, 52, 0]  # later positions are stronger
 
 
 def test_a_participant_goes_through_the_pendulum_study(make_pendulum_study, pendulum_artifact):
     domain = pendulum_artifact[0]
     study = make_pendulum_study()
-    assert len(study.queries) == domain.delta_phi.shape[0]  # min_distance 0: all of them
+    assert len(study.queries) == domain.delta_phi.shape[0] // 2  # the default: half of them
     token, _ = study.create_participant()
     state = study.state(token)
     steps = domain.source.horizon
@@ -117,21 +187,65 @@ def test_frames_are_downscaled_png_data_urls():
     assert _image(png_data_url(frame[:100, :120])).size == (120, 100)  # small ones as they are
 
 
+def _pool_distances(domain) -> np.ndarray:
+    """Each pool query's distance, from its own two rollouts (independent of the study)."""
+    queries = range(domain.delta_phi.shape[0])
+    return np.array([domain.source.distance(*domain.query_trajectories(q)) for q in queries])
+
+
 def test_min_distance_filters_the_queries(make_pendulum_study, pendulum_artifact, tmp_path):
     domain = pendulum_artifact[0]
-    distances = np.array(
-        [
-            domain.source.distance(*domain.query_trajectories(q))
-            for q in range(domain.delta_phi.shape[0])
-        ]
-    )
-    threshold = float(np.median(distances))
+    distances = _pool_distances(domain)
+    threshold = float(np.quantile(distances, 0.75))
     config = StudyConfig(queries_per_block=1, validation_items=2, min_distance=threshold)
-    study = make_pendulum_study(config, db=tmp_path / "median.db")
+    study = make_pendulum_study(config, db=tmp_path / "quartile.db")
     assert study.queries.tolist() == np.flatnonzero(distances >= threshold).tolist()
+    everything = StudyConfig(queries_per_block=1, validation_items=2, min_distance=0.0)
+    study = make_pendulum_study(everything, db=tmp_path / "all.db")
+    assert study.queries.tolist() == list(range(distances.size))
     too_far = StudyConfig(queries_per_block=1, validation_items=2, min_distance=1e6)
     with pytest.raises(ValueError, match="lower --min-distance"):
         make_pendulum_study(too_far, db=tmp_path / "far.db")
+
+
+def test_a_domains_default_threshold_is_its_pools_median_distance(
+    make_pendulum_study, pendulum_artifact
+):
+    domain = pendulum_artifact[0]
+    distances = _pool_distances(domain)
+    study = make_pendulum_study()
+    assert StudyConfig().min_distance is None
+    assert study.content.min_distance == pytest.approx(np.median(distances))
+    shown = distances >= np.median(distances)
+    assert study.queries.tolist() == np.flatnonzero(shown).tolist()
+    assert 0.5 <= shown.mean() < 0.6  # the more different half (ties at the median kept)
+
+
+def test_the_default_threshold_shows_pairs_whose_frames_differ_more(
+    make_pendulum_study, pendulum_artifact
+):
+    """From the rendered frames, not the page: the shown pairs look more different.
+
+    The share of pixels that differ between the two frames at one time (its largest over the
+    drive), on 24 pool queries spread over the pool: the shown ones' median is at least 1.5
+    times the others' (measured 2.3 times on the whole tiny pool, and 0.93 correlation with
+    the domain's distance).
+    """
+    domain = pendulum_artifact[0]
+    study = make_pendulum_study()
+    shown = np.isin(np.arange(domain.delta_phi.shape[0]), study.queries)
+    sample = np.concatenate([np.flatnonzero(shown)[::3][:12], np.flatnonzero(~shown)[::3][:12]])
+
+    def pixel_share(query: int) -> float:
+        situation = int(domain.train_situations[domain.query_env[query]])
+        a, b = (
+            np.asarray(domain.source.frames(situation, x), np.int16)
+            for x in domain.query_actions(query)
+        )
+        return float((np.abs(a - b).max(axis=-1) > 16).mean(axis=(1, 2)).max())
+
+    shares = np.array([pixel_share(int(q)) for q in sample])
+    assert np.median(shares[:12]) >= 1.5 * np.median(shares[12:])
 
 
 def test_min_distance_is_stored_only_when_set():
@@ -215,7 +329,8 @@ def test_serve_a_domain_artifact_without_serving(pendulum_artifact, tmp_path):
     db = tmp_path / "cli.db"
     result = _serve(db, directory, "--simulate", "1")
     assert result.exit_code == 0, result.output
-    assert "min_distance=0.0" in result.output and "admin password" in result.output
+    assert "the pool's median, the default" in result.output
+    assert "admin password" in result.output
     engine, sessions = open_database(str(db))
     assert len(export_tables(sessions)["participants"]) == 1
     engine.dispose()

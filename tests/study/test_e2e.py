@@ -86,7 +86,8 @@ ANSWER = """([side, feature]) => {
   const click = (selector) => document.querySelector(selector).click();
   const shown = (id) => !document.getElementById(id).hidden;
   if (shown('post')) {
-    for (let q = 0; q < 5; q++) click(`input[name=post-${q}][value="4"]`);
+    const items = document.querySelectorAll('#post-items tbody tr').length;
+    for (let q = 0; q < items; q++) click(`input[name=post-${q}][value="4"]`);
     return 'post';
   }
   click(`input[name=choice][value=${side}]`);
@@ -246,8 +247,11 @@ def test_a_participant_completes_a_short_study_in_chromium(server, page):
         page.click("#submit-query")
 
     expect(page.locator("#post")).to_be_visible()
-    for q in range(5):
-        page.check(f"input[name=post-{q}][value='{q + 3}']")
+    items = len(state_of(page)["items"])  # the protocol's: Table 2's and Fig. 6(c)'s
+    assert items == 8 and page.locator("#post-items tbody tr").count() == items
+    for q in range(items):
+        expect(page.locator("#submit-post")).to_be_disabled()
+        page.check(f"input[name=post-{q}][value='{q % 5 + 3}']")
     page.fill("#comment", "Clear enough.")
     page.click("#submit-post")
     expect(page.locator("#done")).to_be_visible()
@@ -270,7 +274,7 @@ def test_a_participant_completes_a_short_study_in_chromium(server, page):
         assert [getattr(row, f"{left}_q{q}") for q in range(1, 5)] == [4, 5, 6, 7]
         assert [getattr(row, f"{right}_q{q}") for q in range(1, 5)] == [2, 2, 2, 2]
     post = tables["post"].iloc[0]
-    assert [post[f"q{q}"] for q in range(1, 6)] == [3, 4, 5, 6, 7]
+    assert [post[f"q{q}"] for q in range(1, 9)] == [3, 4, 5, 6, 7, 3, 4, 5]
     assert post["comment"] == "Clear enough."
     assert problems == []
 
@@ -639,12 +643,18 @@ def pendulum_server(pendulum_artifact, tmp_path_factory):
     running.stop()
 
 
+# Each side's frames canvas: shown, the road's canvas hidden, the frame drawn, and how many
+# of its pixels are not white (the pendulum, its trail, the torque arrow).
 FRAMES = """() => ['left', 'right'].map((side) => {
-  const img = document.getElementById('frames-' + side);
-  const canvas = document.getElementById('canvas-' + side);
-  return { shown: !img.hidden && img.getBoundingClientRect().width > 0,
-           canvas: canvas.getBoundingClientRect().width, loaded: img.complete && img.naturalWidth,
-           frame: Number(img.dataset.frame), src: img.getAttribute('src') || '' };
+  const frames = document.getElementById('frames-' + side);
+  const road = document.getElementById('canvas-' + side);
+  const d = frames.getContext('2d').getImageData(0, 0, frames.width, frames.height).data;
+  let ink = 0;
+  for (let i = 0; i < d.length; i += 4) if (d[i] < 200 || d[i + 1] < 200) ink++;
+  return { shown: !frames.hidden && frames.getBoundingClientRect().width > 0,
+           road: road.getBoundingClientRect().width, ink,
+           frame: frames.dataset.frame === '' ? -1 : Number(frames.dataset.frame),
+           label: frames.getAttribute('aria-label') || '' };
 })"""
 
 
@@ -658,6 +668,8 @@ def test_a_participant_answers_a_pendulum_query_shown_as_animated_frames(pendulu
     expect(page.locator("h1")).to_have_text("Teaching a computer what you want")
     expect(page.locator("#intro-domain")).to_be_visible()
     expect(page.locator("#intro-driving")).to_be_hidden()
+    sprites = []  # the frames' image requests: one per trajectory, then the browser's cache
+    page.on("request", lambda r: sprites.append(r.url) if "/media/frames/" in r.url else None)
     page.check("#consent-box")
     page.click("#start")
     expect(page.locator("#query")).to_be_visible()
@@ -668,9 +680,15 @@ def test_a_participant_answers_a_pendulum_query_shown_as_animated_frames(pendulu
         seen |= {side["frame"] for side in page.evaluate(FRAMES)}
     shown = page.evaluate(FRAMES)
     for side in shown:
-        assert side["shown"] and side["canvas"] == 0 and side["loaded"] > 0
-        assert side["src"].startswith("data:image/png;base64,")
-    assert len(seen) > 3
+        assert side["shown"] and side["road"] == 0 and side["frame"] >= 0
+        assert side["ink"] > 100  # the pendulum and its trail are drawn
+        assert side["label"].endswith("one.") and "trajectory" in side["label"]
+    assert len(seen - {-1}) > 3
+    state = state_of(page)
+    assert len(sprites) == 2 and {s.split("/media")[1] for s in sprites} == {
+        state["query"]["frames"][side]["url"].split("/media")[1] for side in ("left", "right")
+    }
+    assert len(json.dumps(state["query"])) < 2000  # no frames in the state
     expect(page.locator("#choice-set legend")).to_have_text("Which trajectory do you prefer?")
     state = state_of(page)
     feature = "spin" if state["block"] == "rich" else None

@@ -39,7 +39,9 @@ def test_rollouts_match_a_plain_python_euler_integration(study_domain):
         assert (measured.travel_a[0], measured.travel_b[0]) == pytest.approx((ta, tb), abs=1e-5)
 
 
-@pytest.mark.parametrize(("min_separation", "min_travel"), [(CAR_LENGTH, 0.0), (0.045, 0.3)])
+@pytest.mark.parametrize(
+    ("min_separation", "min_travel"), [(CAR_LENGTH, CAR_LENGTH), (CAR_LENGTH, 0.0), (0.045, 0.3)]
+)
 def test_the_study_set_is_exactly_the_queries_passing_the_criterion(
     make_study, study_domain, min_separation, min_travel
 ):
@@ -122,6 +124,23 @@ def test_a_quick_sized_pool_passes_the_criterion():
     domain = build_domain(config)
     assert domain.delta_phi.shape[0] > 1000
     chosen = set(perceptible_queries(domain).tolist())
-    passing, borderline = perceptible_reference.perceptible(domain, CAR_LENGTH, margin=1e-5)
+    passing, borderline = perceptible_reference.perceptible(
+        domain, CAR_LENGTH, CAR_LENGTH, margin=1e-5
+    )
     assert passing <= chosen <= passing | borderline
     assert 0.5 < len(chosen) / domain.delta_phi.shape[0] < 0.9
+
+
+def test_travel_is_displacement_not_path_length():
+    """A car that goes half a road forward and comes back has travelled nothing to the eye."""
+    there_and_back = np.zeros((1, 5, 4))
+    there_and_back[0, :, 1] = [0.0, 0.25, 0.5, 0.25, 0.0]
+    straight = np.zeros((1, 5, 4))
+    straight[0, :, 1] = [0.0, 0.1, 0.2, 0.3, 0.4]
+    measured = visibility(there_and_back, straight)
+    assert measured.travel_a[0] == 0.0 and measured.travel_b[0] == pytest.approx(0.4)
+    assert measured.separation[0] == pytest.approx(0.4)
+    criterion = PerceptibilityCriterion()
+    assert criterion.min_travel == CAR_LENGTH
+    assert not criterion.passes(measured)[0]
+    assert PerceptibilityCriterion(min_travel=0.0).passes(measured)[0]

@@ -13,6 +13,7 @@ from richpref.cli import app
 from richpref.errors import ProtocolError
 from richpref.study import analysis
 from richpref.study import report as reports
+from richpref.study.config import PAPER_OVERALL_ITEMS, POST_ITEMS
 from richpref.study.protocol import (
     CONSENT_FIELDS,
     DEMONSTRATION,
@@ -20,6 +21,7 @@ from richpref.study.protocol import (
     template_text,
 )
 from richpref.study.service import (
+    InvalidAnswerError,
     StudyMismatchError,
     UnknownParticipantError,
     WrongItemError,
@@ -29,12 +31,14 @@ from richpref.study.simulate import participant_for, run_participant
 from richpref.study.web import create_app
 
 runner = CliRunner(env={"COLUMNS": "200"})
+ITEMS = template_text()[template_text().index("items = [") :]
+"""The template's questionnaire items, to the end of the file."""
 
 
 def _filled(**changes) -> str:
     """The template filled in: not a demonstration, with ``changes`` to its lines."""
     text = template_text().replace("demonstration = true\n", "")
-    text = text.replace('version = "demonstration"', 'version = "1.0"')
+    text = text.replace('version = "demonstration-2"', 'version = "1.0"')
     for old, new in changes.items():
         assert old in text, old
         text = text.replace(old, new)
@@ -42,7 +46,7 @@ def _filled(**changes) -> str:
 
 
 def test_the_template_is_the_demonstration_and_documents_every_field():
-    assert DEMONSTRATION.demonstration and DEMONSTRATION.version == "demonstration"
+    assert DEMONSTRATION.demonstration and DEMONSTRATION.version == "demonstration-2"
     assert set(DEMONSTRATION.consent) == set(CONSENT_FIELDS)
     assert DEMONSTRATION.on_withdrawal == "delete" and DEMONSTRATION.investigators
     text = template_text()
@@ -80,6 +84,14 @@ def test_a_filled_protocol_loads(tmp_path):
         ({"risks = ": "risks = 3 #"}, ["[consent].risks", "non-empty text"]),
         ({"[[investigators]]": "[investigator_table]"}, ["unknown fields"]),
         ({'version = "1.0"': "version = 1.0\nx = [1,"}, ["is not TOML"]),
+        ({ITEMS: "items = []\n"}, ["[questionnaire].items", "1 to 20"]),
+        ({"items = [": "items = [3, "}, ["[questionnaire].items #1", "non-empty text"]),
+        ({"items = [": "itemz = ["}, ["[questionnaire]", "unknown fields", "itemz"]),
+        (
+            {"items = [": 'items = ["I liked when I did not have to answer feature queries.", '},
+            ["[questionnaire].items", "repeat"],
+        ),
+        ({ITEMS: "items = [" + '"x", ' * 21 + "]\n"}, ["[questionnaire].items", "1 to 20"]),
     ],
 )
 def test_each_mistake_is_one_line_naming_the_field(tmp_path, change, words):
@@ -91,6 +103,58 @@ def test_each_mistake_is_one_line_naming_the_field(tmp_path, change, words):
     assert "\n" not in message and str(path) in message
     for word in words:
         assert word in message, message
+
+
+def test_the_questionnaire_is_the_papers_by_default_and_the_protocols_own(tmp_path):
+    """The template asks Table 2 then Fig. 6(c); a file without the table asks Table 2, and its
+    stored text (so its digest) is what it was before questionnaires were a field."""
+    assert DEMONSTRATION.questionnaire == (*POST_ITEMS, *PAPER_OVERALL_ITEMS)
+    assert "questionnaire" in DEMONSTRATION.to_dict()
+    table = template_text().index("[questionnaire]")
+    path = tmp_path / "no-questionnaire.toml"
+    path.write_text(_filled()[: _filled().index("[questionnaire]")])
+    assert table > 0
+    plain = load_protocol(path)
+    assert plain.questionnaire == POST_ITEMS and "questionnaire" not in plain.to_dict()
+    assert type(plain).from_json(plain.to_json()) == plain
+    own = _protocol(tmp_path, "2.0", **{"items = [": 'items = ["The car drove well.",  #'})
+    assert own.questionnaire[0] == "The car drove well." and len(own.questionnaire) == 9
+    assert type(own).from_json(own.to_json()) == own
+
+
+def test_each_participant_rates_the_items_of_the_protocol_they_consented_to(
+    make_study, study_domain, tmp_path
+):
+    """Served Table 2 first, then the template's eight items: each answers their own."""
+    db = tmp_path / "study.db"
+    path = tmp_path / "table-2.toml"
+    path.write_text(_filled()[: _filled().index("[questionnaire]")])
+    first = make_study(db=db, protocol=load_protocol(path))
+    early, early_code = first.create_participant(simulated=False)
+    answer_training(first, early)
+    second = make_study(db=db, protocol=_protocol(tmp_path, "2.0"))
+    late = run_participant(second, participant_for(study_domain, 1))
+    state = second.state(early)
+    while state["phase"] == "validation":
+        state = second.answer_validation(early, state["position"], "left", [4] * 4, [4] * 4)
+    assert state["phase"] == "post" and state["items"] == list(POST_ITEMS)
+    with pytest.raises(InvalidAnswerError, match="a list of 5 ratings"):
+        second.answer_post(early, [3] * 8)
+    assert second.answer_post(early, [1, 2, 3, 4, 5])["phase"] == "done"
+    post = export_tables(second.sessions)["post"].set_index("participant")
+    assert list(post.columns[:8]) == [f"q{k}" for k in range(1, 9)]
+    assert post.loc[early_code, "questionnaire_items"] == 5
+    assert post.loc[late, "questionnaire_items"] == 8
+    assert post.loc[early_code, ["q1", "q5"]].tolist() == [1, 5]
+    assert post.loc[early_code, ["q6", "q7", "q8"]].isna().all()
+    assert post.loc[late, [f"q{k}" for k in range(1, 9)]].notna().all()
+    described = {c.column: c.meaning for c in second.codebook() if c.table == "post"}
+    assert PAPER_OVERALL_ITEMS[2] in described["q8"] and POST_ITEMS[0] in described["q1"]
+    result = analysis.analyze_tables(
+        export_tables(second.sessions), study_domain, second.config, include_simulated=True
+    )
+    assert result.post["n"].tolist() == [2] * 5 + [1] * 3
+    assert result.post["text"].tolist()[5:] == list(PAPER_OVERALL_ITEMS)
 
 
 def test_a_missing_file_is_one_line(tmp_path):
@@ -186,7 +250,7 @@ def test_withdrawing_flags_the_answers_under_a_flagging_protocol(
 
 def test_the_protocol_command_writes_the_template_and_checks_a_file(tmp_path):
     shown = runner.invoke(app, ["study", "protocol", "--template"])
-    assert shown.exit_code == 0 and tomllib.loads(shown.output)["version"] == "demonstration"
+    assert shown.exit_code == 0 and tomllib.loads(shown.output)["version"] == DEMONSTRATION.version
     path = tmp_path / "protocol.toml"
     path.write_text(_filled())
     checked = runner.invoke(app, ["study", "protocol", str(path)])

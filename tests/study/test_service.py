@@ -89,7 +89,9 @@ def assert_each_shown_query_maximises(study, domain, objective, *, participants,
     (a function of the tests' reference: model, hypotheses, belief, delta_phi) under the
     belief from the block's earlier answers, among the pool queries whose drives a person can
     tell apart (computed independently of the study)."""
-    visible, borderline = perceptible_reference.perceptible(domain, CAR_LENGTH, margin=1e-5)
+    visible, borderline = perceptible_reference.perceptible(
+        domain, CAR_LENGTH, CAR_LENGTH, margin=1e-5
+    )
     assert not borderline and study.config.queries_per_block < len(visible) < len(domain.delta_phi)
     rng = np.random.default_rng(seed)
     for _ in range(participants):

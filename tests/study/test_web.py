@@ -7,6 +7,8 @@ import pytest
 from fastapi.testclient import TestClient
 from tests.study.conftest import SMALL_STUDY
 
+from richpref.study.config import PAPER_OVERALL_ITEMS, POST_ITEMS
+from richpref.study.protocol import DEMONSTRATION
 from richpref.study.service import (
     InvalidAnswerError,
     StudyError,
@@ -47,7 +49,12 @@ def test_the_page_and_its_assets_are_served(client):
     meta = client.get("/api/meta").json()
     assert [f["name"] for f in meta["features"]][:2] == ["lanes", "fences"]
     assert meta["queries_per_block"] == SMALL_STUDY.queries_per_block
-    assert len(meta["validation_items"]) == 4 and len(meta["post_items"]) == 5
+    assert len(meta["validation_items"]) == 4
+    assert (
+        meta["post_items"]
+        == list(DEMONSTRATION.questionnaire)
+        == [*POST_ITEMS, *PAPER_OVERALL_ITEMS]
+    )
 
 
 def test_a_simulated_participant_completes_the_study_over_http(client, study):
@@ -133,14 +140,17 @@ def test_validation_and_post_bodies_are_validated(client, study):
         client.post("/api/validation", json=good | {"position": 1}, headers=headers).status_code
         == 409
     )
-    assert client.post("/api/post", json={"ratings": [4] * 5}, headers=headers).status_code == 409
+    n = len(DEMONSTRATION.questionnaire)  # the protocol's items: Table 2's and Fig. 6(c)'s
+    assert client.post("/api/post", json={"ratings": [4] * n}, headers=headers).status_code == 409
     for k in range(SMALL_STUDY.validation_items):
         ok = client.post("/api/validation", json=good | {"position": k}, headers=headers)
         assert ok.status_code == 200
-    assert client.post("/api/post", json={"ratings": [4] * 6}, headers=headers).status_code == 422
-    long = {"ratings": [4] * 5, "comment": "x" * 4001}
+    for count in (n - 1, n + 1, 5):
+        wrong = client.post("/api/post", json={"ratings": [4] * count}, headers=headers)
+        assert wrong.status_code == 422 and f"a list of {n} ratings" in wrong.text
+    long = {"ratings": [4] * n, "comment": "x" * 4001}
     assert client.post("/api/post", json=long, headers=headers).status_code == 422
-    done = client.post("/api/post", json={"ratings": [4] * 5, "comment": "ok"}, headers=headers)
+    done = client.post("/api/post", json={"ratings": [4] * n, "comment": "ok"}, headers=headers)
     assert done.json()["phase"] == "done"
 
 

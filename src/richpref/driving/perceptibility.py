@@ -8,12 +8,16 @@ study therefore shows only queries whose drives pass a criterion in world units:
 
 * **separation**: the largest distance between the two user cars at the same time step,
   ``max_t |p_A(t) - p_B(t)|``, must be at least ``min_separation``;
-* **travel**: each drive's path length ``sum_t |p(t + 1) - p(t)|`` must be at least
-  ``min_travel`` (0 by default: a car that brakes to a stop is a legitimate drive to show).
+* **travel**: each drive's displacement ``|p(T) - p(0)|``, how far the car ends from where
+  it started, must be at least ``min_travel``.
 
-The default ``min_separation`` is one car length (:data:`CAR_LENGTH`, 0.09): cars closer
-than that overlap at every moment when drawn at the same place, and a person comparing two
-panels sees one drive twice. ``docs/perceptibility.md`` gives the measurement behind it.
+Both defaults are one car length (:data:`CAR_LENGTH`, 0.09), for the same reason. Cars
+closer than that overlap at every moment when drawn at the same place, and a person
+comparing two panels sees one drive twice. A car that ends within its own length of where
+it started overlaps the outline of its start in the still image, and reads as one that
+never moved. (Displacement, not path length: a car that wiggles in place has a long path
+and shows nothing.) A car that brakes and stops after more than its length is still shown.
+``docs/study.md`` (Perceptibility) gives the measurements behind both defaults.
 """
 
 from __future__ import annotations
@@ -91,7 +95,8 @@ class Visibility:
 
     Attributes:
         separation: ``(Q,)``: the largest distance between the two user cars at one time.
-        travel_a: ``(Q,)``: the path length of drive A; ``travel_b`` likewise for B.
+        travel_a: ``(Q,)``: how far drive A's car ends from its start, ``|p(T) - p(0)|``;
+            ``travel_b`` likewise for B.
     """
 
     separation: np.ndarray
@@ -111,8 +116,8 @@ def visibility(a: np.ndarray, b: np.ndarray) -> Visibility:
     """
     pa, pb = np.asarray(a, np.float64)[..., :2], np.asarray(b, np.float64)[..., :2]
 
-    def travel(p):
-        return np.linalg.norm(np.diff(p, axis=1), axis=-1).sum(axis=1)
+    def travel(p):  # displacement, start to end
+        return np.linalg.norm(p[:, -1] - p[:, 0], axis=-1)
 
     separation = np.linalg.norm(pa - pb, axis=-1).max(axis=1)
     return Visibility(separation, travel(pa), travel(pb))
@@ -125,11 +130,12 @@ class PerceptibilityCriterion:
     Attributes:
         min_separation: the two user cars must at some time be at least this far apart
             (world units; default one car length).
-        min_travel: each user car must travel at least this far (default 0).
+        min_travel: each user car must end at least this far from its start (default one
+            car length).
     """
 
     min_separation: float = CAR_LENGTH
-    min_travel: float = 0.0
+    min_travel: float = CAR_LENGTH
 
     def __post_init__(self) -> None:
         for name in ("min_separation", "min_travel"):

@@ -64,6 +64,9 @@ class DomainContent(Protocol):
     def validation_payload(self, situation: int, left: int, right: int) -> dict:
         """Hypotheses ``left``'s and ``right``'s optima in test situation ``situation``."""
 
+    def sprite(self, key: str, split: str, where: int, which: int) -> bytes | None:
+        """A trajectory's frames as one PNG for the browser's cache, or ``None`` (no such)."""
+
     def apartness(self, row) -> Apartness:
         """How different a training query's trajectories look (as ``query_payload`` draws)."""
 

@@ -155,6 +155,10 @@ class DrivingContent:
             "right_features": np.round(features[right, situation], 9).tolist(),
         }
 
+    def sprite(self, key: str, split: str, where: int, which: int) -> None:
+        """None: the driving study draws its drives on canvases, from the states."""
+        return None
+
     def apartness(self, row) -> Apartness:
         """A training query's drives (pool or synthesised) against the perceptibility criterion."""
         if getattr(row, "synthesised", None) is not None:

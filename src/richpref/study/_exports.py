@@ -8,10 +8,11 @@ pseudonymous code; token hashes and seeds never leave the database.
 from __future__ import annotations
 
 import json
+import re
 
 import pandas as pd
 from sqlalchemy import select
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.orm import Session, selectinload, sessionmaker
 
 from richpref.driving.world import FEATURE_NAMES
 from richpref.learning import NO_FEATURE
@@ -27,6 +28,7 @@ from richpref.study.models import (
     TrainingQuery,
     ValidationItem,
 )
+from richpref.study.protocol import Protocol
 
 
 def delete_participant(sessions: sessionmaker[Session], code: str) -> None:
@@ -99,7 +101,9 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
         side clicked, the feature's name or ``unknown``), ``validation`` (one row per
         situation: the block shown on each side, each block's MAP hypothesis, the chosen
         block, each block's Table 1 ratings ``{block}_q{k}``; a block the item does not show
-        has empty cells), ``post`` (Table 2 and the comment) and ``protocols`` (every
+        has empty cells), ``post`` (the ratings ``q1`` ... ``qN`` of the items of each
+        participant's protocol, ``questionnaire_items`` of them, and the comment; N is the
+        longest questionnaire the study served, at least Table 2's five) and ``protocols`` (every
         protocol the study served: digest, version, its text as JSON; a participant's
         ``consent_digest`` names the one they agreed to).
 
@@ -227,18 +231,31 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
             ],
             columns=validation_columns,
         )
-        post_columns = [f"q{k}" for k in range(1, len(POST_ITEMS) + 1)]
+        answers = session.scalars(
+            select(PostAnswer)
+            .options(selectinload(PostAnswer.rating_rows))
+            .order_by(PostAnswer.participant_id)
+        ).all()
+        longest = max(
+            [len(items) for items in _questionnaires(stored)] + [len(a.ratings) for a in answers]
+        )
+        post_columns = [f"q{k}" for k in range(1, longest + 1)]
         post = pd.DataFrame(
             [
                 {"participant": codes[a.participant_id]}
-                | {c: getattr(a, c) for c in [*post_columns, "comment", "answered_at"]}
-                for a in session.scalars(select(PostAnswer).order_by(PostAnswer.participant_id))
+                | dict(zip(post_columns, a.ratings, strict=False))
+                | {
+                    "questionnaire_items": len(a.ratings),
+                    "comment": a.comment,
+                    "answered_at": a.answered_at,
+                }
+                for a in answers
             ],
-            columns=["participant", *post_columns, "comment", "answered_at"],
+            columns=["participant", *post_columns, "questionnaire_items", "comment", "answered_at"],
         )
     for table in (validation, post):
         for column in table.columns:
-            if column.endswith(("_hypothesis", *(f"q{k}" for k in range(1, 10)))):
+            if column.endswith("_hypothesis") or re.search(r"(^|_)q\d+$", column):
                 table[column] = table[column].astype("Int64")
     for table in (participants, training, validation, post, protocols):
         for column in TIME_COLUMNS & set(table.columns):
@@ -285,7 +302,15 @@ def csv_text(frame: pd.DataFrame) -> str:
 def export_codebook(sessions: sessionmaker[Session]) -> list[Column]:
     """The codebook of this database's export (:func:`~richpref.study.codebook.codebook`)."""
     with sessions() as session:
-        return codebook(_stored_blocks(session), _stored_feature_names(session))
+        stored = session.scalars(select(StoredProtocol).order_by(StoredProtocol.stored_at)).all()
+        return codebook(
+            _stored_blocks(session), _stored_feature_names(session), _questionnaires(stored)
+        )
+
+
+def _questionnaires(stored: list[StoredProtocol]) -> list[tuple[str, ...]]:
+    """Table 2's items, then the post-study items of each protocol ``stored``."""
+    return [POST_ITEMS, *(Protocol.from_json(p.text).questionnaire for p in stored)]
 
 
 def _validation_row(code: str, item: ValidationItem) -> dict:

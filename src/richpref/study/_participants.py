@@ -58,6 +58,8 @@ from richpref.study.models import (
     Participant,
     ParticipantToken,
     PostAnswer,
+    PostRating,
+    StoredProtocol,
     TrainingQuery,
     ValidationItem,
     ValidationRating,
@@ -164,6 +166,7 @@ class Participants:
         self._learners = learners
         self._protocol = protocol
         self._consent = protocol.digest()
+        self._questionnaires = {self._consent: protocol.questionnaire}
 
     # ------------------------------------------------------------------- registration
     def register(
@@ -435,8 +438,27 @@ class Participants:
                 ),
             }
         if participant.completed_at is None:
-            return base | {"phase": "post", "items": list(POST_ITEMS)}
+            return base | {
+                "phase": "post",
+                "items": list(self._questionnaire(session, participant)),
+            }
         return base | {"phase": "done", "completion": self._completion.to_dict()}
+
+    def _questionnaire(self, session: Session, participant: Participant) -> tuple[str, ...]:
+        """The post-study items of the protocol the participant consented to.
+
+        Participants from before protocols were stored answer Table 2's items.
+        """
+        digest = participant.consent_digest
+        if digest is None:
+            return POST_ITEMS
+        if digest not in self._questionnaires:
+            stored = session.get(StoredProtocol, digest)
+            items = (
+                POST_ITEMS if stored is None else StudyProtocol.from_json(stored.text).questionnaire
+            )
+            self._questionnaires[digest] = items
+        return self._questionnaires[digest]
 
     # ----------------------------------------------------------------------- answers
     def _commit_answer(self, token: str, find, values_of, follow_up, what: str) -> dict:
@@ -641,7 +663,10 @@ class Participants:
         return self._commit_answer(token, find, values_of, follow_up, f"validation item {position}")
 
     def answer_post(self, token: str, ratings: Sequence[int], comment: str = "") -> dict:
-        """Stores the post-study questionnaire (Table 2) and completes the participation.
+        """Stores the post-study questionnaire and completes the participation.
+
+        ``ratings`` rate the items of the participant's protocol
+        (:attr:`~richpref.study.protocol.Protocol.questionnaire`), in its order.
 
         Returns:
             The final state (:meth:`state`).
@@ -652,7 +677,6 @@ class Participants:
             WrongItemError: before the questionnaire's turn, or when it was answered
                 differently.
         """
-        values = _ratings("ratings", ratings, len(POST_ITEMS))
         if not isinstance(comment, str):
             raise InvalidAnswerError("comment must be text.")
         if len(comment) > MAX_COMMENT:
@@ -663,13 +687,13 @@ class Participants:
                 f"comment holds the control character U+{ord(control):04X} at position "
                 f"{comment.index(control)}: remove it (tab and line breaks are fine)."
             )
-        fields = {f"q{k + 1}": v for k, v in enumerate(values)} | {"comment": comment}
         with self._sessions() as session:
             participant = self._active(session, token)
+            values = _ratings("ratings", ratings, len(self._questionnaire(session, participant)))
             state = self._state(session, participant)
             if state["phase"] == "done":
                 stored = session.get(PostAnswer, participant.id)
-                if {k: getattr(stored, k) for k in fields} != fields:
+                if (stored.ratings, stored.comment) != (values, comment):
                     raise WrongItemError(
                         "the questionnaire was already answered differently; answers cannot "
                         "be changed."
@@ -681,7 +705,16 @@ class Participants:
         try:
             with self._sessions.begin() as session:
                 now = utcnow()
-                session.add(PostAnswer(participant_id=participant_id, answered_at=now, **fields))
+                session.add(
+                    PostAnswer(
+                        participant_id=participant_id,
+                        answered_at=now,
+                        comment=comment,
+                        rating_rows=[
+                            PostRating(question=k, rating=v) for k, v in enumerate(values, start=1)
+                        ],
+                    )
+                )
                 session.execute(
                     update(Participant)
                     .where(Participant.id == participant_id)

@@ -38,7 +38,8 @@ Section 6's tables is one function of the same :class:`Contrast`.)
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import re
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -60,6 +61,7 @@ from richpref.study.config import (
     VALIDATION_ITEMS,
     StudyConfig,
 )
+from richpref.study.protocol import Protocol
 
 LIKERT_RANGE = (1, LIKERT_POINTS)
 """The Likert scale's range: error bars are clipped to it."""
@@ -398,23 +400,50 @@ def _compared(validation: pd.DataFrame, contrast: Contrast) -> pd.DataFrame:
     return answered.dropna(subset=columns)
 
 
-def post_summary(post: pd.DataFrame) -> pd.DataFrame:
-    """Mean, standard deviation and count of each Table 2 item, and the figure's error bar.
+def questionnaire_texts(protocols: pd.DataFrame | None) -> list[str]:
+    """Each post-study item's statement, by number, over the protocols a study served.
+
+    Item k's text is its statement, or its statements joined by `` / `` where protocols
+    differ; Table 2's items stand in for participants from before protocols were stored.
+
+    Args:
+        protocols: the export's ``protocols`` table (its ``text`` column), or None.
+    """
+    questionnaires = [POST_ITEMS]
+    if protocols is not None:
+        questionnaires += [Protocol.from_json(text).questionnaire for text in protocols["text"]]
+    longest = max(len(items) for items in questionnaires)
+    return [
+        " / ".join(dict.fromkeys(items[k] for items in questionnaires if len(items) > k))
+        for k in range(longest)
+    ]
+
+
+def post_summary(post: pd.DataFrame, texts: Sequence[str] = POST_ITEMS) -> pd.DataFrame:
+    """Mean, standard deviation and count of each post-study item, and the figure's error bar.
+
+    Args:
+        post: the export's ``post`` table (``q1`` ... ``qN``).
+        texts: each item's statement (:func:`questionnaire_texts`); items beyond them are
+            summarised without a text where anyone answered them.
 
     ``bar_low`` and ``bar_high`` are mean +- sd clipped to the Likert scale
     (:func:`likert_error_bars`); NaN with fewer than two answers.
     """
+    numbers = sorted(int(c[1:]) for c in post.columns if re.fullmatch(r"q\d+", c))
     table = pd.DataFrame(
         [
             {
                 "item": f"Q{k}",
-                "text": text,
+                "text": texts[k - 1] if k <= len(texts) else "",
                 "mean": post[f"q{k}"].astype(float).mean(),
                 "sd": post[f"q{k}"].astype(float).std(),
                 "n": int(post[f"q{k}"].notna().sum()),
             }
-            for k, text in enumerate(POST_ITEMS, start=1)
-        ]
+            for k in numbers
+            if k <= len(texts) or post[f"q{k}"].notna().any()
+        ],
+        columns=["item", "text", "mean", "sd", "n"],
     )
     table["bar_low"], table["bar_high"] = likert_error_bars(table["mean"], table["sd"])
     return table
@@ -593,7 +622,7 @@ def analyze_tables(
         likert_anova(kept_tables["validation"], contrast),
         choices,
         summary,
-        post_summary(kept_tables["post"]),
+        post_summary(kept_tables["post"], questionnaire_texts(tables.get("protocols"))),
         betas,
         sample,
         counts,

@@ -69,7 +69,7 @@ class Apartness:
     Attributes:
         separation: the driving domain's largest gap between the two user cars at one time
             (world units), or another domain's ``source.distance``.
-        travel: the shorter of the two trajectories' travel (path length, world units)
+        travel: the smaller of the two user cars' displacements, start to end (world units)
             where the domain defines it, else None.
         apart: whether the pair passes the study's criterion (``min_separation`` and
             ``min_travel`` on driving, ``min_distance`` elsewhere).

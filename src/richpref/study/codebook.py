@@ -74,7 +74,8 @@ def _apartness(table: str) -> list[tuple[str, ...]]:
             table,
             "travel",
             "number",
-            "the shorter of the two trajectories' path lengths (driving only)",
+            "how far the less displaced of the two user cars ended from where it started "
+            "(driving only; rows recorded before 2026-12-24 hold the shorter path length)",
             "world units",
         ),
         (
@@ -87,12 +88,34 @@ def _apartness(table: str) -> list[tuple[str, ...]]:
     ]
 
 
-def codebook(blocks: Sequence[str], feature_names: Sequence[str]) -> list[Column]:
+def _post_items(questionnaires: Sequence[Sequence[str]]) -> list[tuple[str, ...]]:
+    """The post table's ``q{k}`` columns: each item's statement, or its statements by protocol."""
+    longest = max(len(items) for items in questionnaires)
+    rows = []
+    for k in range(1, longest + 1):
+        texts = list(dict.fromkeys(items[k - 1] for items in questionnaires if len(items) >= k))
+        if len(texts) == 1:
+            meaning = f'post-study item {k}: "{texts[0]}"'
+        else:
+            quoted = " / ".join(f'"{text}"' for text in texts)
+            meaning = f"post-study item {k} of the participant's protocol, one of: {quoted}"
+        rows.append(("post", f"q{k}", "integer", meaning, "Likert points", LIKERT))
+    return rows
+
+
+def codebook(
+    blocks: Sequence[str],
+    feature_names: Sequence[str],
+    questionnaires: Sequence[Sequence[str]] = (POST_ITEMS,),
+) -> list[Column]:
     """Every exported column of a study with ``blocks`` on a domain with ``feature_names``.
 
     Args:
         blocks: the study's blocks, in its config's order (``StudyConfig.blocks``).
         feature_names: its domain's features (what a feature answer names).
+        questionnaires: the post-study items of every protocol the study served (and Table
+            2's, which participants from before protocols answered): ``post`` has a column
+            per item of the longest.
 
     Returns:
         The columns in the order :func:`~richpref.study.service.export_tables` writes them.
@@ -238,16 +261,13 @@ def codebook(blocks: Sequence[str], feature_names: Sequence[str]) -> list[Column
         ("validation", "shown_at", TIMESTAMP, "when the item was first shown"),
         ("validation", "answered_at", TIMESTAMP, "when it was answered; empty if not"),
         ("post", *code),
-        *(
-            (
-                "post",
-                f"q{k}",
-                "integer",
-                f'Table 2 item {k}: "{question}"',
-                "Likert points",
-                LIKERT,
-            )
-            for k, question in enumerate(POST_ITEMS, start=1)
+        *_post_items(questionnaires),
+        (
+            "post",
+            "questionnaire_items",
+            "integer",
+            "how many items the participant's protocol asked (q1 to that one are rated; the "
+            "protocol is the one participants.consent_digest names)",
         ),
         (
             "post",

@@ -17,6 +17,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import typer
 from rich.console import Console
 
@@ -128,6 +129,16 @@ def _domain_config(scale: str, domain_file: Path | None):
         _fail(f"--domain {error}")
 
 
+def _distance_criterion(content) -> str:
+    """The threshold a rendered domain's study applies, with the pool's distances."""
+    quartiles = np.quantile(content.distances, [0.25, 0.5, 0.75])
+    chosen = "the pool's median, the default" if content.config.min_distance is None else "set"
+    return (
+        f"min_distance={content.min_distance:.4g} ({chosen}; the pool's distances have "
+        f"quartiles {quartiles[0]:.4g}, {quartiles[1]:.4g}, {quartiles[2]:.4g})"
+    )
+
+
 def _feature_domain_dir(domain_file: Path | None) -> Path | None:
     """``--domain`` when it is a folder: a built domain artifact's (any domain); else None.
 
@@ -215,18 +226,19 @@ def serve(
         "0.09 = one car length).",
     ),
     min_travel: float = typer.Option(
-        0.0,
+        CAR_LENGTH,
         "--min-travel",
         min=0.0,
-        help="... and in which each car travels at least this far (world units; default 0: "
-        "a car that brakes to a stop is a drive to show). Synthesised drives may travel little.",
+        help="... and in which each car ends at least this far from where it started (world "
+        "units; default one car length: a car that moves less reads as one standing still).",
     ),
-    min_distance: float = typer.Option(
-        0.0,
+    min_distance: float | None = typer.Option(
+        None,
         "--min-distance",
         min=0.0,
         help="A domain artifact (--domain DIR): show only queries whose two trajectories are "
-        "at least this far apart (the domain's own distance; default 0: all of them).",
+        "at least this far apart (the domain's own distance; default: the median of its "
+        "pool's distances; 0: all of them).",
     ),
     seed: int = typer.Option(0, "--seed"),
     completion_code: str | None = typer.Option(
@@ -370,7 +382,7 @@ def serve(
     except (StudyMismatchError, ValueError) as error:
         _fail(error)
     criterion = (
-        f"min_distance={config.min_distance}"
+        _distance_criterion(study.content)
         if feature_domain is not None
         else f"perceptibility criterion (min_separation={config.min_separation}, "
         f"min_travel={config.min_travel})"

@@ -52,7 +52,24 @@ POST_ITEMS = (
     "trajectories.",
     "I liked when I did not have to answer feature queries.",
 )
-"""Table 2 of the paper: the post-study questionnaire (1-7)."""
+"""Table 2 of the paper: the post-study questionnaire (1-7); a protocol without a
+``[questionnaire]`` asks these."""
+
+PAPER_OVERALL_ITEMS = (
+    "The car that asked feature queries was more intelligent than the one that asked only "
+    "which drive I preferred.",
+    "The car that asked feature queries was more effective than the one that asked only "
+    "which drive I preferred.",
+    "The car that asked feature queries was more trustworthy than the one that asked only "
+    "which drive I preferred.",
+)
+"""The paper's Fig. 6(c) items (1-7). The paper names what they measure (the robot with
+feature queries "more intelligent, effective and trustworthy" than the one that only asked
+preferences) but not their wording; this is ours. The protocol template asks them after
+Table 2's items."""
+
+MAX_POST_ITEMS = 20
+"""The most post-study items a protocol may ask."""
 
 DEFAULT_BLOCKS: tuple[Block, ...] = (COMPARISON.name, RICH.name)
 """The paper's blocks: comparison-only queries, and rich queries."""
@@ -94,10 +111,14 @@ class StudyConfig:
         min_separation: the study shows only pool queries whose two user cars are at some
             time at least this far apart (world units; default one car length); see
             :mod:`richpref.driving.perceptibility`.
-        min_travel: ... and in which each user car travels at least this far (default 0).
-        min_distance: on a domain other than driving, show only pool queries whose two
-            trajectories are at least this far apart (the domain's ``distance``, in its own
-            units; default 0: all of them). Not part of the stored config while 0.
+        min_travel: ... and in which each user car ends at least this far from where it
+            started (world units; default one car length).
+        min_distance: on a domain other than driving, show only pool queries (and
+            validation pairs) whose two trajectories are at least this far apart (the
+            domain's ``distance``, in its own units). ``None`` (the default): the domain's
+            own default, the median of its pool queries' distances
+            (:data:`~richpref.study._domains.DEFAULT_DISTANCE_QUANTILE`); 0: all of them.
+            Not part of the stored config while ``None``.
         beta_factors: ``None``: the learners model the participant with the block's betas,
             fixed (the paper); else they learn the participant's beta online, over the block
             model's betas times these factors (:class:`~richpref.learning.BetaGrid`, prior
@@ -118,8 +139,8 @@ class StudyConfig:
     models: Mapping[Block, ObservationModel] | None = field(default=None, hash=False)
     acquisition: AcquisitionName = "volume_removal"
     min_separation: float = CAR_LENGTH
-    min_travel: float = 0.0
-    min_distance: float = 0.0
+    min_travel: float = CAR_LENGTH
+    min_distance: float | None = None
     seed: int = 0
     beta_factors: tuple[float, ...] | None = None
     synthesis: SynthesisConfig | None = None
@@ -131,9 +152,15 @@ class StudyConfig:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}.")
         self._check_blocks()
         self.criterion()  # validates min_separation and min_travel
-        if not (isinstance(self.min_distance, (int, float)) and 0 <= self.min_distance < math.inf):
+        distance = self.min_distance
+        if distance is not None and not (
+            isinstance(distance, (int, float))
+            and not isinstance(distance, bool)
+            and 0 <= distance < math.inf
+        ):
             raise ValueError(
-                f"min_distance must be a finite number >= 0, got {self.min_distance!r}."
+                f"min_distance must be a finite number >= 0, or None for the domain's "
+                f"default, got {distance!r}."
             )
         if self.acquisition not in ACQUISITIONS:
             raise ValueError(
@@ -247,7 +274,7 @@ class StudyConfig:
         for key in ("beta_factors", "synthesis"):
             if data[key] is None:  # as before these options: older databases still match
                 del data[key]
-        if not data["min_distance"]:  # likewise
+        if data["min_distance"] is None:  # likewise
             del data["min_distance"]
         return json.dumps(data, sort_keys=True)
 

@@ -254,19 +254,39 @@ class ValidationRating(Base):
 
 
 class PostAnswer(Base):
-    """The post-study questionnaire."""
+    """The post-study questionnaire: the comment and when; the ratings are :class:`PostRating`."""
 
     __tablename__ = "post_answers"
 
     participant_id: Mapped[int] = mapped_column(
         ForeignKey("participants.id", ondelete="CASCADE"), primary_key=True
     )
-    q1: Mapped[int] = mapped_column(Integer)
-    q2: Mapped[int] = mapped_column(Integer)
-    q3: Mapped[int] = mapped_column(Integer)
-    q4: Mapped[int] = mapped_column(Integer)
-    q5: Mapped[int] = mapped_column(Integer)
     comment: Mapped[str] = mapped_column(Text, default="")
     answered_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 
     participant: Mapped[Participant] = relationship(back_populates="post")
+    rating_rows: Mapped[list[PostRating]] = relationship(
+        back_populates="answer",
+        cascade="all, delete-orphan",
+        passive_deletes=True,
+        order_by="PostRating.question",
+    )
+
+    @property
+    def ratings(self) -> list[int]:
+        """The ratings in the questionnaire's order."""
+        return [row.rating for row in self.rating_rows]
+
+
+class PostRating(Base):
+    """One post-study rating (1-7): of item ``question`` of the participant's protocol."""
+
+    __tablename__ = "post_ratings"
+
+    participant_id: Mapped[int] = mapped_column(
+        ForeignKey("post_answers.participant_id", ondelete="CASCADE"), primary_key=True
+    )
+    question: Mapped[int] = mapped_column(Integer, primary_key=True)  # 1-based
+    rating: Mapped[int] = mapped_column(Integer)
+
+    answer: Mapped[PostAnswer] = relationship(back_populates="rating_rows")

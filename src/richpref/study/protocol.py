@@ -4,7 +4,8 @@ An ethics board approves a protocol, not a program. Its texts are a TOML file (t
 template, with the schema in its comments: :func:`template_text`, or ``richpref study
 protocol --template``): who runs the study and how to reach them, the purpose, the
 procedure, the duration, risks, benefits, compensation, what is recorded and for how long,
-the right to withdraw and what withdrawing does, the consent statement, and the debrief.
+the right to withdraw and what withdrawing does, the consent statement, the debrief, and the
+post-study questionnaire's items (by default the paper's Table 2 and Fig. 6(c) items).
 :func:`load_protocol` reads and checks one, each mistake on one line that names the field;
 ``richpref study serve --protocol FILE`` serves it, stores it under its hash, and records with
 each participant the version and hash they agreed to. Without ``--protocol`` the server
@@ -24,6 +25,7 @@ from pathlib import Path
 from typing import Literal
 
 from richpref.errors import ProtocolError
+from richpref.study.config import FREE_TEXT, MAX_POST_ITEMS, POST_ITEMS
 
 TEMPLATE = Path(__file__).parent / "protocol_template.toml"
 """The template: every field, with what it is for."""
@@ -72,6 +74,9 @@ class Protocol:
         on_withdrawal: ``delete`` or ``flag`` (:data:`ON_WITHDRAWAL`).
         debrief: the last page's text.
         demonstration: the built-in demonstration protocol, which names no investigator.
+        questionnaire: the post-study items, each rated 1-7 (strongly disagree to strongly
+            agree); a file without ``[questionnaire]`` asks the paper's Table 2
+            (:data:`~richpref.study.config.POST_ITEMS`).
     """
 
     version: str
@@ -83,11 +88,19 @@ class Protocol:
     on_withdrawal: Literal["delete", "flag"]
     debrief: str
     demonstration: bool = False
+    questionnaire: tuple[str, ...] = POST_ITEMS
 
     def to_dict(self) -> dict:
-        """Plain JSON data (what ``/api/meta`` serves and the database stores)."""
+        """Plain JSON data (what ``/api/meta`` serves and the database stores).
+
+        A protocol asking Table 2's items leaves ``questionnaire`` out, as protocols did
+        before it was a field: their stored text and hash stay the same.
+        """
         data = dataclasses.asdict(self)
         data["investigators"] = [dataclasses.asdict(i) for i in self.investigators]
+        data["questionnaire"] = list(self.questionnaire)
+        if self.questionnaire == POST_ITEMS:
+            del data["questionnaire"]
         return data
 
     def to_json(self) -> str:
@@ -108,6 +121,7 @@ class Protocol:
         try:
             data = json.loads(text)
             data["investigators"] = tuple(Investigator(**i) for i in data["investigators"])
+            data["questionnaire"] = tuple(data.get("questionnaire", POST_ITEMS))
             return cls(**data)
         except (json.JSONDecodeError, KeyError, TypeError) as error:
             raise ProtocolError(f"not a stored protocol: {error}") from None
@@ -149,7 +163,7 @@ def protocol_from_dict(data: dict) -> Protocol:
         data,
         "the protocol",
         {"version", "title", "investigators", "contact", "consent", "withdrawal", "debrief"},
-        {"demonstration"},
+        {"demonstration", "questionnaire"},
     )
     investigators = data["investigators"]
     if not isinstance(investigators, list) or not investigators:
@@ -181,6 +195,9 @@ def protocol_from_dict(data: dict) -> Protocol:
     demonstration = data.get("demonstration", False)
     if not isinstance(demonstration, bool):
         raise ProtocolError(f"demonstration must be true or false, got {demonstration!r}.")
+    questionnaire = POST_ITEMS
+    if "questionnaire" in data:
+        questionnaire = _questionnaire(_table(data, "questionnaire"))
     protocol = Protocol(
         version=_text(data, "version", "the protocol"),
         title=_text(data, "title", "the protocol"),
@@ -191,9 +208,32 @@ def protocol_from_dict(data: dict) -> Protocol:
         on_withdrawal=withdrawal["on_withdrawal"],
         debrief=_text(debrief, "text", "[debrief]"),
         demonstration=demonstration,
+        questionnaire=questionnaire,
     )
     _email(protocol.contact_email, "[contact].email")
     return protocol
+
+
+def _questionnaire(table: dict) -> tuple[str, ...]:
+    """The ``[questionnaire]`` table's items, checked."""
+    _keys(table, "[questionnaire]", {"items"})
+    items = table["items"]
+    if not isinstance(items, list) or not 1 <= len(items) <= MAX_POST_ITEMS:
+        raise ProtocolError(
+            f"[questionnaire].items must list 1 to {MAX_POST_ITEMS} statements, got {items!r}."
+        )
+    texts = []
+    for k, item in enumerate(items, start=1):
+        if not isinstance(item, str) or not item.strip():
+            raise ProtocolError(
+                f"[questionnaire].items #{k} must be a non-empty text, got {item!r}."
+            )
+        if not re.fullmatch(FREE_TEXT, item):
+            raise ProtocolError(f"[questionnaire].items #{k} holds a control character.")
+        texts.append(" ".join(item.split()))
+    if len(set(texts)) < len(texts):
+        raise ProtocolError("[questionnaire].items must not repeat a statement.")
+    return tuple(texts)
 
 
 def _keys(data: dict, where: str, required: set[str], optional: set[str] = frozenset()) -> None:

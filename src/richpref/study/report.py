@@ -103,7 +103,7 @@ def figure(analysis: StudyAnalysis) -> Figure:
     axes[2].set_xticks(np.arange(len(post)), post["item"])
     axes[2].set_ylim(*LIKERT_RANGE)
     axes[2].set_ylabel(f"mean ± sd, clipped to {LIKERT_RANGE[0]} to {LIKERT_RANGE[1]}", fontsize=8)
-    axes[2].set_title("Post-study items (Table 2)", fontsize=9)
+    axes[2].set_title("Post-study items (the protocol's questionnaire)", fontsize=9)
     betas = analysis.betas
     if not betas.empty:
         names = contrast.beta_estimates()
@@ -249,7 +249,7 @@ def to_markdown(analysis: StudyAnalysis) -> str:
         f"{s[f'participants_preferring_{treatment}']} of {s['participants']} participants "
         f"chose it in most of their situations (sign test: p {p}).",
         "",
-        "## Post-study questionnaire (Table 2)",
+        "## Post-study questionnaire (the protocol's items; Table 2 first by default)",
         "",
         "| item | statement | mean | sd | n |",
         "|---|---|---|---|---|",

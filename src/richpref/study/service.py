@@ -57,10 +57,18 @@ from richpref.study._credentials import (
 )
 from richpref.study._domains import (
     CACHED_TRAJECTORIES,
+    DEFAULT_DISTANCE_QUANTILE,
     MAX_WIDTH,
+    MOVING,
+    SPRITE_VERSION,
+    TRAIL_FRAMES,
     FrameContent,
+    default_min_distance,
+    downscaled,
     feature_label,
     png_data_url,
+    sprite_sheet,
+    with_trail,
 )
 from richpref.study._driving import DrivingContent
 from richpref.study._errors import (
@@ -103,7 +111,6 @@ from richpref.study.blocks import BLOCK_KINDS, BLOCKS, Block, BlockKind, block_k
 from richpref.study.codebook import Column
 from richpref.study.config import (
     LIKERT_POINTS,
-    POST_ITEMS,
     VALIDATION_ITEMS,
     Completion,
     StudyConfig,
@@ -117,12 +124,16 @@ __all__ = [
     "CACHED_TRAJECTORIES",
     "CONTENTS",
     "DEFAULT_CACHED_LEARNERS",
+    "DEFAULT_DISTANCE_QUANTILE",
     "EXTERNAL_ID",
     "MAX_WIDTH",
+    "MOVING",
     "SIDES",
+    "SPRITE_VERSION",
     "SYNTHESIS_STREAM",
     "TIME_COLUMNS",
     "TIME_DTYPE",
+    "TRAIL_FRAMES",
     "UNKNOWN",
     "Answer",
     "Apartness",
@@ -154,7 +165,9 @@ __all__ = [
     "check_status",
     "content_of",
     "csv_text",
+    "default_min_distance",
     "delete_participant",
+    "downscaled",
     "export_codebook",
     "export_tables",
     "feature_label",
@@ -167,11 +180,13 @@ __all__ = [
     "set_admin_password",
     "set_status",
     "shared_secret",
+    "sprite_sheet",
     "stored_delta_phi",
     "stored_domain",
     "synthesis_seed",
     "synthesised_text",
     "verify_password",
+    "with_trail",
 ]
 
 
@@ -320,7 +335,7 @@ class Study:
         return {
             "features": self.content.features(),
             "validation_items": list(VALIDATION_ITEMS),
-            "post_items": list(POST_ITEMS),
+            "post_items": list(self.protocol.questionnaire),
             "likert_points": LIKERT_POINTS,
             "queries_per_block": self.config.queries_per_block,
             "blocks": [block_kind(block).to_json() for block in self.config.blocks],

@@ -26,7 +26,7 @@ from richpref.experiments.users import SimulatedUser
 from richpref.learning import CHOICE_A, NO_FEATURE, ObservationModel, sample_answer
 from richpref.study.answers import Phase
 from richpref.study.blocks import BLOCK_KINDS, COMPARISON, Block, block_kind
-from richpref.study.config import POST_ITEMS, VALIDATION_ITEMS
+from richpref.study.config import VALIDATION_ITEMS
 
 if TYPE_CHECKING:
     from richpref.study.service import Study
@@ -93,7 +93,7 @@ class SimulatedParticipant:
                 },
             }
         if phase == "post":
-            ratings = self.rng.integers(4, 8, size=len(POST_ITEMS)).tolist()
+            ratings = self.rng.integers(4, 8, size=len(state["items"])).tolist()
             return "/api/post", {"ratings": ratings, "comment": "(simulated participant)"}
         return None
 

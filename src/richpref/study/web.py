@@ -31,6 +31,7 @@ from typing import Annotated, Literal, Union
 
 import pandas as pd
 from fastapi import Depends, FastAPI, Form, Header, HTTPException, Request
+from fastapi import Path as PathParam
 from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
@@ -42,7 +43,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from richpref.study import codebook
 from richpref.study.answers import UNKNOWN, Side
 from richpref.study.blocks import Block, block_kind
-from richpref.study.config import FREE_TEXT, MAX_COMMENT, STATUSES
+from richpref.study.config import FREE_TEXT, MAX_COMMENT, MAX_POST_ITEMS, STATUSES
 from richpref.study.security import (
     DEFAULT_ALLOWED_HOSTS,
     CsrfGuard,
@@ -63,6 +64,8 @@ from richpref.study.service import (
 )
 
 STATIC = Path(__file__).parent / "static"
+IMMUTABLE = "public, max-age=31536000, immutable"
+"""The cache policy of a URL whose content never changes (sprites: the URL names the domain)."""
 TABLES = ("participants", "training", "validation", "post", "protocols")
 
 
@@ -198,9 +201,9 @@ class WithdrawBody(_Body):
 
 
 class PostBody(_Body):
-    """The post-study questionnaire."""
+    """The post-study questionnaire: a rating of each item of the participant's protocol."""
 
-    ratings: Annotated[list[Rating], Field(min_length=5, max_length=5)]
+    ratings: Annotated[list[Rating], Field(min_length=1, max_length=MAX_POST_ITEMS)]
     comment: Annotated[str, Field(max_length=MAX_COMMENT, pattern=FREE_TEXT)] = ""
 
 
@@ -296,6 +299,28 @@ def create_app(study: Study, *, allowed_hosts: Iterable[str] | None = None) -> F
         return FileResponse(STATIC / "favicon.svg", media_type="image/svg+xml")
 
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
+
+    @app.get(
+        "/media/frames/{key}/{split}/{where}/{which}.png",
+        response_class=Response,
+        responses={200: {"content": {"image/png": {}}, "description": "The sprite (PNG)."}}
+        | error_responses(404, 422),
+    )
+    def frames(
+        key: Annotated[str, PathParam(max_length=64)],
+        split: Literal["train", "test"],
+        where: Annotated[int, PathParam(ge=0, le=10**6)],
+        which: Annotated[int, PathParam(ge=0, le=10**6)],
+    ) -> Response:
+        """One trajectory's frames, tiled into one PNG, for a domain other than driving.
+
+        The URL is in the state's ``frames`` (with the tiles' layout); it names the domain,
+        so the response is cached for good.
+        """
+        sprite = study.content.sprite(key, split, where, which)
+        if sprite is None:
+            raise HTTPException(404, "no such frames: take the URL from the state.")
+        return Response(sprite, media_type="image/png", headers={"Cache-Control": IMMUTABLE})
 
     @app.get("/api/meta")
     def meta() -> dict:

@@ -1,5 +1,5 @@
 // The participant's page: talks to the JSON API, draws drives on canvases (or, for a domain
-// other than driving, animates the frames it rendered in two images).
+// other than driving, animates the frames it rendered, from one cached image per trajectory).
 // No inline handlers or eval anywhere (the page is served under a Content-Security-Policy).
 "use strict";
 
@@ -248,10 +248,10 @@ function at(path, t) {
 }
 
 const sceneOf = (state) => state && (state.query || state.item);
-const stepsOf = (scene) => (scene.frames ? scene.frames.left.length : scene.left.length) - 1;
+const stepsOf = (scene) => (scene.frames ? scene.frames.left.count : scene.left.length) - 1;
 const stepMsOf = (scene) => (scene && scene.frames ? FRAME_MS : STEP_MS);
 
-// Shows the canvases (drives) or the images (another domain's frames) of `scene`.
+// Shows the road's canvases (drives) or the frames' canvases (another domain's) of `scene`.
 function showMode(scene) {
   const frames = Boolean(scene && scene.frames);
   for (const side of ["left", "right"]) {
@@ -260,13 +260,40 @@ function showMode(scene) {
   }
 }
 
+// Each trajectory's frames are one image (a sprite: the frames tiled row by row, each with
+// the trajectory's trail), fetched once from a URL the browser may cache for good.
+const sprites = new Map();     // url -> Image
+
+function spriteImage(url) {
+  let image = sprites.get(url);
+  if (!image) {
+    image = new Image();
+    image.addEventListener("load", () => drawScene(animation.t));
+    image.src = url;
+    sprites.set(url, image);
+  }
+  return image;
+}
+
 function drawFrames(scene, t) {
   const k = Math.max(0, Math.min(Math.floor(t), stepsOf(scene)));
   for (const side of ["left", "right"]) {
-    const img = $(`frames-${side}`);
-    const src = scene.frames[side][k];
-    if (img.getAttribute("src") !== src) img.setAttribute("src", src);
-    img.dataset.frame = String(k);
+    const sprite = scene.frames[side];
+    const canvas = $(`frames-${side}`);
+    const image = spriteImage(sprite.url);
+    if (canvas.width !== sprite.width || canvas.height !== sprite.height) {
+      [canvas.width, canvas.height] = [sprite.width, sprite.height];
+    }
+    const ctx = canvas.getContext("2d");
+    if (!image.complete || !image.naturalWidth) {   // still loading: a blank frame for now
+      ctx.fillStyle = "#fff";
+      ctx.fillRect(0, 0, canvas.width, canvas.height);
+      canvas.dataset.frame = "";
+      continue;
+    }
+    const x = (k % sprite.columns) * sprite.width, y = Math.floor(k / sprite.columns) * sprite.height;
+    ctx.drawImage(image, x, y, sprite.width, sprite.height, 0, 0, sprite.width, sprite.height);
+    canvas.dataset.frame = String(k);
   }
 }
 
@@ -342,6 +369,16 @@ function stopPlaying() {
 
 const replay = () => playFrom(0);
 
+// prefers-reduced-motion: reduce: a new item does not play by itself; it shows its last
+// moment (a drive's whole path and trail) still, and Play or Replay starts it.
+const reducedMotion = window.matchMedia("(prefers-reduced-motion: reduce)");
+
+function showFirst(scene) {
+  if (!reducedMotion.matches) { replay(); return; }
+  stopPlaying();
+  showTime(stepsOf(scene));
+}
+
 function togglePause() {
   const scene = sceneOf(current);
   if (animation.playing) stopPlaying();
@@ -353,17 +390,97 @@ function scrub() {
   showTime(Number($("time").value));
 }
 
+// ---------------------------------------------------------------- text alternatives
+// The drawings show the drives' differences by colour and position only; each canvas is an
+// image (role="img") whose name says in words what it shows, from the drives themselves.
+
+// Where across the road the world position `x` is: [in words, the lane's short name or
+// null]; the short names ("left", "middle", "right") only on a road of three lanes.
+function laneOf(x) {
+  const w = meta.world;
+  if (Math.abs(x) > w.road_half_width) return [`beyond the ${x < 0 ? "left" : "right"} edge of the road`, null];
+  const centers = [...w.lane_centers].sort((a, b) => a - b);
+  const three = centers.length === 3 ? ["left", "middle", "right"] : null;
+  const lane = (k) => (three ? `the ${three[k]} lane` : `lane ${k + 1} from the left`);
+  const [first, second] = centers.map((c, k) => [Math.abs(x - c), k]).sort((a, b) => a[0] - b[0]);
+  if (!second || first[0] <= 0.25 * w.lane_width) return [`in ${lane(first[1])}`, three && three[first[1]]];
+  const [a, b] = [first[1], second[1]].sort((i, j) => i - j);
+  return [three ? `between the ${three[a]} and ${three[b]} lanes` : `between lanes ${a + 1} and ${b + 1}`, null];
+}
+
+// The blue car's lanes from the start to the end of a drive, in words.
+function lanesOf(path) {
+  const [[from, a], [to, b]] = [laneOf(path[0][0]), laneOf(path[path.length - 1][0])];
+  if (from === to) return `stays ${from}`;
+  if (a && b) return `moves from the ${a} to the ${b} lane`;
+  return `moves from ${from.replace(/^in /, "")} to ${to.replace(/^in /, "")}`;
+}
+
+// Where the world point `a` is against `b` ("1.2 car lengths ahead of and 1.0 lanes left
+// of"), or null where they are (nearly) the same.
+function relation(a, b) {
+  const w = meta.world;
+  const along = (a[1] - b[1]) / w.car_length, across = (a[0] - b[0]) / w.lane_width;
+  const parts = [];
+  if (Math.abs(along) >= 0.05) parts.push(`${Math.abs(along).toFixed(1)} car lengths ${along > 0 ? "ahead of" : "behind"}`);
+  if (Math.abs(across) >= 0.05) parts.push(`${Math.abs(across).toFixed(1)} lanes ${across < 0 ? "left" : "right"} of`);
+  return parts.length ? parts.join(" and ") : null;
+}
+
+function pathLength(path) {
+  let length = 0;
+  for (let i = 1; i < path.length; i++) {
+    length += Math.hypot(path[i][0] - path[i - 1][0], path[i][1] - path[i - 1][1]);
+  }
+  return length;
+}
+
+// One drive of a scene in words: where the blue car goes and ends against the other drive,
+// and where the grey car is at that moment.
+function describeDrive(scene, side) {
+  const w = meta.world;
+  const other = side === "left" ? "right" : "left";
+  const path = scene[side], end = path[path.length - 1];
+  const apart = relation(end, scene[other][scene[other].length - 1]);
+  let text = `${side === "left" ? "Left" : "Right"} drive, ${((path.length - 1) * w.dt).toFixed(1)} s: ` +
+    `your blue car ${lanesOf(path)} and travels ${(pathLength(path) / w.car_length).toFixed(1)} car lengths; ` +
+    `it ends ${apart ? `${apart} its end` : "where it ends"} in the ${other} drive.`;
+  if (scene.other && scene.other.length) {
+    const grey = scene.other[Math.min(path.length, scene.other.length) - 1];
+    const along = (grey[1] - end[1]) / w.car_length;
+    text += ` The grey car ends ${Math.abs(along) < 0.05 ? "level with yours"
+      : `${Math.abs(along).toFixed(1)} car lengths ${along > 0 ? "ahead" : "behind"}`}, ${laneOf(grey[0])[0]}.`;
+  }
+  return text;
+}
+
+// Names both canvases (and a domain's frame canvases) after the scene they
+// show: a driving scene in words, another domain's in general words.
+function describeScene(scene) {
+  for (const side of ["left", "right"]) {
+    const text = meta.world ? describeDrive(scene, side)
+      : `${side === "left" ? "Left" : "Right"} trajectory: an animation of the system's own ` +
+        `pictures of it; compare it with the ${side === "left" ? "right" : "left"} one.`;
+    $(`canvas-${side}`).setAttribute("aria-label", text);
+    $(`frames-${side}`).setAttribute("aria-label", text);
+  }
+}
+
 // ---------------------------------------------------------------- forms
+// A table of statements, each rated 1..likert_points. A statement is its row's header; each
+// answer is a label holding the radio and its number (shown beside the radio on phones,
+// where the header row of numbers is hidden: style.css).
 function likertTable(prefix, items, caption) {
   const points = meta.likert_points;
   const head = Array.from({ length: points }, (_, i) => `<th scope="col">${i + 1}</th>`).join("");
   const rows = items.map((text, q) => {
     const cells = Array.from({ length: points }, (_, i) =>
-      `<td><input type="radio" name="${prefix}-${q}" value="${i + 1}" aria-label="${i + 1}"></td>`).join("");
-    return `<tr><td class="item" id="${prefix}-${q}-text">${text}</td>${cells}</tr>`;
+      `<td><label class="point"><input type="radio" name="${prefix}-${q}" value="${i + 1}" ` +
+      `aria-describedby="${prefix}-${q}-text"><span class="point-number">${i + 1}</span></label></td>`).join("");
+    return `<tr><th scope="row" class="item" id="${prefix}-${q}-text">${text}</th>${cells}</tr>`;
   }).join("");
   return `<table class="likert">${caption ? `<caption>${caption}</caption>` : ""}` +
-    `<thead><tr><th class="item"></th>${head}</tr></thead><tbody>${rows}</tbody></table>`;
+    `<thead><tr><td class="item"></td>${head}</tr></thead><tbody>${rows}</tbody></table>`;
 }
 
 function picked(name) {
@@ -521,9 +638,10 @@ function render(state) {
         likertTable("right", about("right"), `The right ${noun} (1 = strongly disagree, 7 = strongly agree)`);
     }
     showMode(sceneOf(state));
+    describeScene(sceneOf(state));
     $("time").max = String(stepsOf(sceneOf(state)));
     $("submit-query").disabled = true;
-    replay();
+    showFirst(sceneOf(state));
   } else if (state.phase === "post") {
     show("post");
     $("progress").textContent = "last questions";
@@ -538,6 +656,11 @@ function render(state) {
   const section = state.phase === "training" || state.phase === "validation" ? "query" : state.phase;
   const heading = document.querySelector(`#${section} h2`);
   if (heading) heading.focus({ preventScroll: true });   // for screen readers: the new item
+}
+
+// A keyboard user's focus, lost while `button` was disabled, goes back to it.
+function keepFocus(button) {
+  if (!button.disabled && (!document.activeElement || document.activeElement === document.body)) button.focus();
 }
 
 // Sends an answer; errors show beside `button` (in the element `errorId`).
@@ -556,6 +679,7 @@ async function submit(path, body, button, errorId) {
     const advice = retryable(error) ? " Please check your connection and press the button again." : "";
     setMessage(errorId, `Your answer was not saved: ${error.message.replace(/\.$/, "")}.${advice}`);
     button.disabled = false;
+    keepFocus(button);
     return;
   }
   render(next);
@@ -588,7 +712,7 @@ function submitQuery() {
 }
 
 function submitPost() {
-  submit("/api/post", { ratings: ratingsOf("post", meta.post_items.length), comment: $("comment").value },
+  submit("/api/post", { ratings: ratingsOf("post", current.items.length), comment: $("comment").value },
     $("submit-post"), "post-error");
 }
 
@@ -609,6 +733,7 @@ async function start() {
   } catch (error) {
     setMessage("start-error", `Could not start: ${error.message}`);
     button.disabled = !$("consent-box").checked;
+    keepFocus(button);
   }
 }
 
@@ -675,7 +800,7 @@ async function init() {
   $("replay").addEventListener("click", replay);
   $("time").addEventListener("input", scrub);
   $("query").addEventListener("change", () => ($("submit-query").disabled = !queryComplete()));
-  $("post").addEventListener("change", () => ($("submit-post").disabled = ratingsOf("post", meta.post_items.length) === null));
+  $("post").addEventListener("change", () => ($("submit-post").disabled = ratingsOf("post", current.items.length) === null));
   $("submit-query").addEventListener("click", submitQuery);
   $("submit-post").addEventListener("click", submitPost);
   $("next-participant").addEventListener("click", nextParticipant);
@@ -683,6 +808,7 @@ async function init() {
   $("withdraw-yes").addEventListener("click", withdraw);
   $("withdraw-no").addEventListener("click", () => render(current));
   window.addEventListener("resize", () => drawScene(animation.t));
+  reducedMotion.addEventListener("change", (e) => { if (e.matches) stopPlaying(); });
 
   kioskReset();
   external = readExternal();

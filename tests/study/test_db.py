@@ -378,9 +378,7 @@ def _check_the_post_ratings_migration(engine) -> None:
     migrate(engine)
     with engine.begin() as connection:  # a participant of an eight-item protocol
         connection.execute(
-            sa.text(
-                "INSERT INTO post_ratings (participant_id, question, rating) VALUES (2, 6, 4)"
-            )
+            sa.text("INSERT INTO post_ratings (participant_id, question, rating) VALUES (2, 6, 4)")
         )
     with pytest.raises(RuntimeError, match="1 participants rated a questionnaire"):
         downgrade(engine, "0007")

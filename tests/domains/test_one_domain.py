@@ -21,16 +21,30 @@ from richpref.driving.pool import DRIVING_STREAMS, build_domain
 COMMON = [f.name for f in dataclasses.fields(Domain) if f.name not in ("config", "source")]
 
 
+def _equal(x, y, name: str) -> None:
+    """Integer and boolean arrays bit for bit; floating ones to float32 rounding's reach.
+
+    A build's floating-point arrays come from JAX's compiled optimiser, whose float32 results
+    differ in the last bits between CPUs (the fixtures were written on an Intel Xeon; an AMD
+    EPYC gives controls up to 3e-5 apart); everything discrete must still be equal.
+    """
+    x, y = np.asarray(x), np.asarray(y)
+    if np.issubdtype(x.dtype, np.floating) or np.issubdtype(y.dtype, np.floating):
+        np.testing.assert_allclose(x, y, rtol=1e-3, atol=1e-4, err_msg=name)
+    else:
+        np.testing.assert_array_equal(x, y, err_msg=name)
+
+
 def _same(a: Domain, b: Domain) -> None:
-    """Every field of two domains is equal, bit for bit."""
+    """Every field of two domains is equal (:func:`_equal`)."""
     assert a.config == b.config and a.kind == b.kind and a.feature_names == b.feature_names
     for name in COMMON:
         x, y = getattr(a, name), getattr(b, name)
         if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
-            np.testing.assert_array_equal(x, y, err_msg=name)
+            _equal(x, y, name)
         elif name == "extension" and x is not None:
             for key, value in x.arrays().items():
-                np.testing.assert_array_equal(value, y.arrays()[key], err_msg=key)
+                _equal(value, y.arrays()[key], key)
         else:
             assert x == y, name
 
@@ -80,7 +94,12 @@ def test_an_artifact_of_the_earlier_formats_loads_as_today_builds_it(
     # saved again, it is this format's, and loads to the same domain
     again = artifacts.save(loaded, tmp_path / name)
     assert json.loads((again / artifacts.MANIFEST).read_text())["format"] == artifacts.FORMAT
-    _same(artifacts.load(again), today)
+    reloaded = artifacts.load(again)
+    _same(reloaded, today)
+    for name in COMMON:  # and saving it again in this format loses nothing, bit for bit
+        x, y = getattr(loaded, name), getattr(reloaded, name)
+        if isinstance(x, np.ndarray):
+            np.testing.assert_array_equal(x, y, err_msg=name)
 
 
 def test_the_hash_and_directory_of_a_driving_config_did_not_change():

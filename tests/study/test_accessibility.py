@@ -304,6 +304,8 @@ def test_a_participant_does_the_whole_study_with_the_keyboard_alone(server, brow
         expect(page.locator("#play")).to_have_text("Play")
         keys.press("Space")
         expect(page.locator("#play")).to_have_text("Pause")
+        keys.press("Space")  # paused again, so that only the keys move the slider
+        expect(page.locator("#play")).to_have_text("Play")
         keys.tab_to("#time")
         keys.press("Home")
         keys.press("ArrowRight", 4)

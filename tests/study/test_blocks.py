@@ -30,8 +30,13 @@ PAPER_CONFIG_JSON = (
 
 
 def test_the_default_config_is_stored_as_before_blocks_were_data():
-    assert StudyConfig().to_json() == PAPER_CONFIG_JSON
-    assert StudyConfig.from_json(PAPER_CONFIG_JSON) == StudyConfig()
+    """The stored text of the paper's config is the same as before blocks were data (its
+    min_travel was then 0; the default is one car length since the travel test measures
+    displacement, so a database of the old default is another config, as it should be)."""
+    legacy = StudyConfig(min_travel=0.0)
+    assert legacy.to_json() == PAPER_CONFIG_JSON
+    assert StudyConfig.from_json(PAPER_CONFIG_JSON) == legacy
+    assert StudyConfig().to_json() != PAPER_CONFIG_JSON
     assert StudyConfig().blocks == ("comparison", "rich")
     assert StudyConfig().model("rich") == RICH.model
 

@@ -20,7 +20,7 @@ def finish(study, token):
     _, state = answer_training(study, token)
     while state["phase"] == "validation":
         state = study.answer_validation(token, state["position"], "left", [4] * 4, [4] * 4)
-    return study.answer_post(token, [4] * 5)
+    return study.answer_post(token, [4] * len(state["items"]))
 
 
 def test_the_same_external_id_resumes_instead_of_starting_a_second_participant(make_study):

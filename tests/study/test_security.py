@@ -312,7 +312,7 @@ def test_whole_numbers_written_with_a_fraction_are_the_integers_the_schema_admit
     training = export_tables(study.sessions)["training"]
     answered = training[training["answered_at"].notna()]
     assert answered["position"].tolist() == [0]
-    post = b'{"ratings": [4.0, 4, 4, 4, 7.0], "comment": ""}'
+    post = b'{"ratings": [4.0, 4, 4, 4, 7.0, 4, 4, 4], "comment": ""}'  # eight items
     assert client.post("/api/post", content=post, headers=headers).status_code == 409  # not yet
 
 

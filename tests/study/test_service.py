@@ -24,6 +24,7 @@ from richpref.study import (
 )
 from richpref.study.answers import PHASES
 from richpref.study.config import StudyConfig
+from richpref.study.protocol import DEMONSTRATION
 from richpref.study.service import (
     InvalidAnswerError,
     StudyMismatchError,
@@ -34,6 +35,9 @@ from richpref.study.service import (
     verify_password,
 )
 from richpref.study.simulate import participant_for, run_participant
+
+ITEMS = len(DEMONSTRATION.questionnaire)
+"""The post-study items of the protocol the tests serve (Table 2's and Fig. 6(c)'s)."""
 
 
 def feature_index(name) -> int:
@@ -69,7 +73,7 @@ def test_a_participant_goes_through_every_phase(make_study):
     while state["phase"] == "validation":
         state = study.answer_validation(token, state["position"], "left", [7] * 4, [1] * 4)
     assert state["phase"] == "post"
-    phases += [state["phase"], study.answer_post(token, [1, 2, 3, 4, 5], "fine")["phase"]]
+    phases += [state["phase"], study.answer_post(token, [1, 2, 3, 4, 5, 6, 7, 1], "fine")["phase"]]
     assert phases == list(PHASES) == ["training", "validation", "post", "done"]
     tables = export_tables(study.sessions)
     assert len(tables["training"]) == 2 * n and tables["training"]["answered_at"].notna().all()
@@ -171,7 +175,7 @@ def test_resubmitting_is_idempotent_and_changing_is_refused(make_study):
     with pytest.raises(WrongItemError, match="current item is query 1"):
         study.answer_validation(token, 0, "left", [4] * 4, [4] * 4)
     with pytest.raises(WrongItemError):
-        study.answer_post(token, [4] * 5)
+        study.answer_post(token, [4] * ITEMS)
     assert len(export_tables(study.sessions)["training"]) == 2  # nothing else was written
 
 
@@ -206,11 +210,13 @@ def test_validation_and_post_values_are_checked(make_study):
     while state["phase"] == "validation":
         state = study.answer_validation(token, state["position"], "right", [2] * 4, [6] * 4)
     with pytest.raises(InvalidAnswerError, match="comment"):
-        study.answer_post(token, [4] * 5, "x" * 5000)
-    done = study.answer_post(token, [4] * 5, "ok")
-    assert study.answer_post(token, [4] * 5, "ok") == done
+        study.answer_post(token, [4] * ITEMS, "x" * 5000)
+    with pytest.raises(InvalidAnswerError, match=f"a list of {ITEMS} ratings"):
+        study.answer_post(token, [4] * 5, "ok")  # Table 2 alone: the protocol asks more
+    done = study.answer_post(token, [4] * ITEMS, "ok")
+    assert study.answer_post(token, [4] * ITEMS, "ok") == done
     with pytest.raises(WrongItemError, match="already answered differently"):
-        study.answer_post(token, [5] * 5, "ok")
+        study.answer_post(token, [5] * ITEMS, "ok")
 
 
 def test_validation_shows_each_blocks_map_trajectories(make_study, study_domain):

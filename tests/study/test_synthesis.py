@@ -319,7 +319,7 @@ def test_a_synthesis_study_finishes_with_validation_from_its_beliefs(make_study)
         assert (tables["validation"][f"{block}_hypothesis"] == expected).all()
     while state["phase"] == "validation":
         state = study.answer_validation(token, state["position"], "left", [4] * 4, [4] * 4)
-    assert study.answer_post(token, [4] * 5)["phase"] == "done"
+    assert study.answer_post(token, [4] * len(state["items"]))["phase"] == "done"
 
 
 def test_resubmitting_a_synthesised_answer_is_idempotent(make_study):

@@ -460,7 +460,8 @@ function describeScene(scene) {
   for (const side of ["left", "right"]) {
     const text = meta.world ? describeDrive(scene, side)
       : `${side === "left" ? "Left" : "Right"} trajectory: an animation of the system's own ` +
-        `pictures of it; compare it with the ${side === "left" ? "right" : "left"} one.`;
+        `pictures of it, with faint copies of where it moves at other times; compare it with ` +
+        `the ${side === "left" ? "right" : "left"} one.`;
     $(`canvas-${side}`).setAttribute("aria-label", text);
     $(`frames-${side}`).setAttribute("aria-label", text);
   }

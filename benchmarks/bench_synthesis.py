@@ -1,7 +1,8 @@
 """Benchmark: queries synthesised through the simulator vs the best pool query (issue 13).
 
 On the default (paper-sized) driving domain, beliefs are taken from pool learners after 0, 5,
-10 and 20 answers of noisy simulated users (the pilot's betas) for a few ground truths. At
+10, 20 and 40 answers of noisy simulated users (the pilot's betas) for ``--truths`` ground
+truths (the domain's first ones): the stated distribution of beliefs the gains are over. At
 each belief, :class:`~richpref.driving.synthesis.QuerySynthesizer` synthesises one query and
 the benchmark records:
 
@@ -37,11 +38,11 @@ import numpy as np
 
 from _machine import machine
 
-STEPS = (0, 5, 10, 20)
+STEPS = (0, 5, 10, 20, 40)
 
 
-def _beliefs(domain, model, truths: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Beliefs (and asked masks) of pool learners after ``STEPS`` answers of noisy users."""
+def _beliefs(domain, model, truths: int) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """Beliefs, asked masks and answer counts after ``STEPS`` answers of noisy users."""
     from richpref.experiments.users import SimulatedUser
     from richpref.learning import Learner
 
@@ -51,7 +52,7 @@ def _beliefs(domain, model, truths: int) -> list[tuple[np.ndarray, np.ndarray]]:
         learner = Learner(domain.hypotheses, domain.delta_phi, model, "information_gain")
         for step in range(max(STEPS) + 1):
             if step in STEPS:
-                out.append((learner.probabilities.copy(), learner.asked[0].copy()))
+                out.append((learner.probabilities.copy(), learner.asked[0].copy(), step))
             query = learner.select()
             choice, feature = user.answer(domain.delta_phi[query])
             learner.observe(choice, None if feature < 0 else feature)
@@ -60,12 +61,13 @@ def _beliefs(domain, model, truths: int) -> list[tuple[np.ndarray, np.ndarray]]:
 
 def _synthesise(synthesizer, beliefs) -> dict:
     """Times and gains of one synthesizer over ``beliefs`` (the first call timed apart)."""
-    probs, asked = beliefs[0]
+    probs, asked, _ = beliefs[0]
     began = time.perf_counter()
     synthesizer.synthesize(probs, asked, rng=0)
     first = time.perf_counter() - began
     totals, pools, gains, won, queries = [], [], [], [], []
-    for i, (probs, asked) in enumerate(beliefs):
+    answers = np.array([b[2] for b in beliefs])
+    for i, (probs, asked, _) in enumerate(beliefs):
         began = time.perf_counter()
         synthesizer.pool_candidates(probs, asked)
         pools.append(time.perf_counter() - began)
@@ -82,8 +84,15 @@ def _synthesise(synthesizer, beliefs) -> dict:
         "pool_warm_start_s": float(np.median(pools)),
         "ascent_and_exact_s": float(np.median(totals) - np.median(pools)),
         "gain_median": float(np.median(gains)),
+        "gain_q25": float(np.quantile(gains, 0.25)),
+        "gain_q75": float(np.quantile(gains, 0.75)),
         "gain_mean": float(np.mean(gains)),
         "gain_min": float(np.min(gains)),
+        "gain_max": float(np.max(gains)),
+        "gain_median_by_answers": {
+            str(step): float(np.median(np.array(gains)[answers == step]))
+            for step in np.unique(answers).tolist()
+        },
         "synthesised_share": float(np.mean(won)),
         "_queries": queries,
     }

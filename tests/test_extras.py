@@ -124,6 +124,7 @@ def test_the_readme_example_runs_on_the_core_alone(core_only):
         ("richpref.driving", "driving"),
         ("richpref.experiments", "experiments"),
         ("richpref.study.blocks", "study"),
+        ("richpref.domains.reward", "gymnasium"),
     ],
 )
 def test_each_layer_names_its_extra_without_it(core_only, module, extra):

@@ -141,3 +141,26 @@ def test_seeds_by_name_keep_the_positional_ones_and_never_shift():
     assert SeedStreams(8)["x"] != new["x"]
     with pytest.raises(ValueError, match="distinct"):
         SeedStreams(0, positional=("a", "a"))
+
+
+def test_the_random_policys_features_are_in_the_regret_tables_units(generic_today):
+    """Mean Phi / scale / norm of seeded uniform random sequences, situation by situation."""
+    from richpref.domains.build import random_test_features
+
+    domain = generic_today
+    got = random_test_features(domain, 3, seed=4)
+    rng = np.random.default_rng(4)
+    low, high = domain.source.action_low, domain.source.action_high
+    expected = []
+    for situation in domain.test_situations:
+        rows = [
+            domain.source.features(
+                domain.source.rollout(
+                    int(situation), rng.uniform(low, high, (domain.source.horizon, low.size))
+                )
+            )
+            for _ in range(3)
+        ]
+        expected.append(np.mean(rows, axis=0) / domain.scale / domain.norm)
+    np.testing.assert_allclose(got, expected, rtol=1e-12)
+    assert got.shape == domain.test_features.shape[1:]

@@ -9,6 +9,7 @@ from richpref.learning import (
     all_measures,
     close_mass,
     map_alignment,
+    normalised_return,
     probability_of_truth,
     regret,
 )
@@ -141,3 +142,37 @@ def test_the_measures_refuse_what_is_not_a_belief():
         all_measures(uniform, hypotheses, 0, np.zeros((6, 2, 4)))
     close = all_measures(uniform, hypotheses, 0)["close_mass"]
     assert 0 <= close <= 1
+
+
+def test_normalised_return_matches_loops_and_its_anchors(case):
+    """(learned - random) / (true - random), summed over environments, by plain loops; 1 at
+    the truth, 0 for a MAP whose trajectories score as random ones do, NaN without room."""
+    hypotheses, beliefs, test_features = case
+    rng = np.random.default_rng(5)
+    random_features = rng.normal(size=test_features.shape[1:]) * 0.1
+    truths = np.array([3, 0, 7, 3, 10, 5])
+    truth = hypotheses[truths]
+    got = normalised_return(beliefs, test_features, truth, test_features[truths], random_features)
+    for r in range(len(beliefs)):
+        best = max(range(len(hypotheses)), key=lambda h: beliefs[r][h])
+        dot = lambda a, b: sum(x * y for x, y in zip(a, b, strict=True))  # noqa: E731
+        gained = sum(
+            dot(truth[r], test_features[best][e]) - dot(truth[r], random_features[e])
+            for e in range(test_features.shape[1])
+        )
+        room = sum(
+            dot(truth[r], test_features[truths[r]][e]) - dot(truth[r], random_features[e])
+            for e in range(test_features.shape[1])
+        )
+        expected = gained / room if room > 0 else float("nan")
+        assert got[r] == pytest.approx(expected, abs=1e-12, nan_ok=True)
+    at_truth = np.zeros(len(hypotheses))
+    at_truth[truths[0]] = 1.0
+    one = normalised_return(
+        at_truth, test_features, truth[0], test_features[truths[0]], random_features
+    )
+    assert np.sum((test_features[truths[0]] - random_features) @ truth[0]) > 0  # room to gain
+    assert one == pytest.approx(1.0)
+    flat = np.repeat(random_features[None], len(hypotheses), axis=0)  # every optimum is random
+    nothing = normalised_return(at_truth, flat, truth[0], flat[truths[0]], random_features)
+    assert np.isnan(nothing)

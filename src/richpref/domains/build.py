@@ -111,6 +111,45 @@ def cem_optimize(
     return best_actions, best_features
 
 
+def random_features(
+    source: TrajectorySource, situations: np.ndarray, num_samples: int, rng: np.random.Generator
+) -> np.ndarray:
+    """Phi of uniform random action sequences in each situation, ``(S, num_samples, d)``.
+
+    The sequences are drawn from ``rng`` situation by situation, each action uniform in the
+    source's bounds.
+    """
+    low, high = np.asarray(source.action_low, float), np.asarray(source.action_high, float)
+    rows = [
+        [
+            source.features(
+                source.rollout(int(situation), rng.uniform(low, high, (source.horizon, low.size)))
+            )
+            for _ in range(num_samples)
+        ]
+        for situation in situations
+    ]
+    return np.array(rows, dtype=np.float64).reshape(len(situations), num_samples, -1)
+
+
+def random_test_features(domain, num_samples: int, seed: int) -> np.ndarray:
+    """The random policy's features: the mean Phi of random sequences per test situation.
+
+    In the regret tables' units, ``Phi / scale / norm``, as ``Domain.test_features``.
+
+    Args:
+        domain: a built :class:`~richpref.domains.domain.Domain` with its source.
+        num_samples: random sequences per test situation.
+        seed: the seed of the sequences.
+
+    Returns:
+        ``(S, d)``.
+    """
+    rng = np.random.default_rng(seed)
+    raw = random_features(domain.source, domain.test_situations, num_samples, rng)
+    return raw.mean(axis=1) / domain.scale / domain.norm
+
+
 def feature_scales(
     source: TrajectorySource, situations: np.ndarray, num_samples: int, rng: np.random.Generator
 ) -> np.ndarray:
@@ -119,13 +158,8 @@ def feature_scales(
     Raises:
         ValueError: naming a feature that never varies.
     """
-    low, high = np.asarray(source.action_low, float), np.asarray(source.action_high, float)
-    rows = []
-    for situation in situations:
-        for _ in range(num_samples):
-            actions = rng.uniform(low, high, (source.horizon, low.size))
-            rows.append(source.features(source.rollout(int(situation), actions)))
-    scale = np.std(np.array(rows), axis=0)
+    rows = random_features(source, situations, num_samples, rng)
+    scale = np.std(rows.reshape(-1, rows.shape[-1]), axis=0)
     flat = [n for n, s in zip(source.feature_names, scale, strict=True) if not s > 0]
     if flat:
         raise ValueError(

@@ -26,6 +26,7 @@ from richpref.learning.metrics import (
     all_measures,
     close_mass,
     map_alignment,
+    normalised_return,
     probability_of_truth,
     regret,
 )
@@ -97,6 +98,7 @@ __all__ = [
     "get_acquisition",
     "make_learner",
     "map_alignment",
+    "normalised_return",
     "objective_anatomy",
     "observation_log_likelihood",
     "online_beta",

@@ -142,6 +142,43 @@ def regret(
     return np.mean(np.maximum(loss, 0.0), axis=-1)
 
 
+def normalised_return(
+    belief_probs: np.ndarray,
+    test_features: np.ndarray,
+    truth: np.ndarray,
+    truth_features: np.ndarray,
+    random_features: np.ndarray,
+) -> np.ndarray:
+    """The MAP's true return between a random policy's (0) and the truth's own (1).
+
+    ``(learned - random) / (true - random)``, each summed over the test environments.
+
+    ``sum_e theta_GT . (Phi_e(theta_hat) - Phi_e^rand) / sum_e theta_GT . (Phi_e(theta_GT) -
+    Phi_e^rand)``, with Phi_e^rand the mean features of random trajectories in environment e.
+    1 is the truth's own optimum, 0 a random policy's; above 1 the optimiser found a better
+    trajectory for theta_hat than for theta_GT. Sums over the environments rather than a mean
+    of per-environment ratios, which an environment where every trajectory scores alike
+    would blow up. Where the policy is a trajectory optimiser (driving, the CEM of other
+    domains), this is the normalised return a roboticist reads, beside :func:`regret`.
+
+    Args:
+        belief_probs: shape ``(..., num_hypotheses)``.
+        test_features: ``(num_hypotheses, num_test_envs, num_features)``.
+        truth: theta_GT, ``(..., num_features)``.
+        truth_features: Phi_e(theta_GT), ``(..., num_test_envs, num_features)``.
+        random_features: Phi_e^rand, ``(num_test_envs, num_features)``.
+
+    Returns:
+        Shape ``(...)``; NaN where the truth's optimum is no better than random.
+    """
+    learned = test_features[np.argmax(belief_probs, axis=-1)]  # (..., E, d)
+    truth = np.asarray(truth)[..., None, :]
+    gained = np.sum(truth * (learned - random_features), axis=(-1, -2))
+    best = np.sum(truth * (truth_features - random_features), axis=(-1, -2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(best > 0, gained / np.where(best > 0, best, 1.0), np.nan)
+
+
 def truth_measures(
     belief_probs: np.ndarray,
     hypotheses: np.ndarray,

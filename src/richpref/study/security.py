@@ -14,6 +14,9 @@
   echo the input; :func:`error_responses` declares the real error bodies in the OpenAPI
   schema.
 * :func:`neutralise_formulas`: CSV cells that a spreadsheet would run as formulas, defused.
+
+(One piece a little above 500 lines: each protection is small and stands alone, and the
+middleware, the throttle and the CSRF guard share the request's view of host and origin.)
 """
 
 from __future__ import annotations

@@ -260,6 +260,9 @@ def test_postgresql_serves_a_study(postgres_url, study_domain):
     assert len(tables["training"]) == 6 * 2 * SMALL_STUDY.queries_per_block
     study.delete_participant(codes[0])
     assert len(export_tables(sessions)["training"]) == 5 * 2 * SMALL_STUDY.queries_per_block
+    with engine.connect() as connection:  # the post-study ratings went with the participant
+        ratings = connection.execute(sa.text("SELECT COUNT(*) FROM post_ratings")).scalar()
+    assert ratings == 5 * len(POST_ITEMS)
     downgrade(engine)
     assert current_revision(engine) is None
     engine.dispose()

@@ -15,9 +15,15 @@ an arm in one batched learner. The unit of the comparison is the truth: each tru
 is its seeds' mean, and the table gives the mean over truths with its standard error across
 them, and a paired t-test across truths of rich minus comparison.
 
+With ``--demonstrations N``, each run first sees N demonstrations of its truth (a Boltzmann
+demonstrator, ``--beta-d``, choosing among the plausible rewards' optima in a random training
+situation; :mod:`richpref.learning.demonstration`) as the learners' prior, and the table
+starts at 0 queries: what the demonstrations alone are worth.
+
 Usage: ``python benchmarks/bench_policy.py [--artifacts DIR] [--domain DIR] [--truths 10]
-[--seeds 3] [--acquisition volume_removal] [--random-samples 32]``; ``--domain`` is any built
-artifact (``pool build``), the paper's driving one by default.
+[--seeds 3] [--acquisition volume_removal] [--random-samples 32] [--demonstrations 0]
+[--beta-d 5]``; ``--domain`` is any built artifact (``pool build``), the paper's driving one
+by default.
 """
 
 from __future__ import annotations
@@ -35,17 +41,39 @@ from _machine import machine
 AFTER = (5, 10, 20)
 
 
-def run_arm(domain, model, acquisition: str, truths: np.ndarray, seeds: int) -> dict:
-    """MAP beliefs of every (truth, seed) run after each count in :data:`AFTER`."""
+def demonstration_priors(domain, thetas: np.ndarray, count: int, beta_d: float) -> np.ndarray:
+    """Each run's belief after ``count`` simulated demonstrations of its truth, ``(R, H)``."""
+    from richpref.learning.demonstration import demonstration_prior, sample_demonstration
+
+    rng = np.random.default_rng([17, count])
+    alternatives = domain.train_features / domain.scale / domain.norm  # (E, K, d)
+    priors = []
+    for theta in thetas:
+        demos = []
+        for env in rng.integers(alternatives.shape[0], size=count):
+            choices = alternatives[env]
+            demos.append((choices, sample_demonstration(theta, choices, beta_d, rng)))
+        priors.append(demonstration_prior(domain.hypotheses, demos, beta_d))
+    return np.array(priors)
+
+
+def run_arm(domain, model, acquisition: str, truths: np.ndarray, seeds: int, prior=None) -> dict:
+    """MAP beliefs of every (truth, seed) run after each count in :data:`AFTER` (0 too)."""
     from richpref.experiments.users import answer_batch, make_users
     from richpref.learning import Learner
 
     thetas = np.repeat(domain.hypotheses[truths], seeds, axis=0)
     users = make_users(model, thetas, seed=[7, int(truths.size), seeds])
     learner = Learner(
-        domain.hypotheses, domain.delta_phi, model, acquisition, num_runs=len(thetas), seed=3
+        domain.hypotheses,
+        domain.delta_phi,
+        model,
+        acquisition,
+        num_runs=len(thetas),
+        seed=3,
+        prior=prior,
     )
-    beliefs = {}
+    beliefs = {0: learner.probabilities.copy()}
     for step in range(1, max(AFTER) + 1):
         queries = learner.select()
         choices, features = answer_batch(users, domain.delta_phi[queries])
@@ -63,6 +91,8 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--acquisition", default="volume_removal")
     parser.add_argument("--random-samples", type=int, default=32)
+    parser.add_argument("--demonstrations", type=int, default=0)
+    parser.add_argument("--beta-d", type=float, default=5.0)
     args = parser.parse_args()
     print(json.dumps(machine()), flush=True)
 
@@ -87,10 +117,13 @@ def main() -> None:
     }
     thetas = np.repeat(domain.hypotheses[truths], args.seeds, axis=0)
     truth_features = domain.test_features[np.repeat(truths, args.seeds)]
+    prior = None
+    if args.demonstrations:
+        prior = demonstration_priors(domain, thetas, args.demonstrations, args.beta_d)
     per_truth: dict = {}
     began = time.perf_counter()
     for arm, model in models.items():
-        beliefs = run_arm(domain, model, args.acquisition, truths, args.seeds)
+        beliefs = run_arm(domain, model, args.acquisition, truths, args.seeds, prior)
         for step, probs in beliefs.items():
             measures = {
                 "normalised_return": normalised_return(
@@ -109,11 +142,13 @@ def main() -> None:
         "truths": int(truths.size),
         "seeds": args.seeds,
         "acquisition": args.acquisition,
+        "demonstrations": args.demonstrations,
+        "beta_d": args.beta_d,
         "random_features_s": round(random_s, 2),
         "learning_s": round(learn_s, 2),
         "rows": [],
     }
-    for step in AFTER:
+    for step in (0, *AFTER):
         for name in ("normalised_return", "regret"):
             rich, comparison = per_truth["rich", step, name], per_truth["comparison", step, name]
             test = stats.ttest_rel(rich, comparison, nan_policy="omit")

@@ -21,6 +21,7 @@ from richpref.learning.acquisition import (
 from richpref.learning.anatomy import Anatomy, objective_anatomy
 from richpref.learning.belief import ImpossibleObservationError
 from richpref.learning.beta import BetaEstimate, estimate_beta_c, estimate_beta_f
+from richpref.learning.demonstration import demonstration_log_likelihood, demonstration_prior
 from richpref.learning.learner import Learner, Observation
 from richpref.learning.metrics import (
     all_measures,
@@ -90,6 +91,8 @@ __all__ = [
     "belief",
     "close_mass",
     "comparison_log_probabilities",
+    "demonstration_log_likelihood",
+    "demonstration_prior",
     "estimate_beta_c",
     "estimate_beta_f",
     "feature_log_probabilities",

@@ -25,6 +25,9 @@ Each case runs in its own subprocess so that its thread count and peak memory ar
   the free memory): table build and selection steps; then one streamed step
   (``memory_budget=0``).
 
+* ``stream_scaling``: the streamed step's cost per (hypothesis, query) pair at 2000, 8000 and
+  20,000 hypotheses x 4775 queries, with the cached step beside it at each size.
+
 Usage: ``python benchmarks/bench_selection.py [--repeats 7] [--case NAME ...]``.
 """
 
@@ -229,6 +232,41 @@ def case_stream(repeats: int, num_hypotheses: int = 8000, num_queries: int = 477
     return out
 
 
+def case_stream_scaling(repeats: int, num_queries: int = 4775) -> dict:
+    """The streamed step's cost per (hypothesis, query) pair, and the cached step, by size.
+
+    2000, 8000 and 20,000 hypotheses (issue 26: flat in N, at most 3x cached).
+    """
+    from richpref.learning import Learner, PoolScorer
+
+    model = _model()
+    out = {}
+    for num_hypotheses in (2000, 8000, 20000):
+        hypotheses, delta_phi = _problem(num_hypotheses, num_queries)
+        for acquisition in ("volume_removal", "information_gain"):
+            key = f"{acquisition}/{num_hypotheses}"
+            cached = PoolScorer(hypotheses, delta_phi, model, acquisition, memory_budget=2**40)
+            cached_step = _median_time(
+                Learner(None, None, model, acquisition, scorer=cached).select, repeats
+            )
+            below = cached.table_bytes - 1
+            del cached
+            streamed = PoolScorer(hypotheses, delta_phi, model, acquisition, memory_budget=below)
+            learner = Learner(None, None, model, acquisition, scorer=streamed)
+            learner.select()  # compiles
+            step = _median_time(learner.select, repeats)
+            out[key] = {
+                "cached_select_s": cached_step,
+                "streamed_select_s": step,
+                "streamed_over_cached": step / cached_step,
+                "streamed_ns_per_pair": 1e9 * step / (num_hypotheses * num_queries),
+                "stream_kernel": streamed.stream_kernel,
+            }
+            print(key, json.dumps(out[key]), file=sys.stderr, flush=True)
+            del streamed, learner
+    return out
+
+
 def case_large(repeats: int, num_queries: int = 4775) -> dict:
     from richpref.learning import Learner, PoolScorer
 
@@ -327,6 +365,7 @@ CASES = {
     "stream": (case_stream, None),
     "half": (case_half, None),
     "large": (case_large, None),
+    "stream_scaling": (case_stream_scaling, None),
 }
 
 

@@ -310,6 +310,9 @@ def test_a_participant_does_the_whole_study_with_the_keyboard_alone(server, brow
         keys.press("Home")
         keys.press("ArrowRight", 4)
         assert page.evaluate(MOTION)["t"] == pytest.approx(0.2)
+        label = page.locator("#time-label").inner_text()  # the slider says the time, in words
+        spoken = page.get_attribute("#time", "aria-valuetext")
+        assert spoken.startswith(f"{label} of ") and spoken.endswith(" s"), spoken
         expect(page.locator("#play")).to_have_text("Play")  # scrubbing stops the animation
 
         answers = []

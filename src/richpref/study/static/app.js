@@ -329,6 +329,9 @@ function showTime(t) {
   $("time-label").textContent = scene && scene.frames
     ? `step ${Math.floor(t)} of ${stepsOf(scene)}`
     : `${(t * meta.world.dt).toFixed(1)} s`;
+  // What a screen reader says of the slider: the time it shows, not a bare number.
+  const end = !scene || scene.frames ? "" : ` of ${(stepsOf(scene) * meta.world.dt).toFixed(1)} s`;
+  slider.setAttribute("aria-valuetext", $("time-label").textContent + end);
 }
 
 function tick(now) {

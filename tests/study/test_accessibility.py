@@ -276,18 +276,23 @@ class Keyboard:
         )
 
 
+def consent_by_keyboard(page, keys, url: str) -> None:
+    """Opens the study and consents with Tab, Space and Enter, up to the first query."""
+    page.goto(url)
+    expect(page.locator("#consent")).to_be_visible()
+    keys.tab_to("#consent-box")
+    keys.press("Space")
+    expect(page.locator("#start")).to_be_enabled()
+    keys.tab_to("#start")
+    keys.press("Enter")
+    expect(page.locator("#query")).to_be_visible()
+
+
 def test_a_participant_does_the_whole_study_with_the_keyboard_alone(server, browser):
     page = new_page(browser, DESKTOP)
     keys = Keyboard(page)
     try:
-        page.goto(server.url)
-        expect(page.locator("#consent")).to_be_visible()
-        keys.tab_to("#consent-box")
-        keys.press("Space")
-        expect(page.locator("#start")).to_be_enabled()
-        keys.tab_to("#start")
-        keys.press("Enter")
-        expect(page.locator("#query")).to_be_visible()
+        consent_by_keyboard(page, keys, server.url)
         code = state_of(page)["code"]
         rated = len(httpx.get(f"{server.url}/api/meta").json()["validation_items"])
 
@@ -382,13 +387,7 @@ def test_a_participant_withdraws_with_the_keyboard_and_the_withdrawn_page_passes
     page = new_page(browser, DESKTOP)
     keys = Keyboard(page)
     try:
-        page.goto(server.url)
-        expect(page.locator("#consent")).to_be_visible()
-        keys.tab_to("#consent-box")
-        keys.press("Space")
-        keys.tab_to("#start")
-        keys.press("Enter")
-        expect(page.locator("#query")).to_be_visible()
+        consent_by_keyboard(page, keys, server.url)
         code = state_of(page)["code"]
         keys.tab_to("#withdraw", back=True)
         keys.press("Enter")

@@ -19,7 +19,7 @@ from richpref.learning import NO_FEATURE
 from richpref.study._errors import InvalidAnswerError, UnknownParticipantError
 from richpref.study.answers import SIDES, UNKNOWN
 from richpref.study.codebook import Column, codebook
-from richpref.study.config import DEFAULT_BLOCKS, POST_ITEMS, STATUSES, VALIDATION_ITEMS
+from richpref.study.config import DEFAULT_BLOCKS, STATUSES, VALIDATION_ITEMS
 from richpref.study.models import (
     Participant,
     PostAnswer,
@@ -28,7 +28,7 @@ from richpref.study.models import (
     TrainingQuery,
     ValidationItem,
 )
-from richpref.study.protocol import Protocol
+from richpref.study.protocol import served_questionnaires
 
 
 def delete_participant(sessions: sessionmaker[Session], code: str) -> None:
@@ -237,7 +237,8 @@ def export_tables(sessions: sessionmaker[Session]) -> dict[str, pd.DataFrame]:
             .order_by(PostAnswer.participant_id)
         ).all()
         longest = max(
-            [len(items) for items in _questionnaires(stored)] + [len(a.ratings) for a in answers]
+            [len(items) for items in served_questionnaires(p.text for p in stored)]
+            + [len(a.ratings) for a in answers]
         )
         post_columns = [f"q{k}" for k in range(1, longest + 1)]
         post = pd.DataFrame(
@@ -304,13 +305,10 @@ def export_codebook(sessions: sessionmaker[Session]) -> list[Column]:
     with sessions() as session:
         stored = session.scalars(select(StoredProtocol).order_by(StoredProtocol.stored_at)).all()
         return codebook(
-            _stored_blocks(session), _stored_feature_names(session), _questionnaires(stored)
+            _stored_blocks(session),
+            _stored_feature_names(session),
+            served_questionnaires(p.text for p in stored),
         )
-
-
-def _questionnaires(stored: list[StoredProtocol]) -> list[tuple[str, ...]]:
-    """Table 2's items, then the post-study items of each protocol ``stored``."""
-    return [POST_ITEMS, *(Protocol.from_json(p.text).questionnaire for p in stored)]
 
 
 def _validation_row(code: str, item: ValidationItem) -> dict:

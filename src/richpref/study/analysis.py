@@ -61,7 +61,7 @@ from richpref.study.config import (
     VALIDATION_ITEMS,
     StudyConfig,
 )
-from richpref.study.protocol import Protocol
+from richpref.study.protocol import item_statements, served_questionnaires
 
 LIKERT_RANGE = (1, LIKERT_POINTS)
 """The Likert scale's range: error bars are clipped to it."""
@@ -409,14 +409,8 @@ def questionnaire_texts(protocols: pd.DataFrame | None) -> list[str]:
     Args:
         protocols: the export's ``protocols`` table (its ``text`` column), or None.
     """
-    questionnaires = [POST_ITEMS]
-    if protocols is not None:
-        questionnaires += [Protocol.from_json(text).questionnaire for text in protocols["text"]]
-    longest = max(len(items) for items in questionnaires)
-    return [
-        " / ".join(dict.fromkeys(items[k] for items in questionnaires if len(items) > k))
-        for k in range(longest)
-    ]
+    texts = [] if protocols is None else protocols["text"]
+    return [" / ".join(item) for item in item_statements(served_questionnaires(texts))]
 
 
 def post_summary(post: pd.DataFrame, texts: Sequence[str] = POST_ITEMS) -> pd.DataFrame:

@@ -26,6 +26,7 @@ from richpref.study.config import (
     STATUSES,
     VALIDATION_ITEMS,
 )
+from richpref.study.protocol import item_statements
 
 TIMESTAMP = "timestamp (UTC; ISO 8601 in CSV)"
 """The type of every time column."""
@@ -90,10 +91,8 @@ def _apartness(table: str) -> list[tuple[str, ...]]:
 
 def _post_items(questionnaires: Sequence[Sequence[str]]) -> list[tuple[str, ...]]:
     """The post table's ``q{k}`` columns: each item's statement, or its statements by protocol."""
-    longest = max(len(items) for items in questionnaires)
     rows = []
-    for k in range(1, longest + 1):
-        texts = list(dict.fromkeys(items[k - 1] for items in questionnaires if len(items) >= k))
+    for k, texts in enumerate(item_statements(questionnaires), start=1):
         if len(texts) == 1:
             meaning = f'post-study item {k}: "{texts[0]}"'
         else:

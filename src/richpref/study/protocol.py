@@ -20,6 +20,7 @@ import hashlib
 import json
 import re
 import tomllib
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -125,6 +126,28 @@ class Protocol:
             return cls(**data)
         except (json.JSONDecodeError, KeyError, TypeError) as error:
             raise ProtocolError(f"not a stored protocol: {error}") from None
+
+
+def served_questionnaires(protocol_texts: Iterable[str]) -> list[tuple[str, ...]]:
+    """Table 2's items, then the questionnaire of each stored protocol (its JSON text).
+
+    Table 2's stand for participants from before protocols were stored.
+    """
+    return [POST_ITEMS, *(Protocol.from_json(text).questionnaire for text in protocol_texts)]
+
+
+def item_statements(questionnaires: Iterable[Sequence[str]]) -> list[list[str]]:
+    """Each item number's distinct statements over ``questionnaires``, first seen first.
+
+    Returns:
+        One list per item number up to the longest questionnaire's.
+    """
+    questionnaires = list(questionnaires)
+    longest = max((len(items) for items in questionnaires), default=0)
+    return [
+        list(dict.fromkeys(items[k] for items in questionnaires if len(items) > k))
+        for k in range(longest)
+    ]
 
 
 def template_text() -> str:
